@@ -1,0 +1,11 @@
+//! The single integration-test binary of mocap-drivers: codec vectors, the captured session, link faults, the driver and the emulator.
+
+mod alloc;
+mod capture;
+mod driver;
+mod emulator;
+mod garbage;
+mod pty;
+mod transport;
+mod util;
+mod vectors;

@@ -1,0 +1,25 @@
+//! mocapd: reads motion-capture suits and gloves, solves the performer's pose, records, replays and exports it.
+//!
+//! The daemon's library: the skeleton and solver, the synthesizer that turns motion into device byte streams,
+//! the recording format, evaluation against ground truth, and the command-line entry points. Device protocols
+//! and transports live in the `mocap-drivers` crate.
+
+pub mod bvh;
+pub mod recording;
+pub mod humanoid;
+pub mod skeleton;
+pub mod stages;
+pub mod layout;
+pub mod motion;
+pub mod pipeline;
+pub mod solver;
+pub mod synth;
+
+/// A skeleton as JSON, for recordings.
+pub fn skeleton_json(s: &skeleton::Skeleton) -> serde_json::Value {
+    serde_json::to_value(s).expect("skeleton serialises")
+}
+pub mod cli;
+pub mod eval;
+pub mod export;
+pub mod live;

@@ -1,0 +1,18 @@
+//! The mocapd binary: parses the command line and runs it; errors print their whole context chain.
+
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("MOCAPD_LOG").unwrap_or_else(|_| "warn".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = mocapd::cli::Cli::parse();
+    match mocapd::cli::main(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("mocapd: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,123 @@
+//! The suit pipeline shared by live capture and replay: driver events in, calibration and poses out.
+//!
+//! Live capture feeds it from an `ExoDriver` over a serial port, replay from the same driver over the replay
+//! transport; everything after the transport is this one piece of code, so a take replays into the poses it
+//! was captured with.
+
+use crate::recording::Take;
+use crate::solver::{Calibration, SolvedPose, Solver, SolverConfig};
+use anyhow::Context;
+use mocap_drivers::exo1::{Descriptor, DriverConfig, DriverEvent, ExoDriver};
+use mocap_drivers::{ReplayChunk, ReplayTransport, TransportError};
+use std::time::Duration;
+
+/// What the pipeline reports, besides poses.
+#[derive(Debug)]
+pub enum Note<'a> {
+    Descriptor(&'a Descriptor),
+    Calibrated(&'a Calibration),
+    Rebooted,
+}
+
+/// Driver events → solver.
+pub struct SuitPipeline {
+    cfg: SolverConfig,
+    solver: Option<Solver>,
+    descriptor: Option<Descriptor>,
+    /// Calibration kept across reconnects and reboots of the same suit.
+    kept: Option<Calibration>,
+}
+
+impl SuitPipeline {
+    pub fn new(cfg: SolverConfig) -> Self {
+        SuitPipeline { kept: cfg.calibration.clone(), cfg, solver: None, descriptor: None }
+    }
+
+    pub fn solver(&self) -> Option<&Solver> {
+        self.solver.as_ref()
+    }
+
+    pub fn descriptor(&self) -> Option<&Descriptor> {
+        self.descriptor.as_ref()
+    }
+
+    /// Handles one driver event; poses go to `pose`, other news to `note`.
+    pub fn on_event(&mut self, ev: &DriverEvent<'_>, pose: &mut dyn FnMut(&SolvedPose), note: &mut dyn FnMut(Note<'_>)) {
+        match ev {
+            DriverEvent::Descriptor(d) => {
+                let same = self.descriptor.as_ref() == Some(*d);
+                if !same {
+                    let mut cfg = self.cfg.clone();
+                    // A stored or earlier calibration applies only to the same suit with the same layout.
+                    cfg.calibration = self.kept.clone().filter(|c| c.serial == d.ident.serial_str() && c.zeros.len() == d.channels.len());
+                    self.solver = Some(Solver::new(d, cfg));
+                    self.descriptor = Some((*d).clone());
+                }
+                note(Note::Descriptor(d));
+            }
+            DriverEvent::Sample { sample, seq, t_us, lost } => {
+                if let Some(s) = self.solver.as_mut() {
+                    if s.push(*seq, *t_us, *lost, sample, pose) {
+                        if let Some(c) = s.calibration() {
+                            self.kept = Some(c.clone());
+                            note(Note::Calibrated(c));
+                        }
+                    }
+                }
+            }
+            DriverEvent::Rebooted => {
+                if let Some(s) = self.solver.as_mut() {
+                    s.reset_timeline();
+                }
+                note(Note::Rebooted);
+            }
+            _ => {}
+        }
+    }
+}
+
+/// The result of re-solving a take.
+pub struct Replayed {
+    pub poses: Vec<SolvedPose>,
+    pub descriptor: Option<Descriptor>,
+    pub calibration: Option<Calibration>,
+    pub skeleton: Option<crate::skeleton::Skeleton>,
+    pub driver: mocap_drivers::DriverStats,
+}
+
+/// Re-solves a take from its recorded raw bytes through the replay transport, with the live decoder and solver.
+pub fn replay(take: &Take, device: &str, cfg: SolverConfig, mut progress: impl FnMut(usize, usize)) -> anyhow::Result<Replayed> {
+    let dev = take.devices.iter().find(|d| d.name == device).with_context(|| format!("the take has no device {device:?}"))?;
+    let chunks: Vec<ReplayChunk> = dev.raw.iter().map(|(t, b)| ReplayChunk { rx_time_ns: *t, data: b.clone() }).collect();
+    let total = chunks.len();
+    let mut driver = ExoDriver::new(ReplayTransport::new(chunks), DriverConfig::default());
+    let mut pipe = SuitPipeline::new(cfg);
+    let mut poses = Vec::new();
+    let mut reads = 0usize;
+    loop {
+        let mut on_pose = |p: &SolvedPose| poses.push(*p);
+        let r = driver.poll(Duration::from_millis(1), &mut |ev| {
+            if let DriverEvent::Raw { .. } = ev {
+                reads += 1;
+            }
+            pipe.on_event(&ev, &mut on_pose, &mut |_| {});
+        });
+        if reads % 4096 == 0 {
+            progress(reads, total);
+        }
+        match r {
+            Ok(()) => {}
+            Err(mocap_drivers::exo1::DriverError::Transport(TransportError::Disconnected)) => break,
+            Err(e) => return Err(e).context("replaying the take"),
+        }
+    }
+    progress(total, total);
+    let stats = *driver.stats();
+    Ok(Replayed {
+        poses,
+        descriptor: pipe.descriptor().cloned(),
+        calibration: pipe.solver().and_then(|s| s.calibration().cloned()),
+        skeleton: pipe.solver().map(|s| s.skeleton().clone()),
+        driver: stats,
+    })
+}

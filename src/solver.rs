@@ -1,0 +1,457 @@
+//! The suit solver: calibration, per-sample stage composition, limb lengths and root motion.
+//!
+//! Per sample: each rotary word becomes an angle against its calibrated zero, each bone's stages compose into
+//! its local rotation, the pelvis takes the suit's quaternion, and the root follows the planted feet. The first
+//! second after START is a T-pose hold unless a stored calibration is given: it yields the encoder zeros and the
+//! limb lengths, and its samples are solved once it ends, so a take has poses from its first sample.
+//!
+//! The per-sample path (`push` after calibration) does not allocate, lock or log.
+
+use crate::humanoid::{self, idx, Proportions};
+use crate::layout::SuitLayout;
+use crate::skeleton::{wrap_pi, Skeleton};
+use crate::stages;
+use glam::{Quat, Vec3};
+use mocap_drivers::exo1::{Descriptor, Sample, MAX_CHANNELS};
+use serde::{Deserialize, Serialize};
+
+/// Number of humanoid bones.
+pub const BONES: usize = 55;
+
+/// Flag on a pose that was interpolated across lost samples.
+pub const FLAG_FILLED: u32 = 1;
+
+/// The result of a calibration: what the host learned about this performer in this suit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// Raw encoder value at the T-pose, per channel (None for linear or unused channels).
+    pub zeros: Vec<Option<f32>>,
+    /// Limb lengths in metres, by HumanBodyBones name of the measured bone.
+    pub lengths: std::collections::BTreeMap<String, f32>,
+    /// The body proportions the solver uses.
+    pub proportions: Proportions,
+    /// "t-pose hold" or "stored".
+    pub source: String,
+    /// Samples the hold averaged over.
+    pub samples: usize,
+    /// Serial number of the suit this calibration belongs to.
+    pub serial: String,
+}
+
+impl Calibration {
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).expect("calibration serialises")
+    }
+
+    pub fn from_json(v: &serde_json::Value) -> anyhow::Result<Self> {
+        Ok(serde_json::from_value(v.clone())?)
+    }
+}
+
+/// Solver settings.
+#[derive(Debug, Clone)]
+pub struct SolverConfig {
+    /// Use this calibration instead of a T-pose hold.
+    pub calibration: Option<Calibration>,
+    /// Length of the T-pose hold used for calibration, seconds.
+    pub hold_s: f32,
+    /// Body proportions from an operator (limb lengths still come from the suit when it measures them).
+    pub proportions: Option<Proportions>,
+    /// Longest run of lost samples to fill by interpolation (longer gaps are left to the timeline).
+    pub max_fill: u64,
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        SolverConfig { calibration: None, hold_s: 1.0, proportions: None, max_fill: 1000 }
+    }
+}
+
+/// One solved sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolvedPose {
+    pub seq: u64,
+    pub t_us: u64,
+    pub flags: u32,
+    /// Hips position, metres, world.
+    pub root: Vec3,
+    /// Rotation of each bone relative to its parent (T-pose frames).
+    pub local: [Quat; BONES],
+    /// World rotation of each bone.
+    pub world: [Quat; BONES],
+    /// Foot switches as sent by the suit.
+    pub feet: u8,
+}
+
+impl Default for SolvedPose {
+    fn default() -> Self {
+        SolvedPose { seq: 0, t_us: 0, flags: 0, root: Vec3::ZERO, local: [Quat::IDENTITY; BONES], world: [Quat::IDENTITY; BONES], feet: 0 }
+    }
+}
+
+/// Counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SolverStats {
+    pub samples: u64,
+    pub poses: u64,
+    pub filled: u64,
+    pub unfilled_gaps: u64,
+    pub mag_words: u64,
+    pub stale_words: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Held {
+    seq: u64,
+    t_us: u64,
+    lost: u64,
+    sample: Sample,
+}
+
+/// Turns samples of one suit into poses.
+pub struct Solver {
+    layout: SuitLayout,
+    cfg: SolverConfig,
+    serial: String,
+    calibration: Option<Calibration>,
+    zeros: [f32; MAX_CHANNELS],
+    skeleton: Skeleton,
+    held: Vec<Held>,
+    hold_start: Option<u64>,
+    last_word: [u16; MAX_CHANNELS],
+    have_word: [bool; MAX_CHANNELS],
+    hips: Quat,
+    feet: u8,
+    root: RootSolver,
+    pose: SolvedPose,
+    prev: Option<SolvedPose>,
+    fill: SolvedPose,
+    stats: SolverStats,
+}
+
+impl Solver {
+    pub fn new(desc: &Descriptor, cfg: SolverConfig) -> Self {
+        let layout = SuitLayout::from_descriptor(desc);
+        let rate = desc.ident.rate_hz.max(1) as f32;
+        let props = cfg.proportions.unwrap_or_else(|| Proportions::for_height(1.75));
+        let mut s = Solver {
+            layout,
+            serial: desc.ident.serial_str().to_string(),
+            calibration: None,
+            zeros: [0.0; MAX_CHANNELS],
+            skeleton: humanoid::skeleton(&props),
+            held: Vec::with_capacity((rate * cfg.hold_s * 2.0) as usize + 16),
+            hold_start: None,
+            last_word: [0; MAX_CHANNELS],
+            have_word: [false; MAX_CHANNELS],
+            hips: Quat::IDENTITY,
+            feet: 0,
+            root: RootSolver::new(&props),
+            pose: SolvedPose::default(),
+            prev: None,
+            fill: SolvedPose::default(),
+            stats: SolverStats::default(),
+            cfg,
+        };
+        if let Some(c) = s.cfg.calibration.clone() {
+            s.apply_calibration(c);
+        }
+        s
+    }
+
+    pub fn layout(&self) -> &SuitLayout {
+        &self.layout
+    }
+
+    pub fn calibration(&self) -> Option<&Calibration> {
+        self.calibration.as_ref()
+    }
+
+    /// The performer skeleton (valid once calibrated).
+    pub fn skeleton(&self) -> &Skeleton {
+        &self.skeleton
+    }
+
+    pub fn stats(&self) -> &SolverStats {
+        &self.stats
+    }
+
+    pub fn is_calibrated(&self) -> bool {
+        self.calibration.is_some()
+    }
+
+    /// Feeds one sample (as the driver unwrapped it). Calls `emit` for every pose that becomes known: none while
+    /// the hold is still running, the whole hold when it ends, interpolated poses for lost samples, then this one.
+    /// Returns true when this sample completed the calibration.
+    pub fn push(&mut self, seq: u64, t_us: u64, lost: u64, sample: &Sample, emit: &mut dyn FnMut(&SolvedPose)) -> bool {
+        self.stats.samples += 1;
+        if self.calibration.is_some() {
+            self.solve(seq, t_us, lost, sample, emit);
+            return false;
+        }
+        let start = *self.hold_start.get_or_insert(t_us);
+        self.held.push(Held { seq, t_us, lost, sample: *sample });
+        let done = t_us.saturating_sub(start) as f32 >= self.cfg.hold_s * 1e6 || self.held.len() == self.held.capacity();
+        if !done {
+            return false;
+        }
+        let c = self.calibrate_from_hold();
+        self.apply_calibration(c);
+        let held = std::mem::take(&mut self.held);
+        for h in &held {
+            self.solve(h.seq, h.t_us, h.lost, &h.sample, emit);
+        }
+        true
+    }
+
+    /// Forgets the clock continuity (after a reconnect or a suit reboot), keeping the calibration.
+    pub fn reset_timeline(&mut self) {
+        self.prev = None;
+        self.root.reset_contacts();
+    }
+
+    fn calibrate_from_hold(&self) -> Calibration {
+        let n = self.layout.channels.min(MAX_CHANNELS);
+        let mut zeros = vec![None; n];
+        for b in &self.layout.bones {
+            for (k, &ch) in b.channels.iter().enumerate() {
+                let full = (1u32 << b.bits[k]) as f64;
+                let (mut s, mut c, mut count) = (0.0f64, 0.0f64, 0usize);
+                for h in &self.held {
+                    let w = h.sample.words[ch];
+                    if w & 0xC000 != 0 {
+                        continue;
+                    }
+                    let a = (w & 0x3FFF) as f64 / full * std::f64::consts::TAU;
+                    s += a.sin();
+                    c += a.cos();
+                    count += 1;
+                }
+                if count > 0 {
+                    let mean = s.atan2(c).rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * full;
+                    zeros[ch] = Some(mean as f32);
+                }
+            }
+        }
+        let mut lengths = std::collections::BTreeMap::new();
+        for l in &self.layout.linear {
+            let vals: Vec<f32> = self.held.iter().filter(|h| h.sample.words[l.channel] & 0xC000 == 0).map(|h| l.length(h.sample.words[l.channel] & 0x3FFF)).collect();
+            if !vals.is_empty() {
+                lengths.insert(humanoid::BONES[l.bone].to_string(), vals.iter().sum::<f32>() / vals.len() as f32);
+            }
+        }
+        let proportions = proportions_from(&lengths, self.cfg.proportions);
+        Calibration { zeros, lengths, proportions, source: "t-pose hold".into(), samples: self.held.len(), serial: self.serial.clone() }
+    }
+
+    fn apply_calibration(&mut self, c: Calibration) {
+        for (i, z) in c.zeros.iter().enumerate().take(MAX_CHANNELS) {
+            self.zeros[i] = z.unwrap_or(0.0);
+        }
+        self.skeleton = humanoid::skeleton(&c.proportions);
+        self.root = RootSolver::new(&c.proportions);
+        self.calibration = Some(c);
+    }
+
+    fn solve(&mut self, seq: u64, t_us: u64, lost: u64, sample: &Sample, emit: &mut dyn FnMut(&SolvedPose)) {
+        let n = (sample.n as usize).min(MAX_CHANNELS);
+        for i in 0..n {
+            let w = sample.words[i];
+            if w & 0x8000 != 0 {
+                self.stats.stale_words += 1;
+                continue;
+            }
+            if w & 0x4000 != 0 {
+                self.stats.mag_words += 1;
+                continue;
+            }
+            self.last_word[i] = w & 0x3FFF;
+            self.have_word[i] = true;
+        }
+        if let Some(q) = sample.quat {
+            let q = Quat::from_xyzw(q[1] as f32, q[2] as f32, q[3] as f32, q[0] as f32);
+            if q.length_squared() > 1.0 {
+                self.hips = q.normalize();
+            }
+        }
+        if let Some(f) = sample.feet {
+            self.feet = f;
+        }
+        let pose = &mut self.pose;
+        pose.local = [Quat::IDENTITY; BONES];
+        pose.local[idx::HIPS] = self.hips;
+        let mut angles = [0.0f32; stages::MAX_STAGES];
+        for b in &self.layout.bones {
+            for (k, &ch) in b.channels.iter().enumerate() {
+                let full = (1u32 << b.bits[k]) as f32;
+                angles[k] = wrap_pi((self.last_word[ch] as f32 - self.zeros[ch]) * std::f32::consts::TAU / full);
+            }
+            pose.local[b.bone] = stages::compose(&b.axes, &angles[..b.axes.len()]);
+        }
+        self.skeleton.world_rotations(&pose.local, &mut pose.world);
+        pose.seq = seq;
+        pose.t_us = t_us;
+        pose.flags = 0;
+        pose.feet = self.feet;
+        pose.root = self.root.update(&self.skeleton, &pose.world, self.feet, t_us);
+        // Lost samples: fill the gap between the previous pose and this one.
+        if lost > 0 {
+            if let Some(prev) = self.prev.filter(|_| lost <= self.cfg.max_fill) {
+                for k in 1..=lost {
+                    let s = k as f32 / (lost + 1) as f32;
+                    let f = &mut self.fill;
+                    f.seq = prev.seq + k;
+                    f.t_us = prev.t_us + ((t_us.saturating_sub(prev.t_us)) as f64 * s as f64) as u64;
+                    f.flags = FLAG_FILLED;
+                    f.root = prev.root.lerp(self.pose.root, s);
+                    for b in 0..BONES {
+                        f.local[b] = prev.local[b].slerp(self.pose.local[b], s);
+                    }
+                    f.feet = prev.feet;
+                    self.skeleton.world_rotations(&f.local, &mut f.world);
+                    self.stats.filled += 1;
+                    emit(&self.fill);
+                }
+            } else {
+                self.stats.unfilled_gaps += 1;
+            }
+        }
+        self.stats.poses += 1;
+        emit(&self.pose);
+        self.prev = Some(self.pose);
+    }
+}
+
+/// Proportions from measured limb lengths (falling back on an operator's or the template's).
+fn proportions_from(lengths: &std::collections::BTreeMap<String, f32>, given: Option<Proportions>) -> Proportions {
+    let base = given.unwrap_or_else(|| Proportions::for_height(1.75));
+    let get = |name: &str, dflt: f32| lengths.get(name).copied().filter(|l| *l > 0.05).unwrap_or(dflt);
+    let ua = [get("LeftUpperArm", base.upper_arm[0]), get("RightUpperArm", base.upper_arm[1])];
+    let la = [get("LeftLowerArm", base.lower_arm[0]), get("RightLowerArm", base.lower_arm[1])];
+    let ul = [get("LeftUpperLeg", base.upper_leg[0]), get("RightUpperLeg", base.upper_leg[1])];
+    let ll = [get("LeftLowerLeg", base.lower_leg[0]), get("RightLowerLeg", base.lower_leg[1])];
+    match given {
+        Some(mut p) => {
+            p.upper_arm = ua;
+            p.lower_arm = la;
+            p.upper_leg = ul;
+            p.lower_leg = ll;
+            p
+        }
+        None => Proportions::from_limbs(ua, la, ul, ll),
+    }
+}
+
+/// Contact point of each foot switch: (bone, point in that bone's frame). Order: left heel, left toe, right heel,
+/// right toe (the suit's bit order).
+pub fn contact_points(p: &Proportions) -> [(usize, Vec3); 4] {
+    let (heel, ball) = humanoid::contact_points(p);
+    [(idx::L_FOOT, heel), (idx::L_TOES, ball), (idx::R_FOOT, heel), (idx::R_TOES, ball)]
+}
+
+/// Positions of the 25 body bones' heads with the root at the origin.
+pub fn body_positions(skel: &Skeleton, world: &[Quat; BONES], out: &mut [Vec3; 25]) {
+    for (b, j) in skel.joints().iter().enumerate().take(25) {
+        out[b] = match j.parent {
+            None => Vec3::ZERO,
+            Some(p) => out[p] + world[p] * j.offset,
+        };
+    }
+}
+
+/// Root translation from foot contacts and leg kinematics: a planted contact point does not move, so while any
+/// point stays planted the root moves opposite to that point's motion relative to the root; planted points are
+/// held to the floor (y = 0); with no contact the root flies ballistically.
+#[derive(Debug, Clone)]
+pub struct RootSolver {
+    points: [(usize, Vec3); 4],
+    prev_offsets: [Vec3; 4],
+    prev_feet: u8,
+    root: Vec3,
+    vel: Vec3,
+    last_t: Option<u64>,
+    started: bool,
+}
+
+impl RootSolver {
+    pub fn new(p: &Proportions) -> Self {
+        RootSolver { points: contact_points(p), prev_offsets: [Vec3::ZERO; 4], prev_feet: 0, root: Vec3::ZERO, vel: Vec3::ZERO, last_t: None, started: false }
+    }
+
+    /// Forget which points were planted (after a gap), keep position.
+    pub fn reset_contacts(&mut self) {
+        self.prev_feet = 0;
+        self.last_t = None;
+    }
+
+    pub fn update(&mut self, skel: &Skeleton, world: &[Quat; BONES], feet: u8, t_us: u64) -> Vec3 {
+        let mut pos = [Vec3::ZERO; 25];
+        body_positions(skel, world, &mut pos);
+        let mut off = [Vec3::ZERO; 4];
+        for (k, (bone, p)) in self.points.iter().enumerate() {
+            off[k] = pos[*bone] + world[*bone] * *p;
+        }
+        let dt = match self.last_t {
+            Some(t) => (t_us.saturating_sub(t) as f32 * 1e-6).clamp(0.0, 0.5),
+            None => 0.0,
+        };
+        if !self.started {
+            let lowest = if feet & 0xF != 0 {
+                (0..4).filter(|k| feet & (1 << k) != 0).map(|k| off[k].y).fold(f32::INFINITY, f32::min)
+            } else {
+                off.iter().map(|o| o.y).fold(f32::INFINITY, f32::min)
+            };
+            self.root = Vec3::new(0.0, -lowest, 0.0);
+            self.started = true;
+        } else {
+            let kept = feet & self.prev_feet & 0xF;
+            let before = self.root;
+            // The lowest planted point is the one really on the floor; points rolling off it weigh less.
+            let low = (0..4).filter(|k| feet & (1 << k) != 0).map(|k| off[k].y).fold(f32::INFINITY, f32::min);
+            if kept != 0 {
+                let mut delta = Vec3::ZERO;
+                let mut n = 0.0;
+                for (k, o) in off.iter().enumerate() {
+                    if kept & (1 << k) != 0 {
+                        let w = (-(o.y - low).max(0.0) / 0.01).exp();
+                        delta += (self.prev_offsets[k] - *o) * w;
+                        n += w;
+                    }
+                }
+                self.root += delta / n;
+            } else {
+                if feet & 0xF == 0 {
+                    self.vel.y -= 9.81 * dt;
+                }
+                self.root += self.vel * dt;
+            }
+            if feet & 0xF != 0 {
+                // The lowest planted point stands on the floor.
+                let alpha = (dt / 0.03).min(1.0);
+                self.root.y += (-low - self.root.y) * alpha;
+            }
+            if dt > 0.0 && feet & 0xF != 0 {
+                let v = (self.root - before) / dt;
+                let a = (dt / 0.05).min(1.0);
+                self.vel = self.vel.lerp(v, a);
+            }
+            // Nothing goes through the floor; a body resting on it without a planted switch slides to a stop.
+            let lowest = off.iter().map(|o| self.root.y + o.y).fold(f32::INFINITY, f32::min);
+            if lowest < 0.0 {
+                self.root.y -= lowest;
+                if self.vel.y < 0.0 {
+                    self.vel.y = 0.0;
+                }
+                if feet & 0xF == 0 {
+                    let decay = (-dt / 0.3).exp();
+                    self.vel.x *= decay;
+                    self.vel.z *= decay;
+                }
+            }
+        }
+        self.prev_offsets = off;
+        self.prev_feet = feet;
+        self.last_t = Some(t_us);
+        self.root
+    }
+}

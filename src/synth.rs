@@ -1,0 +1,354 @@
+//! The synthesizer: the byte stream a real EXO-1 suit would send if its wearer performed a motion clip.
+//!
+//! The clip becomes humanoid motion ([`crate::motion`]), a T-pose hold and a short settle into the clip's first
+//! frame are put in front, and every sample is decomposed into the suit's stage angles relative to what the
+//! host will reconstruct for the parent bone (so measurement error never accumulates down a chain, as with a
+//! real exoskeleton whose encoders sit between its links). Random per-channel zeros, 14-bit quantisation,
+//! encoder noise and foot switches derived from the motion follow. The session is the suit's side of a host
+//! that opens the port, sends HELLO and START: boot LOG and IDENT, IDENT and CHANNELs, ACK, then SAMPLEs with a
+//! STATUS every second. The ground truth (the motion the bytes came from) goes into the take beside them.
+
+use crate::humanoid::{self, idx};
+use crate::layout::{descriptor_json, SuitLayout};
+use crate::motion::{self, HumanoidMotion};
+use crate::recording::{self, TakeWriter};
+use crate::solver::{body_positions, contact_points, BONES};
+use crate::stages;
+use anyhow::Context;
+use glam::{Quat, Vec3};
+use mocap_drivers::exo1::{encode, Ack, Descriptor, Message, Sample, Status, MAX_CHANNELS};
+use serde_json::json;
+use std::path::Path;
+
+/// Synthesizer settings.
+#[derive(Debug, Clone)]
+pub struct SynthOptions {
+    pub rate_hz: u16,
+    pub seed: u64,
+    /// T-pose hold before the motion, seconds.
+    pub hold_s: f32,
+    /// Settling from the T-pose into the clip's first frame, seconds.
+    pub settle_s: f32,
+    /// Encoder noise, standard deviation in LSB.
+    pub noise_lsb: f32,
+    /// Linear sensor noise, LSB.
+    pub linear_noise_lsb: f32,
+    pub descriptor: Descriptor,
+    /// Host receive time of the first byte, ns since UNIX epoch (fixed so takes are reproducible).
+    pub host_t0_ns: u64,
+    /// Suit clock at START, µs.
+    pub suit_t0_us: u32,
+    /// Clip seconds to use (None = all).
+    pub seconds: Option<f32>,
+}
+
+impl Default for SynthOptions {
+    fn default() -> Self {
+        SynthOptions {
+            rate_hz: 240,
+            seed: 1,
+            hold_s: 1.5,
+            settle_s: 0.5,
+            noise_lsb: 0.5,
+            linear_noise_lsb: 0.5,
+            descriptor: mocap_drivers::exo1::default_layout(),
+            host_t0_ns: 1_767_225_600_000_000_000,
+            suit_t0_us: 5_000_000,
+            seconds: None,
+        }
+    }
+}
+
+/// A deterministic PRNG (splitmix64) with Gaussian draws: synthesized takes depend on the seed alone, not on a
+/// crate's algorithm choices across versions.
+#[derive(Debug, Clone)]
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Rng(seed ^ 0x9E37_79B9_7F4A_7C15)
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    pub fn gauss(&mut self) -> f64 {
+        let u1 = self.uniform().max(1e-300);
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+/// One truth sample.
+#[derive(Debug, Clone, Copy)]
+pub struct TruthSample {
+    pub seq: u64,
+    pub t_us: u64,
+    pub rx_ns: u64,
+    pub root: Vec3,
+    pub local: [Quat; BONES],
+}
+
+/// What the synthesizer produced.
+pub struct SynthOutput {
+    /// Device → host bytes as a host would read them (one chunk per message), with receive times.
+    pub chunks: Vec<(u64, Vec<u8>)>,
+    pub truth: Vec<TruthSample>,
+    pub descriptor: Descriptor,
+    pub motion: HumanoidMotion,
+    /// The encoder zeros the suit was given.
+    pub zeros: Vec<u16>,
+    pub lengths: std::collections::BTreeMap<String, f32>,
+    /// Sample index where the clip itself starts (after hold and settle).
+    pub clip_start: usize,
+    pub options: SynthOptions,
+}
+
+/// The suit's hinge axes from its descriptor: the first stage of each lower limb (elbow and knee flexion).
+pub fn hinges_of(layout: &SuitLayout) -> motion::Hinges {
+    let mut h = motion::Hinges::default();
+    for b in &layout.bones {
+        let a = b.axes[0];
+        match b.bone {
+            idx::L_LOWER_ARM => h.left_elbow = a,
+            idx::R_LOWER_ARM => h.right_elbow = a,
+            idx::L_LOWER_LEG => h.left_knee = a,
+            idx::R_LOWER_LEG => h.right_knee = a,
+            _ => {}
+        }
+    }
+    h
+}
+
+fn smoothstep(x: f32) -> f32 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+/// Synthesizes a suit session from a motion clip.
+pub fn synthesize(bvh: &crate::bvh::Bvh, clip_name: &str, opts: &SynthOptions) -> anyhow::Result<SynthOutput> {
+    let layout = SuitLayout::from_descriptor(&opts.descriptor);
+    let motion = motion::from_bvh(bvh, clip_name, hinges_of(&layout))?;
+    let mut rng = Rng::new(opts.seed);
+    let desc = opts.descriptor.clone();
+    let nch = desc.channels.len().min(MAX_CHANNELS);
+    let zeros: Vec<u16> = (0..nch).map(|_| (rng.next_u64() % (1 << 14)) as u16).collect();
+    let rate = opts.rate_hz.max(1) as f64;
+    let dt = 1.0 / rate;
+    let clip_len = (motion.frames().saturating_sub(1)) as f64 * motion.frame_time;
+    let clip_len = opts.seconds.map(|s| (s as f64).min(clip_len)).unwrap_or(clip_len);
+    let pre = (opts.hold_s + opts.settle_s) as f64;
+    let total = ((pre + clip_len) * rate).floor() as usize + 1;
+    let clip_start = (pre * rate).ceil() as usize;
+
+    // The truth at each sample time.
+    let skel = &motion.skeleton;
+    let mut first_local = [Quat::IDENTITY; BONES];
+    motion.local(0, &mut first_local);
+    let mut tpose_pos = [Vec3::ZERO; 25];
+    body_positions(skel, &[Quat::IDENTITY; BONES], &mut tpose_pos);
+    let pts = contact_points(&motion.proportions);
+    let tpose_low = pts.iter().map(|(b, p)| tpose_pos[*b].y + p.y).fold(f32::INFINITY, f32::min);
+    let tpose_root = Vec3::new(motion.root[0].x, -tpose_low, motion.root[0].z);
+    let mut truth = Vec::with_capacity(total);
+    let mut la = [Quat::IDENTITY; BONES];
+    let mut lb = [Quat::IDENTITY; BONES];
+    let t0_us = opts.suit_t0_us as u64;
+    // Host receive time of a sample: the suit clock mapped to the host, plus USB latency with jitter.
+    let host_of = |t_us: u64, rng: &mut Rng| opts.host_t0_ns + 1_000_000_000 + (t_us - t0_us) * 1000 + 900_000 + (rng.uniform() * 300_000.0) as u64;
+    for k in 0..total {
+        let t = k as f64 * dt;
+        let mut local = [Quat::IDENTITY; BONES];
+        let root;
+        if t < opts.hold_s as f64 {
+            root = tpose_root;
+        } else if t < pre {
+            let s = smoothstep(((t - opts.hold_s as f64) / opts.settle_s.max(1e-3) as f64) as f32);
+            for b in 0..BONES {
+                local[b] = Quat::IDENTITY.slerp(first_local[b], s);
+            }
+            root = tpose_root.lerp(motion.root[0], s);
+        } else {
+            let ft = ((t - pre) / motion.frame_time).max(0.0);
+            let f0 = (ft.floor() as usize).min(motion.frames() - 1);
+            let f1 = (f0 + 1).min(motion.frames() - 1);
+            let s = (ft - f0 as f64).clamp(0.0, 1.0) as f32;
+            motion.local(f0, &mut la);
+            motion.local(f1, &mut lb);
+            for b in 0..BONES {
+                local[b] = la[b].slerp(lb[b], s).normalize();
+            }
+            root = motion.root[f0].lerp(motion.root[f1], s);
+        }
+        let t_us = t0_us + (t * 1e6).round() as u64;
+        let rx_ns = host_of(t_us, &mut rng);
+        truth.push(TruthSample { seq: k as u64, t_us, rx_ns, root, local });
+    }
+
+    // Foot switches: a contact point that is low and slow, with hysteresis.
+    let mut feet_bits = vec![0u8; total];
+    let mut world = [Quat::IDENTITY; BONES];
+    let mut pos = [Vec3::ZERO; 25];
+    let mut prev_pts = [Vec3::ZERO; 4];
+    let mut state = [true; 4];
+    for (k, ts) in truth.iter().enumerate() {
+        skel.world_rotations(&ts.local, &mut world);
+        body_positions(skel, &world, &mut pos);
+        let mut bits = 0u8;
+        for (i, (b, p)) in pts.iter().enumerate() {
+            let w = ts.root + pos[*b] + world[*b] * *p;
+            let speed = if k == 0 { 0.0 } else { Vec3::new(w.x - prev_pts[i].x, 0.0, w.z - prev_pts[i].z).length() * rate as f32 };
+            prev_pts[i] = w;
+            state[i] = if k < clip_start {
+                true
+            } else if state[i] {
+                w.y < 0.05 && speed < 0.9
+            } else {
+                w.y < 0.03 && speed < 0.5
+            };
+            if state[i] {
+                bits |= 1 << i;
+            }
+        }
+        feet_bits[k] = bits;
+    }
+
+    // Stage angles relative to the reconstructed parents; words with zeros, noise and quantisation.
+    let mut chunks: Vec<(u64, Vec<u8>)> = Vec::with_capacity(total + 64);
+    let mut buf = [0u8; 2048];
+    let mut push = |rx: u64, msg: &Message<'_>, chunks: &mut Vec<(u64, Vec<u8>)>| -> anyhow::Result<()> {
+        let n = encode(msg, &mut buf).map_err(|e| anyhow::anyhow!("encode: {e:?}"))?;
+        chunks.push((rx, buf[..n].to_vec()));
+        Ok(())
+    };
+    let boot_ns = opts.host_t0_ns;
+    push(boot_ns, &Message::Log("boot ok"), &mut chunks)?;
+    push(boot_ns + 50_000, &Message::Ident(desc.ident), &mut chunks)?;
+    push(boot_ns + 200_000_000, &Message::Ident(desc.ident), &mut chunks)?;
+    for (i, c) in desc.channels.iter().enumerate() {
+        push(boot_ns + 200_100_000 + i as u64 * 20_000, &Message::Channel(*c), &mut chunks)?;
+    }
+    push(boot_ns + 999_000_000, &Message::Ack(Ack { command: 0x02, result: 0 }), &mut chunks)?;
+    let full14 = 1u32 << 14;
+    let mut prev_angles: Vec<Vec<f32>> = layout.bones.iter().map(|b| vec![0.0; b.axes.len()]).collect();
+    let mut angles = [0.0f32; stages::MAX_STAGES];
+    let mut rec_world = [Quat::IDENTITY; BONES];
+    let mut lengths = std::collections::BTreeMap::new();
+    for l in &layout.linear {
+        let bone_len = bone_length(skel, l.bone);
+        lengths.insert(humanoid::BONES[l.bone].to_string(), bone_len);
+    }
+    let mut last_status_us = t0_us;
+    for (k, ts) in truth.iter().enumerate() {
+        skel.world_rotations(&ts.local, &mut world);
+        let mut s = Sample { seq: (k & 0xFFFF) as u16, t_us: (ts.t_us & 0xFFFF_FFFF) as u32, n: nch as u8, ..Sample::default() };
+        // Pelvis quaternion, Q14, as the host will see it.
+        let h = world[idx::HIPS];
+        let h = if h.w < 0.0 { -h } else { h };
+        let q14 = |v: f32| (v * 16384.0).round().clamp(-32768.0, 32767.0) as i16;
+        let quat = [q14(h.w), q14(h.x), q14(h.y), q14(h.z)];
+        s.quat = Some(quat);
+        s.feet = Some(feet_bits[k]);
+        let hq = Quat::from_xyzw(quat[1] as f32, quat[2] as f32, quat[3] as f32, quat[0] as f32).normalize();
+        // Reconstructed world rotations, parents first: unmeasured bones keep their parent's rotation.
+        let mut rec_local = [Quat::IDENTITY; BONES];
+        rec_local[idx::HIPS] = hq;
+        let mut next_bone = 0;
+        for b in 0..BONES {
+            let parent_world = skel.parent(b).map(|p| rec_world[p]).unwrap_or(Quat::IDENTITY);
+            if b != idx::HIPS {
+                if let Some(bi) = layout.bones.iter().skip(next_bone).position(|x| x.bone == b).map(|p| p + next_bone) {
+                    next_bone = bi + 1;
+                    let bs = &layout.bones[bi];
+                    let target = (parent_world.conjugate() * world[b]).normalize();
+                    let d = humanoid::rest_direction(skel, b);
+                    let n = bs.axes.len();
+                    stages::fit(&bs.axes, d, target, &prev_angles[bi], &mut angles[..n]);
+                    prev_angles[bi].copy_from_slice(&angles[..n]);
+                    rec_local[b] = stages::compose(&bs.axes, &angles[..n]);
+                    for (st, &ch) in bs.channels.iter().enumerate() {
+                        let full = (1u32 << bs.bits[st]) as f64;
+                        let v = zeros[ch] as f64 + angles[st] as f64 / std::f64::consts::TAU * full + rng.gauss() * opts.noise_lsb as f64;
+                        s.words[ch] = (v.round().rem_euclid(full) as u32 % full14) as u16;
+                    }
+                }
+            }
+            rec_world[b] = (parent_world * rec_local[b]).normalize();
+        }
+        for l in &layout.linear {
+            let full = ((1u32 << l.bits) - 1) as f64;
+            let len = lengths[humanoid::BONES[l.bone]] as f64;
+            let v = (len - l.range_min as f64) / (l.range_max - l.range_min) as f64 * full + rng.gauss() * opts.linear_noise_lsb as f64;
+            s.words[l.channel] = v.round().clamp(0.0, full) as u16;
+        }
+        push(ts.rx_ns, &Message::Sample(s), &mut chunks)?;
+        if ts.t_us >= last_status_us + 1_000_000 {
+            last_status_us = ts.t_us;
+            let st = Status { battery_mv: 3900 - (k / 2400) as u16, temp_c10: 312, dropped: 0, rx_errors: 0 };
+            push(ts.rx_ns + 50_000, &Message::Status(st), &mut chunks)?;
+        }
+    }
+    Ok(SynthOutput { chunks, truth, descriptor: desc, motion, zeros, lengths, clip_start, options: opts.clone() })
+}
+
+/// Length of a bone on a skeleton: the offset of its primary child.
+pub fn bone_length(s: &crate::skeleton::Skeleton, bone: usize) -> f32 {
+    s.joints()[bone].tail.length()
+}
+
+/// Writes a synthesized session as a take: raw bytes, descriptor, ground truth and how it was made.
+pub fn write_take(out: &SynthOutput, path: &Path, command: &str) -> anyhow::Result<()> {
+    let mut w = TakeWriter::create(path)?;
+    let dev = w.add_device("exo", "exo1", "synth")?;
+    let t0 = out.chunks.first().map(|c| c.0).unwrap_or(0);
+    w.write_json(
+        recording::TOPIC_META,
+        t0,
+        &json!({
+            "kind": "synth",
+            "command": command,
+            "clip": out.motion.name,
+            "seed": out.options.seed,
+            "rate_hz": out.options.rate_hz,
+            "hold_s": out.options.hold_s,
+            "settle_s": out.options.settle_s,
+            "noise_lsb": out.options.noise_lsb,
+            "clip_start_seq": out.clip_start,
+            "zeros": out.zeros,
+            "lengths_m": out.lengths,
+            "unit_scale": out.motion.unit_scale,
+            "up_axis": out.motion.up_axis,
+            "mapped": humanoid::BONES.iter().zip(out.motion.mapped).filter(|(_, m)| *m).map(|(b, _)| *b).collect::<Vec<_>>(),
+            "truth_skeleton": crate::skeleton_json(&out.motion.skeleton),
+            "truth_proportions": out.motion.proportions,
+            // What an operator would enter for this performer (the suit measures the limbs itself).
+            "performer": out.motion.proportions,
+        }),
+    )?;
+    w.write_descriptor(&dev, t0, &descriptor_json(&out.descriptor))?;
+    let mut ti = 0;
+    for (rx, bytes) in &out.chunks {
+        // Interleave truth poses by time so a streaming reader sees them in order.
+        while ti < out.truth.len() && out.truth[ti].rx_ns <= *rx {
+            let t = &out.truth[ti];
+            w.write_pose(recording::TOPIC_POSE_TRUTH, t.rx_ns, t.seq, t.t_us, 0, t.root, &t.local)?;
+            ti += 1;
+        }
+        w.write_raw(&dev, *rx, bytes)?;
+    }
+    for t in &out.truth[ti..] {
+        w.write_pose(recording::TOPIC_POSE_TRUTH, t.rx_ns, t.seq, t.t_us, 0, t.root, &t.local)?;
+    }
+    w.finish().with_context(|| format!("finishing {}", path.display()))?;
+    Ok(())
+}
