@@ -232,8 +232,11 @@ fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::R
     Ok(())
 }
 
+/// A pose as (seq, suit µs, root, local rotations).
+type PoseRow = (u64, u64, Vec3, [Quat; BONES]);
+
 /// The solved poses of a take: recorded ones when present, else re-solved from the raw bytes.
-fn solved_poses(take: &Take, path: &Path) -> anyhow::Result<(Vec<(u64, u64, Vec3, [Quat; BONES])>, crate::skeleton::Skeleton, f64, pipeline::Replayed)> {
+fn solved_poses(take: &Take, path: &Path) -> anyhow::Result<(Vec<PoseRow>, crate::skeleton::Skeleton, f64, pipeline::Replayed)> {
     let r = resolve(take, None)?;
     let rate = r.descriptor.as_ref().map(|d| d.ident.rate_hz as f64).unwrap_or(240.0);
     if !take.solved.is_empty() {

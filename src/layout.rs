@@ -73,7 +73,7 @@ impl SuitLayout {
                     per_bone[bone].push((c.stage, i, a.normalize(), c.bits));
                 }
                 ChannelKind::Linear => {
-                    if c.bits == 0 || c.bits > 16 || !(c.range_max > c.range_min) {
+                    if c.bits == 0 || c.bits > 16 || c.range_max.partial_cmp(&c.range_min) != Some(std::cmp::Ordering::Greater) {
                         ignored.push((i, "linear channel with a bad range".into()));
                         continue;
                     }

@@ -86,9 +86,14 @@ pub struct Replayed {
 }
 
 /// Re-solves a take from its recorded raw bytes through the replay transport, with the live decoder and solver.
-pub fn replay(take: &Take, device: &str, cfg: SolverConfig, mut progress: impl FnMut(usize, usize)) -> anyhow::Result<Replayed> {
+pub fn replay(take: &Take, device: &str, cfg: SolverConfig, progress: impl FnMut(usize, usize)) -> anyhow::Result<Replayed> {
     let dev = take.devices.iter().find(|d| d.name == device).with_context(|| format!("the take has no device {device:?}"))?;
     let chunks: Vec<ReplayChunk> = dev.raw.iter().map(|(t, b)| ReplayChunk { rx_time_ns: *t, data: b.clone() }).collect();
+    replay_chunks(chunks, cfg, progress)
+}
+
+/// Re-solves recorded device reads (see [`replay`]).
+pub fn replay_chunks(chunks: Vec<ReplayChunk>, cfg: SolverConfig, mut progress: impl FnMut(usize, usize)) -> anyhow::Result<Replayed> {
     let total = chunks.len();
     let mut driver = ExoDriver::new(ReplayTransport::new(chunks), DriverConfig::default());
     let mut pipe = SuitPipeline::new(cfg);

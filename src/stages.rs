@@ -189,17 +189,18 @@ fn solve_linear(m: &mut [[f64; MAX_STAGES + 1]; MAX_STAGES], n: usize) -> bool {
             return false;
         }
         m.swap(c, p);
-        for r in 0..n {
+        let pivot = m[c];
+        for (r, row) in m.iter_mut().enumerate().take(n) {
             if r != c {
-                let f = m[r][c] / m[c][c];
-                for k in c..=n {
-                    m[r][k] -= f * m[c][k];
+                let f = row[c] / pivot[c];
+                for (x, pv) in row.iter_mut().zip(pivot.iter()).take(n + 1).skip(c) {
+                    *x -= f * pv;
                 }
             }
         }
     }
-    for r in 0..n {
-        m[r][n] /= m[r][r];
+    for (r, row) in m.iter_mut().enumerate().take(n) {
+        row[n] /= row[r];
     }
     true
 }

@@ -1,0 +1,248 @@
+//! The recorder: a named thread that owns the [`TakeWriter`], fed by a bounded queue the capture thread never
+//! blocks on.
+//!
+//! Overflow policy of the queue: drop and count. A raw chunk or pose that does not fit is counted (atomically, so
+//! the status line can show it) and, once there is room again, a `/events` `{"kind":"dropped","count":N}` says how
+//! many went missing. Rare records (descriptor, calibration, skeleton, events) are never dropped: they wait in a
+//! small backlog on the capture side and go out first when the queue has room. Messages are fixed-size, so the
+//! per-sample path does not allocate. The writer thread flushes every [`FLUSH_EVERY`] (a killed daemon leaves
+//! recoverable chunks) and finishes the take when the capture side hangs up (Ctrl-C leaves an indexed file).
+
+use crate::recording::{self, DeviceChannels, TakeSummary, TakeWriter};
+use crate::solver::{SolvedPose, BONES};
+use anyhow::Context;
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
+use glam::{Quat, Vec3};
+use serde_json::json;
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Largest raw read one queue message carries; longer reads are split (the decoder does not care how).
+pub const RAW_CHUNK: usize = 512;
+/// Queue capacity in messages: a raw chunk and a pose per sample, so about 17 s at 240 Hz.
+pub const QUEUE_CAPACITY: usize = 8192;
+/// How often the writer thread hands its open chunk to the OS.
+pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
+/// How long shutdown waits to hand over the last records before counting them as dropped.
+const SHUTDOWN_WAIT: Duration = Duration::from_secs(5);
+
+/// One queue message. Fixed-size on purpose: the variants sent per sample hold arrays, not heap data.
+#[allow(clippy::large_enum_variant)] // a boxed pose would allocate per sample
+pub(crate) enum Record {
+    Raw { rx_ns: u64, len: u16, bytes: [u8; RAW_CHUNK] },
+    Pose { time_ns: u64, seq: u64, t_us: u64, flags: u32, root: Vec3, local: [Quat; BONES] },
+    Descriptor { time_ns: u64, json: serde_json::Value },
+    Json { topic: &'static str, time_ns: u64, json: serde_json::Value },
+    Dropped { time_ns: u64, count: u64 },
+}
+
+impl Record {
+    fn is_per_sample(&self) -> bool {
+        matches!(self, Record::Raw { .. } | Record::Pose { .. })
+    }
+}
+
+/// The capture side of the recorder.
+pub struct Recorder {
+    tx: Option<Sender<Record>>,
+    /// Records dropped so far (all of them, reported or not).
+    dropped: Arc<AtomicU64>,
+    /// Drops not yet reported in `/events`.
+    unreported: u64,
+    /// Rare records waiting for room, in order.
+    backlog: VecDeque<Record>,
+    thread: Option<JoinHandle<anyhow::Result<TakeSummary>>>,
+}
+
+impl Recorder {
+    /// Starts the writer thread for a take with one device.
+    pub fn spawn(writer: TakeWriter, device: &str, driver: &str, port: &str) -> anyhow::Result<Self> {
+        Self::spawn_with(writer, device, driver, port, QUEUE_CAPACITY, None)
+    }
+
+    /// As [`spawn`](Self::spawn), with a queue capacity and, for tests, a gate the writer thread waits on before
+    /// it takes the first record (it opens when a `()` arrives or the sender is dropped).
+    pub(crate) fn spawn_with(
+        mut writer: TakeWriter,
+        device: &str,
+        driver: &str,
+        port: &str,
+        capacity: usize,
+        gate: Option<Receiver<()>>,
+    ) -> anyhow::Result<Self> {
+        let dev = writer.add_device(device, driver, port)?;
+        let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
+        let thread = std::thread::Builder::new()
+            .name("mocapd-recorder".into())
+            .spawn(move || {
+                if let Some(g) = gate {
+                    let _ = g.recv();
+                }
+                writer_main(writer, dev, rx)
+            })
+            .context("starting the recorder thread")?;
+        Ok(Recorder { tx: Some(tx), dropped: Arc::new(AtomicU64::new(0)), unreported: 0, backlog: VecDeque::new(), thread: Some(thread) })
+    }
+
+    /// Records dropped so far because the queue was full (or the writer had failed).
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Bytes of one read, split into queue-sized pieces.
+    pub fn raw(&mut self, rx_ns: u64, data: &[u8]) {
+        for piece in data.chunks(RAW_CHUNK) {
+            let mut bytes = [0u8; RAW_CHUNK];
+            bytes[..piece.len()].copy_from_slice(piece);
+            self.push(Record::Raw { rx_ns, len: piece.len() as u16, bytes });
+        }
+    }
+
+    /// A solved pose, stamped `time_ns` (host time of the sample).
+    pub fn pose(&mut self, time_ns: u64, p: &SolvedPose) {
+        self.push(Record::Pose { time_ns, seq: p.seq, t_us: p.t_us, flags: p.flags, root: p.root, local: p.local });
+    }
+
+    /// A device descriptor (JSON).
+    pub fn descriptor(&mut self, time_ns: u64, json: serde_json::Value) {
+        self.push(Record::Descriptor { time_ns, json });
+    }
+
+    /// JSON to `/calibration`, `/skeleton`, `/meta` or `/events`.
+    pub fn json(&mut self, topic: &'static str, time_ns: u64, json: serde_json::Value) {
+        self.push(Record::Json { topic, time_ns, json });
+    }
+
+    /// An `/events` entry `{"kind": kind}`.
+    pub fn event(&mut self, time_ns: u64, kind: &str) {
+        self.json(recording::TOPIC_EVENTS, time_ns, json!({ "kind": kind }));
+    }
+
+    fn push(&mut self, rec: Record) {
+        let Some(tx) = &self.tx else { return };
+        // Rare records that waited go first, in order.
+        while let Some(front) = self.backlog.pop_front() {
+            match tx.try_send(front) {
+                Ok(()) => {}
+                Err(TrySendError::Full(r)) => {
+                    self.backlog.push_front(r);
+                    break;
+                }
+                Err(TrySendError::Disconnected(_)) => {
+                    self.dropped.fetch_add(1 + self.backlog.len() as u64, Ordering::Relaxed);
+                    self.backlog.clear();
+                }
+            }
+        }
+        if self.unreported > 0 && self.backlog.is_empty() && !tx.is_full() {
+            let time_ns = match &rec {
+                Record::Raw { rx_ns, .. } => *rx_ns,
+                _ => super::wall_ns(),
+            };
+            if tx.try_send(Record::Dropped { time_ns, count: self.unreported }).is_ok() {
+                self.unreported = 0;
+            }
+        }
+        let per_sample = rec.is_per_sample();
+        if !self.backlog.is_empty() {
+            if per_sample {
+                self.count_drop();
+            } else {
+                self.backlog.push_back(rec);
+            }
+            return;
+        }
+        match tx.try_send(rec) {
+            Ok(()) => {}
+            Err(TrySendError::Full(r)) if !per_sample => self.backlog.push_back(r),
+            Err(_) => self.count_drop(),
+        }
+    }
+
+    fn count_drop(&mut self) {
+        self.unreported += 1;
+        self.dropped.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Hands over what is left, reports unreported drops, and waits for the writer to finish the take.
+    pub fn finish(mut self) -> anyhow::Result<TakeSummary> {
+        if let Some(tx) = self.tx.take() {
+            let deadline = Instant::now() + SHUTDOWN_WAIT;
+            for rec in std::mem::take(&mut self.backlog) {
+                if tx.send_deadline(rec, deadline).is_err() {
+                    self.dropped.fetch_add(1, Ordering::Relaxed);
+                    self.unreported += 1;
+                }
+            }
+            if self.unreported > 0 {
+                let _ = tx.send_deadline(Record::Dropped { time_ns: super::wall_ns(), count: self.unreported }, deadline);
+            }
+        }
+        let thread = self.thread.take().context("recorder already finished")?;
+        match thread.join() {
+            Ok(r) => r,
+            Err(_) => anyhow::bail!("the recorder thread panicked"),
+        }
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        // Dropped without finish (an error path): hang up and let the writer finish the take.
+        self.tx = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The writer thread: records in, take out. Poses that arrive before the skeleton (the T-pose hold's poses are
+/// solved, and sent, just before the calibration that completes it) wait until it is written.
+fn writer_main(mut w: TakeWriter, dev: DeviceChannels, rx: Receiver<Record>) -> anyhow::Result<TakeSummary> {
+    let mut next_flush = Instant::now() + FLUSH_EVERY;
+    let mut skeleton = false;
+    let mut held: Vec<Record> = Vec::new();
+    loop {
+        match rx.recv_deadline(next_flush) {
+            Ok(rec) => {
+                if let Record::Json { topic: recording::TOPIC_SKELETON, .. } = rec {
+                    if skeleton {
+                        continue;
+                    }
+                    write(&mut w, &dev, rec)?;
+                    skeleton = true;
+                    for h in held.drain(..) {
+                        write(&mut w, &dev, h)?;
+                    }
+                } else if !skeleton && matches!(rec, Record::Pose { .. }) {
+                    held.push(rec);
+                } else {
+                    write(&mut w, &dev, rec)?;
+                }
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+        if Instant::now() >= next_flush {
+            w.flush()?;
+            next_flush = Instant::now() + FLUSH_EVERY;
+        }
+    }
+    for h in held {
+        write(&mut w, &dev, h)?;
+    }
+    w.finish()
+}
+
+fn write(w: &mut TakeWriter, dev: &DeviceChannels, rec: Record) -> anyhow::Result<()> {
+    match rec {
+        Record::Raw { rx_ns, len, bytes } => w.write_raw(dev, rx_ns, &bytes[..len as usize]),
+        Record::Pose { time_ns, seq, t_us, flags, root, local } => w.write_pose(recording::TOPIC_POSE_SOLVED, time_ns, seq, t_us, flags, root, &local),
+        Record::Descriptor { time_ns, json } => w.write_descriptor(dev, time_ns, &json),
+        Record::Json { topic, time_ns, json } => w.write_json(topic, time_ns, &json),
+        Record::Dropped { time_ns, count } => w.write_json(recording::TOPIC_EVENTS, time_ns, &json!({ "kind": "dropped", "count": count })),
+    }
+}
