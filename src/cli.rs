@@ -15,7 +15,11 @@ use glam::{Quat, Vec3};
 use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
-#[command(name = "mocapd", version, about = "Motion-capture daemon: EXO-1 suits in, solved poses out")]
+#[command(
+    name = "mocapd",
+    version,
+    about = "Motion-capture daemon: EXO-1 suits in, solved poses out"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -99,27 +103,67 @@ pub struct RunArgs {
 
 pub fn main(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Synth { motion, out, rate, seed, seconds } => synth_cmd(&motion, &out, rate, seed, seconds),
-        Command::Replay { take, export, out, calibration } => replay_cmd(&take, export.as_deref(), out.as_deref(), calibration.as_deref()),
+        Command::Synth {
+            motion,
+            out,
+            rate,
+            seed,
+            seconds,
+        } => synth_cmd(&motion, &out, rate, seed, seconds),
+        Command::Replay {
+            take,
+            export,
+            out,
+            calibration,
+        } => replay_cmd(
+            &take,
+            export.as_deref(),
+            out.as_deref(),
+            calibration.as_deref(),
+        ),
         Command::Export { take, out } => export_cmd(&take, &out),
         Command::Eval { take, json } => eval_cmd(&take, json),
         Command::Run(args) => crate::live::run(&args),
         Command::Devices => crate::live::devices(),
-        Command::Demo { seconds, record, take } => crate::live::demo(seconds, record, take),
+        Command::Demo {
+            seconds,
+            record,
+            take,
+        } => crate::live::demo(seconds, record, take),
     }
 }
 
-fn synth_cmd(motion: &Path, out: &Path, rate: u16, seed: u64, seconds: Option<f32>) -> anyhow::Result<()> {
+fn synth_cmd(
+    motion: &Path,
+    out: &Path,
+    rate: u16,
+    seed: u64,
+    seconds: Option<f32>,
+) -> anyhow::Result<()> {
     let bvh = Bvh::from_path(motion)?;
     if rate == 0 || rate > 1000 {
         bail!("--rate {rate}: the suit streams at 1..1000 Hz");
     }
     let mut desc = mocap_drivers::exo1::default_layout();
     desc.ident.rate_hz = rate;
-    let opts = SynthOptions { rate_hz: rate, seed, seconds, descriptor: desc, ..SynthOptions::default() };
-    let name = motion.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let s = synth::synthesize(&bvh, &name, &opts).with_context(|| format!("synthesizing {}", motion.display()))?;
-    let command = format!("mocapd synth {} --out {} --rate {rate} --seed {seed}", motion.display(), out.display());
+    let opts = SynthOptions {
+        rate_hz: rate,
+        seed,
+        seconds,
+        descriptor: desc,
+        ..SynthOptions::default()
+    };
+    let name = motion
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let s = synth::synthesize(&bvh, &name, &opts)
+        .with_context(|| format!("synthesizing {}", motion.display()))?;
+    let command = format!(
+        "mocapd synth {} --out {} --rate {rate} --seed {seed}",
+        motion.display(),
+        out.display()
+    );
     synth::write_take(&s, out, &command)?;
     let bytes: usize = s.chunks.iter().map(|c| c.1.len()).sum();
     eprintln!(
@@ -139,14 +183,31 @@ fn synth_cmd(motion: &Path, out: &Path, rate: u16, seed: u64, seconds: Option<f3
 fn load_calibration(path: Option<&Path>) -> anyhow::Result<Option<Calibration>> {
     let Some(p) = path else { return Ok(None) };
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
-    Ok(Some(Calibration::from_json(&v).with_context(|| format!("{}: not a calibration", p.display()))?))
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
+    Ok(Some(Calibration::from_json(&v).with_context(|| {
+        format!("{}: not a calibration", p.display())
+    })?))
 }
 
 /// Re-solves the suit in a take.
-pub fn resolve(take: &Take, calibration: Option<Calibration>) -> anyhow::Result<pipeline::Replayed> {
-    let cfg = SolverConfig { calibration, proportions: performer_of(take), ..SolverConfig::default() };
-    let bar = progress_bar(take.devices.iter().find(|d| d.name == "exo").map(|d| d.raw.len()).unwrap_or(0) as u64, "solving");
+pub fn resolve(
+    take: &Take,
+    calibration: Option<Calibration>,
+) -> anyhow::Result<pipeline::Replayed> {
+    let cfg = SolverConfig {
+        calibration,
+        proportions: performer_of(take),
+        ..SolverConfig::default()
+    };
+    let bar = progress_bar(
+        take.devices
+            .iter()
+            .find(|d| d.name == "exo")
+            .map(|d| d.raw.len())
+            .unwrap_or(0) as u64,
+        "solving",
+    );
     let r = pipeline::replay(take, "exo", cfg, |done, _| bar.set_position(done as u64))?;
     bar.finish_and_clear();
     Ok(r)
@@ -160,12 +221,21 @@ pub fn performer_of(take: &Take) -> Option<crate::humanoid::Proportions> {
 
 fn progress_bar(len: u64, msg: &'static str) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(len);
-    bar.set_style(indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len}").expect("template").progress_chars("=> "));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
     bar.set_message(msg);
     bar
 }
 
-fn replay_cmd(path: &Path, export: Option<&Path>, out: Option<&Path>, calibration: Option<&Path>) -> anyhow::Result<()> {
+fn replay_cmd(
+    path: &Path,
+    export: Option<&Path>,
+    out: Option<&Path>,
+    calibration: Option<&Path>,
+) -> anyhow::Result<()> {
     let take = Take::open(path)?;
     let r = resolve(&take, load_calibration(calibration)?)?;
     let d = &r.driver;
@@ -176,15 +246,30 @@ fn replay_cmd(path: &Path, export: Option<&Path>, out: Option<&Path>, calibratio
         d.samples,
         d.decode.errors,
         d.lost_samples,
-        r.calibration.as_ref().map(|c| c.source.as_str()).unwrap_or("none")
+        r.calibration
+            .as_ref()
+            .map(|c| c.source.as_str())
+            .unwrap_or("none")
     );
     if r.poses.is_empty() {
-        bail!("{}: no poses (no descriptor or no samples after the calibration hold)", path.display());
+        bail!(
+            "{}: no poses (no descriptor or no samples after the calibration hold)",
+            path.display()
+        );
     }
     if let Some(e) = export {
         let skel = r.skeleton.as_ref().context("no skeleton")?;
-        let rate = r.descriptor.as_ref().map(|d| d.ident.rate_hz as f64).unwrap_or(240.0);
-        write_bvh(skel, r.poses.iter().map(|p| (p.t_us, p.root, &p.local[..])), rate, e)?;
+        let rate = r
+            .descriptor
+            .as_ref()
+            .map(|d| d.ident.rate_hz as f64)
+            .unwrap_or(240.0);
+        write_bvh(
+            skel,
+            r.poses.iter().map(|p| (p.t_us, p.root, &p.local[..])),
+            rate,
+            e,
+        )?;
     }
     if let Some(o) = out {
         copy_with_poses(&take, &r, o)?;
@@ -193,11 +278,22 @@ fn replay_cmd(path: &Path, export: Option<&Path>, out: Option<&Path>, calibratio
     Ok(())
 }
 
-fn write_bvh<'a>(skel: &crate::skeleton::Skeleton, poses: impl Iterator<Item = (u64, Vec3, &'a [Quat])>, rate: f64, out: &Path) -> anyhow::Result<()> {
-    let timed: Vec<TimedPose<'_>> = poses.map(|(t_us, root, local)| TimedPose { t_us, root, local }).collect();
+fn write_bvh<'a>(
+    skel: &crate::skeleton::Skeleton,
+    poses: impl Iterator<Item = (u64, Vec3, &'a [Quat])>,
+    rate: f64,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let timed: Vec<TimedPose<'_>> = poses
+        .map(|(t_us, root, local)| TimedPose { t_us, root, local })
+        .collect();
     let bvh = export::to_bvh(skel, &timed, rate)?;
     std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
-    eprintln!("{}: {} frames at {rate} Hz", out.display(), bvh.num_frames());
+    eprintln!(
+        "{}: {} frames at {rate} Hz",
+        out.display(),
+        bvh.num_frames()
+    );
     Ok(())
 }
 
@@ -223,10 +319,26 @@ fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::R
         w.write_json(recording::TOPIC_SKELETON, 0, &crate::skeleton_json(s))?;
     }
     for t in &take.truth {
-        w.write_pose(recording::TOPIC_POSE_TRUTH, 0, t.seq, t.t_us, t.flags, t.root, &t.rotations)?;
+        w.write_pose(
+            recording::TOPIC_POSE_TRUTH,
+            0,
+            t.seq,
+            t.t_us,
+            t.flags,
+            t.root,
+            &t.rotations,
+        )?;
     }
     for p in &r.poses {
-        w.write_pose(recording::TOPIC_POSE_SOLVED, 0, p.seq, p.t_us, p.flags, p.root, &p.local)?;
+        w.write_pose(
+            recording::TOPIC_POSE_SOLVED,
+            0,
+            p.seq,
+            p.t_us,
+            p.flags,
+            p.root,
+            &p.local,
+        )?;
     }
     w.finish()?;
     Ok(())
@@ -236,12 +348,25 @@ fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::R
 type PoseRow = (u64, u64, Vec3, [Quat; BONES]);
 
 /// The solved poses of a take: recorded ones when present, else re-solved from the raw bytes.
-fn solved_poses(take: &Take, path: &Path) -> anyhow::Result<(Vec<PoseRow>, crate::skeleton::Skeleton, f64, pipeline::Replayed)> {
+fn solved_poses(
+    take: &Take,
+    path: &Path,
+) -> anyhow::Result<(
+    Vec<PoseRow>,
+    crate::skeleton::Skeleton,
+    f64,
+    pipeline::Replayed,
+)> {
     let r = resolve(take, None)?;
-    let rate = r.descriptor.as_ref().map(|d| d.ident.rate_hz as f64).unwrap_or(240.0);
+    let rate = r
+        .descriptor
+        .as_ref()
+        .map(|d| d.ident.rate_hz as f64)
+        .unwrap_or(240.0);
     if !take.solved.is_empty() {
         let skel: crate::skeleton::Skeleton = match &take.skeleton {
-            Some(v) => serde_json::from_value(v.clone()).with_context(|| format!("{}: bad /skeleton", path.display()))?,
+            Some(v) => serde_json::from_value(v.clone())
+                .with_context(|| format!("{}: bad /skeleton", path.display()))?,
             None => r.skeleton.clone().context("no skeleton")?,
         };
         let poses = take
@@ -257,9 +382,19 @@ fn solved_poses(take: &Take, path: &Path) -> anyhow::Result<(Vec<PoseRow>, crate
             .collect();
         return Ok((poses, skel, rate, r));
     }
-    eprintln!("{}: no recorded poses; re-solving from the raw bytes", path.display());
-    let poses = r.poses.iter().map(|p| (p.seq, p.t_us, p.root, p.local)).collect();
-    let skel = r.skeleton.clone().context("no skeleton: the take has no complete descriptor")?;
+    eprintln!(
+        "{}: no recorded poses; re-solving from the raw bytes",
+        path.display()
+    );
+    let poses = r
+        .poses
+        .iter()
+        .map(|p| (p.seq, p.t_us, p.root, p.local))
+        .collect();
+    let skel = r
+        .skeleton
+        .clone()
+        .context("no skeleton: the take has no complete descriptor")?;
     Ok((poses, skel, rate, r))
 }
 
@@ -275,12 +410,20 @@ fn export_cmd(path: &Path, out: &Path) -> anyhow::Result<()> {
 fn eval_cmd(path: &Path, json: bool) -> anyhow::Result<()> {
     let take = Take::open(path)?;
     if take.truth.is_empty() {
-        bail!("{}: the take has no ground truth (/pose/truth); only synthesized takes do", path.display());
+        bail!(
+            "{}: the take has no ground truth (/pose/truth); only synthesized takes do",
+            path.display()
+        );
     }
     let (poses, _, _, r) = solved_poses(&take, path)?;
     let desc = r.descriptor.context("no descriptor in the take")?;
     let layout = SuitLayout::from_descriptor(&desc);
-    let from = take.meta.as_ref().and_then(|m| m.get("clip_start_seq")).and_then(|v| v.as_u64()).unwrap_or(0);
+    let from = take
+        .meta
+        .as_ref()
+        .and_then(|m| m.get("clip_start_seq"))
+        .and_then(|v| v.as_u64())
+        .unwrap_or(0);
     let solved: Vec<(u64, Vec3, [Quat; BONES])> = poses.iter().map(|p| (p.0, p.2, p.3)).collect();
     let report = eval::evaluate(&solved, &take.truth, &layout, from);
     if json {

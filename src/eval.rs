@@ -7,10 +7,10 @@
 //! start, as RMS, max and final error and as a share of the distance travelled.
 
 use crate::humanoid::{self, Proportions};
-use crate::solver::BONES;
 use crate::layout::SuitLayout;
 use crate::recording::PoseRecord;
 use crate::skeleton::{angle_between, Skeleton};
+use crate::solver::BONES;
 use crate::stages;
 use glam::{Quat, Vec3};
 use serde::Serialize;
@@ -31,7 +31,11 @@ impl Stats {
         v.sort_by(f32::total_cmp);
         let mean = v.iter().sum::<f32>() / v.len() as f32;
         let p95 = v[((v.len() - 1) as f32 * 0.95).round() as usize];
-        Stats { mean, p95, max: *v.last().expect("non-empty") }
+        Stats {
+            mean,
+            p95,
+            max: *v.last().expect("non-empty"),
+        }
     }
 }
 
@@ -65,16 +69,28 @@ pub struct EvalReport {
 }
 
 /// Compares solved poses with the truth, over the truth samples from `from_seq` on.
-pub fn evaluate(solved: &[(u64, Vec3, [Quat; BONES])], truth: &[PoseRecord], layout: &SuitLayout, from_seq: u64) -> EvalReport {
+pub fn evaluate(
+    solved: &[(u64, Vec3, [Quat; BONES])],
+    truth: &[PoseRecord],
+    layout: &SuitLayout,
+    from_seq: u64,
+) -> EvalReport {
     let skel = humanoid::skeleton(&Proportions::for_height(1.75));
-    let dirs: Vec<Vec3> = (0..BONES).map(|b| humanoid::rest_direction(&skel, b)).collect();
-    let by_seq: std::collections::HashMap<u64, usize> = solved.iter().enumerate().map(|(i, s)| (s.0, i)).collect();
+    let dirs: Vec<Vec3> = (0..BONES)
+        .map(|b| humanoid::rest_direction(&skel, b))
+        .collect();
+    let by_seq: std::collections::HashMap<u64, usize> =
+        solved.iter().enumerate().map(|(i, s)| (s.0, i)).collect();
     let mut errs: Vec<Vec<f32>> = vec![Vec::new(); BONES];
     let mut floors: Vec<Vec<f32>> = vec![Vec::new(); BONES];
     let mut tw = [Quat::IDENTITY; BONES];
     let mut sw = [Quat::IDENTITY; BONES];
     let mut fw = [Quat::IDENTITY; BONES];
-    let mut prev: Vec<Vec<f32>> = layout.bones.iter().map(|b| vec![0.0; b.axes.len()]).collect();
+    let mut prev: Vec<Vec<f32>> = layout
+        .bones
+        .iter()
+        .map(|b| vec![0.0; b.axes.len()])
+        .collect();
     let mut roots: Vec<(Vec3, Vec3)> = Vec::new();
     let mut count = 0;
     for t in truth {
@@ -84,7 +100,9 @@ pub fn evaluate(solved: &[(u64, Vec3, [Quat; BONES])], truth: &[PoseRecord], lay
         if t.seq < from_seq {
             continue;
         }
-        let Some(&i) = by_seq.get(&t.seq) else { continue };
+        let Some(&i) = by_seq.get(&t.seq) else {
+            continue;
+        };
         count += 1;
         let s = &solved[i];
         skel.world_rotations(&s.2, &mut sw);
@@ -100,10 +118,16 @@ pub fn evaluate(solved: &[(u64, Vec3, [Quat; BONES])], truth: &[PoseRecord], lay
             bone: humanoid::BONES[b].to_string(),
             stages: layout.stage_count[b],
             error_deg: Stats::of(std::mem::take(&mut errs[b])),
-            floor_deg: (layout.stage_count[b] < 3 && b != 0).then(|| Stats::of(std::mem::take(&mut floors[b]))),
+            floor_deg: (layout.stage_count[b] < 3 && b != 0)
+                .then(|| Stats::of(std::mem::take(&mut floors[b]))),
         })
         .collect();
-    EvalReport { samples: count, first_seq: from_seq, bones, root: root_report(&roots) }
+    EvalReport {
+        samples: count,
+        first_seq: from_seq,
+        bones,
+        root: root_report(&roots),
+    }
 }
 
 fn to_array(v: &[Quat]) -> [Quat; BONES] {
@@ -115,7 +139,14 @@ fn to_array(v: &[Quat]) -> [Quat; BONES] {
 }
 
 /// World rotations a suit with exact best-fit stage angles would give (the floor), parents first.
-fn floor_chain(skel: &Skeleton, layout: &SuitLayout, truth_world: &[Quat; BONES], dirs: &[Vec3], prev: &mut [Vec<f32>], out: &mut [Quat; BONES]) {
+fn floor_chain(
+    skel: &Skeleton,
+    layout: &SuitLayout,
+    truth_world: &[Quat; BONES],
+    dirs: &[Vec3],
+    prev: &mut [Vec<f32>],
+    out: &mut [Quat; BONES],
+) {
     let mut angles = [0.0f32; stages::MAX_STAGES];
     for b in 0..BONES {
         let parent = skel.parent(b).map(|p| out[p]);
@@ -138,7 +169,14 @@ fn floor_chain(skel: &Skeleton, layout: &SuitLayout, truth_world: &[Quat; BONES]
 
 fn root_report(roots: &[(Vec3, Vec3)]) -> RootReport {
     if roots.is_empty() {
-        return RootReport { rms_m: 0.0, max_m: 0.0, final_m: 0.0, distance_m: 0.0, rms_pct_of_distance: 0.0, max_pct_of_distance: 0.0 };
+        return RootReport {
+            rms_m: 0.0,
+            max_m: 0.0,
+            final_m: 0.0,
+            distance_m: 0.0,
+            rms_pct_of_distance: 0.0,
+            max_pct_of_distance: 0.0,
+        };
     }
     let (s0, t0) = roots[0];
     let align = Vec3::new(t0.x - s0.x, 0.0, t0.z - s0.z);
@@ -172,13 +210,29 @@ impl EvalReport {
         use std::fmt::Write;
         let mut s = String::new();
         let _ = writeln!(s, "{} samples from seq {}", self.samples, self.first_seq);
-        let _ = writeln!(s, "{:<24} {:>6} {:>8} {:>8} {:>8} {:>10} {:>10}", "bone", "stages", "mean°", "p95°", "max°", "floor mean", "floor p95");
+        let _ = writeln!(
+            s,
+            "{:<24} {:>6} {:>8} {:>8} {:>8} {:>10} {:>10}",
+            "bone", "stages", "mean°", "p95°", "max°", "floor mean", "floor p95"
+        );
         for b in &self.bones {
-            if b.bone.contains("Proximal") || b.bone.contains("Intermediate") || b.bone.contains("Distal") || b.bone.ends_with("Eye") || b.bone == "Jaw" {
+            if b.bone.contains("Proximal")
+                || b.bone.contains("Intermediate")
+                || b.bone.contains("Distal")
+                || b.bone.ends_with("Eye")
+                || b.bone == "Jaw"
+            {
                 continue;
             }
-            let (fm, fp) = b.floor_deg.map(|f| (format!("{:.3}", f.mean), format!("{:.3}", f.p95))).unwrap_or(("-".into(), "-".into()));
-            let _ = writeln!(s, "{:<24} {:>6} {:>8.3} {:>8.3} {:>8.3} {:>10} {:>10}", b.bone, b.stages, b.error_deg.mean, b.error_deg.p95, b.error_deg.max, fm, fp);
+            let (fm, fp) = b
+                .floor_deg
+                .map(|f| (format!("{:.3}", f.mean), format!("{:.3}", f.p95)))
+                .unwrap_or(("-".into(), "-".into()));
+            let _ = writeln!(
+                s,
+                "{:<24} {:>6} {:>8.3} {:>8.3} {:>8.3} {:>10} {:>10}",
+                b.bone, b.stages, b.error_deg.mean, b.error_deg.p95, b.error_deg.max, fm, fp
+            );
         }
         let r = &self.root;
         let _ = writeln!(
@@ -189,5 +243,3 @@ impl EvalReport {
         s
     }
 }
-
-

@@ -155,7 +155,12 @@ impl Proportions {
     }
 
     /// Proportions whose limbs are the measured ones and whose other segments scale with the legs.
-    pub fn from_limbs(upper_arm: [f32; 2], lower_arm: [f32; 2], upper_leg: [f32; 2], lower_leg: [f32; 2]) -> Self {
+    pub fn from_limbs(
+        upper_arm: [f32; 2],
+        lower_arm: [f32; 2],
+        upper_leg: [f32; 2],
+        lower_leg: [f32; 2],
+    ) -> Self {
         let template = Proportions::for_height(1.75);
         let leg = (upper_leg[0] + upper_leg[1] + lower_leg[0] + lower_leg[1]) / 2.0;
         let tleg = template.upper_leg[0] + template.lower_leg[0];
@@ -169,7 +174,8 @@ impl Proportions {
 
     /// Body height implied by the proportions (standing, T-pose).
     pub fn height(&self) -> f32 {
-        let leg = (self.upper_leg[0] + self.upper_leg[1] + self.lower_leg[0] + self.lower_leg[1]) / 2.0;
+        let leg =
+            (self.upper_leg[0] + self.upper_leg[1] + self.lower_leg[0] + self.lower_leg[1]) / 2.0;
         self.ankle_height
             + leg
             + self.hip_drop
@@ -194,60 +200,257 @@ pub fn contact_points(p: &Proportions) -> (Vec3, Vec3) {
 pub fn skeleton(p: &Proportions) -> Skeleton {
     let deg = |d: f32| d.to_radians();
     let mut joints: Vec<Joint> = Vec::with_capacity(BONES.len());
-    let add = |name: &str, parent: Option<&str>, offset: Vec3, tail: Vec3, kind: JointKind, limits: Option<Limits>, joints: &mut Vec<Joint>| {
-        let parent = parent.map(|n| joints.iter().position(|j| j.name == n).expect("parent defined first"));
-        joints.push(Joint { name: name.into(), parent, kind, offset, rest_rotation: Quat::IDENTITY, limits, tail });
+    let add = |name: &str,
+               parent: Option<&str>,
+               offset: Vec3,
+               tail: Vec3,
+               kind: JointKind,
+               limits: Option<Limits>,
+               joints: &mut Vec<Joint>| {
+        let parent = parent.map(|n| {
+            joints
+                .iter()
+                .position(|j| j.name == n)
+                .expect("parent defined first")
+        });
+        joints.push(Joint {
+            name: name.into(),
+            parent,
+            kind,
+            offset,
+            rest_rotation: Quat::IDENTITY,
+            limits,
+            tail,
+        });
     };
     let ball = JointKind::Ball;
-    let lim = |lo: [f32; 3], hi: [f32; 3]| Some(Limits { min: Vec3::from(lo.map(deg)), max: Vec3::from(hi.map(deg)) });
-    add("Hips", None, Vec3::ZERO, Vec3::Y * p.hips_to_spine, JointKind::Free, None, &mut joints);
-    add("Spine", Some("Hips"), Vec3::Y * p.hips_to_spine, Vec3::Y * p.spine, ball, lim([-60., -45., -45.], [90., 45., 45.]), &mut joints);
-    add("Chest", Some("Spine"), Vec3::Y * p.spine, Vec3::Y * p.chest, ball, lim([-30., -30., -30.], [45., 30., 30.]), &mut joints);
-    add("UpperChest", Some("Chest"), Vec3::Y * p.chest, Vec3::Y * p.upper_chest, ball, lim([-30., -30., -30.], [45., 30., 30.]), &mut joints);
-    add("Neck", Some("UpperChest"), Vec3::Y * p.upper_chest, Vec3::Y * p.neck, ball, lim([-60., -70., -50.], [70., 70., 50.]), &mut joints);
-    add("Head", Some("Neck"), Vec3::Y * p.neck, Vec3::Y * p.head, ball, lim([-50., -60., -40.], [50., 60., 40.]), &mut joints);
+    let lim = |lo: [f32; 3], hi: [f32; 3]| {
+        Some(Limits {
+            min: Vec3::from(lo.map(deg)),
+            max: Vec3::from(hi.map(deg)),
+        })
+    };
+    add(
+        "Hips",
+        None,
+        Vec3::ZERO,
+        Vec3::Y * p.hips_to_spine,
+        JointKind::Free,
+        None,
+        &mut joints,
+    );
+    add(
+        "Spine",
+        Some("Hips"),
+        Vec3::Y * p.hips_to_spine,
+        Vec3::Y * p.spine,
+        ball,
+        lim([-60., -45., -45.], [90., 45., 45.]),
+        &mut joints,
+    );
+    add(
+        "Chest",
+        Some("Spine"),
+        Vec3::Y * p.spine,
+        Vec3::Y * p.chest,
+        ball,
+        lim([-30., -30., -30.], [45., 30., 30.]),
+        &mut joints,
+    );
+    add(
+        "UpperChest",
+        Some("Chest"),
+        Vec3::Y * p.chest,
+        Vec3::Y * p.upper_chest,
+        ball,
+        lim([-30., -30., -30.], [45., 30., 30.]),
+        &mut joints,
+    );
+    add(
+        "Neck",
+        Some("UpperChest"),
+        Vec3::Y * p.upper_chest,
+        Vec3::Y * p.neck,
+        ball,
+        lim([-60., -70., -50.], [70., 70., 50.]),
+        &mut joints,
+    );
+    add(
+        "Head",
+        Some("Neck"),
+        Vec3::Y * p.neck,
+        Vec3::Y * p.head,
+        ball,
+        lim([-50., -60., -40.], [50., 60., 40.]),
+        &mut joints,
+    );
     let eye = Vec3::new(0.03, 0.07, 0.08) * (p.head / 0.22);
-    add("LeftEye", Some("Head"), eye, Vec3::Z * 0.02, ball, None, &mut joints);
-    add("RightEye", Some("Head"), eye * Vec3::new(-1.0, 1.0, 1.0), Vec3::Z * 0.02, ball, None, &mut joints);
-    add("Jaw", Some("Head"), Vec3::new(0.0, 0.02, 0.03), Vec3::new(0.0, -0.04, 0.06), ball, None, &mut joints);
+    add(
+        "LeftEye",
+        Some("Head"),
+        eye,
+        Vec3::Z * 0.02,
+        ball,
+        None,
+        &mut joints,
+    );
+    add(
+        "RightEye",
+        Some("Head"),
+        eye * Vec3::new(-1.0, 1.0, 1.0),
+        Vec3::Z * 0.02,
+        ball,
+        None,
+        &mut joints,
+    );
+    add(
+        "Jaw",
+        Some("Head"),
+        Vec3::new(0.0, 0.02, 0.03),
+        Vec3::new(0.0, -0.04, 0.06),
+        ball,
+        None,
+        &mut joints,
+    );
     let clav = (p.shoulder_width / 2.0 - 0.02).max(0.02);
     for (side, sx) in [("Left", 1.0f32), ("Right", -1.0f32)] {
         let k = if side == "Left" { 0 } else { 1 };
         let x = Vec3::X * sx;
         let n = |b: &str| format!("{side}{b}");
-        add(&n("Shoulder"), Some("UpperChest"), Vec3::new(0.02 * sx, 0.75 * p.upper_chest, 0.0), x * clav, ball, lim([-15., -30., -15.], [15., 30., 40.]), &mut joints);
-        add(&n("UpperArm"), Some(&n("Shoulder")), x * clav, x * p.upper_arm[k], ball, lim([-180., -180., -180.], [180., 180., 180.]), &mut joints);
-        add(&n("LowerArm"), Some(&n("UpperArm")), x * p.upper_arm[k], x * p.lower_arm[k], ball, lim([-90., -10., -5.], [90., 160., 5.]), &mut joints);
-        add(&n("Hand"), Some(&n("LowerArm")), x * p.lower_arm[k], x * p.hand, ball, lim([-5., -40., -80.], [5., 40., 80.]), &mut joints);
+        add(
+            &n("Shoulder"),
+            Some("UpperChest"),
+            Vec3::new(0.02 * sx, 0.75 * p.upper_chest, 0.0),
+            x * clav,
+            ball,
+            lim([-15., -30., -15.], [15., 30., 40.]),
+            &mut joints,
+        );
+        add(
+            &n("UpperArm"),
+            Some(&n("Shoulder")),
+            x * clav,
+            x * p.upper_arm[k],
+            ball,
+            lim([-180., -180., -180.], [180., 180., 180.]),
+            &mut joints,
+        );
+        add(
+            &n("LowerArm"),
+            Some(&n("UpperArm")),
+            x * p.upper_arm[k],
+            x * p.lower_arm[k],
+            ball,
+            lim([-90., -10., -5.], [90., 160., 5.]),
+            &mut joints,
+        );
+        add(
+            &n("Hand"),
+            Some(&n("LowerArm")),
+            x * p.lower_arm[k],
+            x * p.hand,
+            ball,
+            lim([-5., -40., -80.], [5., 40., 80.]),
+            &mut joints,
+        );
     }
     for (side, sx) in [("Left", 1.0f32), ("Right", -1.0f32)] {
         let k = if side == "Left" { 0 } else { 1 };
         let n = |b: &str| format!("{side}{b}");
         let hip = Vec3::new(sx * p.hip_width / 2.0, -p.hip_drop, 0.0);
-        add(&n("UpperLeg"), Some("Hips"), hip, -Vec3::Y * p.upper_leg[k], ball, lim([-120., -60., -50.], [30., 60., 50.]), &mut joints);
-        add(&n("LowerLeg"), Some(&n("UpperLeg")), -Vec3::Y * p.upper_leg[k], -Vec3::Y * p.lower_leg[k], ball, lim([0., -10., -5.], [160., 10., 5.]), &mut joints);
+        add(
+            &n("UpperLeg"),
+            Some("Hips"),
+            hip,
+            -Vec3::Y * p.upper_leg[k],
+            ball,
+            lim([-120., -60., -50.], [30., 60., 50.]),
+            &mut joints,
+        );
+        add(
+            &n("LowerLeg"),
+            Some(&n("UpperLeg")),
+            -Vec3::Y * p.upper_leg[k],
+            -Vec3::Y * p.lower_leg[k],
+            ball,
+            lim([0., -10., -5.], [160., 10., 5.]),
+            &mut joints,
+        );
         let to_ball = Vec3::new(0.0, -0.75 * p.ankle_height, p.foot_forward);
-        add(&n("Foot"), Some(&n("LowerLeg")), -Vec3::Y * p.lower_leg[k], to_ball, ball, lim([-50., -30., -35.], [30., 30., 35.]), &mut joints);
-        add(&n("Toes"), Some(&n("Foot")), to_ball, Vec3::Z * p.toe_length, ball, lim([-60., -5., -5.], [40., 5., 5.]), &mut joints);
+        add(
+            &n("Foot"),
+            Some(&n("LowerLeg")),
+            -Vec3::Y * p.lower_leg[k],
+            to_ball,
+            ball,
+            lim([-50., -30., -35.], [30., 30., 35.]),
+            &mut joints,
+        );
+        add(
+            &n("Toes"),
+            Some(&n("Foot")),
+            to_ball,
+            Vec3::Z * p.toe_length,
+            ball,
+            lim([-60., -5., -5.], [40., 5., 5.]),
+            &mut joints,
+        );
     }
     // Fingers: in the T-pose palm down, fingers straight out along the arm, thumb forward and out.
     let h = p.hand / 0.18;
     let fingers: [(&str, Vec3, [f32; 3]); 5] = [
-        ("Thumb", Vec3::new(0.025, -0.012, 0.025), [0.035, 0.032, 0.028]),
+        (
+            "Thumb",
+            Vec3::new(0.025, -0.012, 0.025),
+            [0.035, 0.032, 0.028],
+        ),
         ("Index", Vec3::new(0.085, 0.0, 0.025), [0.045, 0.026, 0.022]),
         ("Middle", Vec3::new(0.09, 0.0, 0.005), [0.048, 0.030, 0.024]),
         ("Ring", Vec3::new(0.085, 0.0, -0.015), [0.044, 0.028, 0.023]),
-        ("Little", Vec3::new(0.075, 0.0, -0.033), [0.036, 0.021, 0.020]),
+        (
+            "Little",
+            Vec3::new(0.075, 0.0, -0.033),
+            [0.036, 0.021, 0.020],
+        ),
     ];
     for (side, sx) in [("Left", 1.0f32), ("Right", -1.0f32)] {
         let m = Vec3::new(sx, 1.0, 1.0);
         for (finger, base, lens) in fingers {
-            let dir = if finger == "Thumb" { Vec3::new(0.6, 0.0, 0.8) * m } else { Vec3::X * m };
-            let names = ["Proximal", "Intermediate", "Distal"].map(|s| format!("{side}{finger}{s}"));
+            let dir = if finger == "Thumb" {
+                Vec3::new(0.6, 0.0, 0.8) * m
+            } else {
+                Vec3::X * m
+            };
+            let names =
+                ["Proximal", "Intermediate", "Distal"].map(|s| format!("{side}{finger}{s}"));
             let hand = format!("{side}Hand");
-            add(&names[0], Some(&hand), base * m * h, dir * lens[0] * h, ball, lim([-20., -30., -90.], [20., 30., 10.]), &mut joints);
-            add(&names[1], Some(&names[0]), dir * lens[0] * h, dir * lens[1] * h, ball, lim([-5., -5., -110.], [5., 5., 5.]), &mut joints);
-            add(&names[2], Some(&names[1]), dir * lens[1] * h, dir * lens[2] * h, ball, lim([-5., -5., -90.], [5., 5., 10.]), &mut joints);
+            add(
+                &names[0],
+                Some(&hand),
+                base * m * h,
+                dir * lens[0] * h,
+                ball,
+                lim([-20., -30., -90.], [20., 30., 10.]),
+                &mut joints,
+            );
+            add(
+                &names[1],
+                Some(&names[0]),
+                dir * lens[0] * h,
+                dir * lens[1] * h,
+                ball,
+                lim([-5., -5., -110.], [5., 5., 5.]),
+                &mut joints,
+            );
+            add(
+                &names[2],
+                Some(&names[1]),
+                dir * lens[1] * h,
+                dir * lens[2] * h,
+                ball,
+                lim([-5., -5., -90.], [5., 5., 10.]),
+                &mut joints,
+            );
         }
     }
     // The right side's flexion limits mirror the left's; keep the same numbers but mirror the sign about X.

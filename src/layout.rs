@@ -67,17 +67,30 @@ impl SuitLayout {
                 ChannelKind::Rotary => {
                     let a = Vec3::new(c.axis[0] as f32, c.axis[1] as f32, c.axis[2] as f32);
                     if a.length() < 1e-6 || c.bits == 0 || c.bits > 16 {
-                        ignored.push((i, "rotary channel with a zero axis or bad resolution".into()));
+                        ignored.push((
+                            i,
+                            "rotary channel with a zero axis or bad resolution".into(),
+                        ));
                         continue;
                     }
                     per_bone[bone].push((c.stage, i, a.normalize(), c.bits));
                 }
                 ChannelKind::Linear => {
-                    if c.bits == 0 || c.bits > 16 || c.range_max.partial_cmp(&c.range_min) != Some(std::cmp::Ordering::Greater) {
+                    if c.bits == 0
+                        || c.bits > 16
+                        || c.range_max.partial_cmp(&c.range_min)
+                            != Some(std::cmp::Ordering::Greater)
+                    {
                         ignored.push((i, "linear channel with a bad range".into()));
                         continue;
                     }
-                    linear.push(LinearChannel { channel: i, bone, bits: c.bits, range_min: c.range_min, range_max: c.range_max });
+                    linear.push(LinearChannel {
+                        channel: i,
+                        bone,
+                        bits: c.bits,
+                        range_min: c.range_min,
+                        range_max: c.range_max,
+                    });
                 }
             }
         }
@@ -103,7 +116,13 @@ impl SuitLayout {
                 bits: st.iter().map(|s| s.3).collect(),
             });
         }
-        SuitLayout { bones, linear, stage_count, ignored, channels: d.channels.len() }
+        SuitLayout {
+            bones,
+            linear,
+            stage_count,
+            ignored,
+            channels: d.channels.len(),
+        }
     }
 }
 

@@ -5,14 +5,14 @@
 //! and transports live in the `mocap-drivers` crate.
 
 pub mod bvh;
-pub mod recording;
 pub mod humanoid;
-pub mod skeleton;
-pub mod stages;
 pub mod layout;
 pub mod motion;
 pub mod pipeline;
+pub mod recording;
+pub mod skeleton;
 pub mod solver;
+pub mod stages;
 pub mod synth;
 
 /// A skeleton as JSON, for recordings.

@@ -33,12 +33,24 @@ fn side_of(name: &str) -> Side {
     if lower.starts_with("right") || lower.contains("_right") || lower.contains(".right") {
         return Side::Right;
     }
-    for (suffix, side) in [("_l", Side::Left), (".l", Side::Left), ("-l", Side::Left), ("_r", Side::Right), (".r", Side::Right), ("-r", Side::Right)] {
+    for (suffix, side) in [
+        ("_l", Side::Left),
+        (".l", Side::Left),
+        ("-l", Side::Left),
+        ("_r", Side::Right),
+        (".r", Side::Right),
+        ("-r", Side::Right),
+    ] {
         if lower.ends_with(suffix) {
             return side;
         }
     }
-    for (prefix, side) in [("l_", Side::Left), ("l.", Side::Left), ("r_", Side::Right), ("r.", Side::Right)] {
+    for (prefix, side) in [
+        ("l_", Side::Left),
+        ("l.", Side::Left),
+        ("r_", Side::Right),
+        ("r.", Side::Right),
+    ] {
         if lower.starts_with(prefix) {
             return side;
         }
@@ -46,9 +58,18 @@ fn side_of(name: &str) -> Side {
     // CamelCase single-letter prefix: LHipJoint, RThumb; lowercase lhand/rhand.
     let b = base.as_bytes();
     if b.len() > 1 && (b[0] == b'L' || b[0] == b'R') && b[1].is_ascii_uppercase() {
-        return if b[0] == b'L' { Side::Left } else { Side::Right };
+        return if b[0] == b'L' {
+            Side::Left
+        } else {
+            Side::Right
+        };
     }
-    for (prefix, side) in [("lhand", Side::Left), ("rhand", Side::Right), ("lfoot", Side::Left), ("rfoot", Side::Right)] {
+    for (prefix, side) in [
+        ("lhand", Side::Left),
+        ("rhand", Side::Right),
+        ("lfoot", Side::Left),
+        ("rfoot", Side::Right),
+    ] {
         if lower.starts_with(prefix) {
             return side;
         }
@@ -74,15 +95,26 @@ pub fn map_joints(bvh: &Bvh) -> anyhow::Result<JointMap> {
         v
     };
     let find = |words: &[&str], side: Side, not: &[&str]| {
-        joints.iter().position(|j| has(&j.name, words) && !has(&j.name, not) && side_of(&j.name) == side)
+        joints
+            .iter()
+            .position(|j| has(&j.name, words) && !has(&j.name, not) && side_of(&j.name) == side)
     };
     let mut map: JointMap = [None; 55];
-    let wrist = |s| find(&["wrist"], s, &[]).or_else(|| find(&["hand"], s, &["end", "thumb", "finger", "index"]));
+    let wrist = |s| {
+        find(&["wrist"], s, &[])
+            .or_else(|| find(&["hand"], s, &["end", "thumb", "finger", "index"]))
+    };
     let ankle = |s| find(&["ankle"], s, &[]).or_else(|| find(&["foot"], s, &["end", "toe"]));
-    let (Some(lw), Some(rw), Some(la), Some(ra)) = (wrist(Side::Left), wrist(Side::Right), ankle(Side::Left), ankle(Side::Right)) else {
+    let (Some(lw), Some(rw), Some(la), Some(ra)) = (
+        wrist(Side::Left),
+        wrist(Side::Right),
+        ankle(Side::Left),
+        ankle(Side::Right),
+    ) else {
         bail!("cannot find both hands and both feet among the clip's joints");
     };
-    let head = find(&["head"], Side::None, &["end", "top", "site"]).context("no Head joint in the clip")?;
+    let head = find(&["head"], Side::None, &["end", "top", "site"])
+        .context("no Head joint in the clip")?;
     // Legs: foot, knee, hip upwards; arms: hand, elbow, shoulder, clavicle upwards.
     for (foot, base) in [(la, idx::L_UPPER_LEG), (ra, idx::R_UPPER_LEG)] {
         let knee = parent(foot).context("foot has no parent")?;
@@ -90,11 +122,16 @@ pub fn map_joints(bvh: &Bvh) -> anyhow::Result<JointMap> {
         map[base] = Some(hip);
         map[base + 1] = Some(knee);
         map[base + 2] = Some(foot);
-        map[base + 3] = joints.iter().position(|j| j.parent == Some(foot) && has(&j.name, &["toe"]));
+        map[base + 3] = joints
+            .iter()
+            .position(|j| j.parent == Some(foot) && has(&j.name, &["toe"]));
     }
     // The chest branch: where the two arms and the head part.
     let (al, ar, ah) = (ancestors(lw), ancestors(rw), ancestors(head));
-    let branch = *al.iter().find(|j| ar.contains(j) && ah.contains(j)).context("arms and head share no ancestor")?;
+    let branch = *al
+        .iter()
+        .find(|j| ar.contains(j) && ah.contains(j))
+        .context("arms and head share no ancestor")?;
     for (hand, base) in [(lw, idx::L_SHOULDER), (rw, idx::R_SHOULDER)] {
         let elbow = parent(hand).context("hand has no parent")?;
         let shoulder = parent(elbow).context("elbow has no parent")?;
@@ -107,10 +144,16 @@ pub fn map_joints(bvh: &Bvh) -> anyhow::Result<JointMap> {
     }
     // Hips: the lowest joint above both legs and the chest.
     let (ll, lr) = (ancestors(la), ancestors(ra));
-    let hips = *ancestors(branch).iter().find(|j| ll.contains(j) && lr.contains(j)).context("legs and spine share no ancestor")?;
+    let hips = *ancestors(branch)
+        .iter()
+        .find(|j| ll.contains(j) && lr.contains(j))
+        .context("legs and spine share no ancestor")?;
     map[idx::HIPS] = Some(hips);
     // Spine chain: hips (exclusive) to branch (inclusive), spread over Spine, Chest, UpperChest.
-    let mut chain: Vec<usize> = ancestors(branch).into_iter().take_while(|&j| j != hips).collect();
+    let mut chain: Vec<usize> = ancestors(branch)
+        .into_iter()
+        .take_while(|&j| j != hips)
+        .collect();
     chain.reverse();
     match chain.len() {
         0 => bail!("no spine joints between the hips and the chest"),
@@ -181,12 +224,23 @@ pub struct Hinges {
 
 impl Default for Hinges {
     fn default() -> Self {
-        Hinges { left_elbow: -Vec3::Y, right_elbow: Vec3::Y, left_knee: Vec3::X, right_knee: Vec3::X }
+        Hinges {
+            left_elbow: -Vec3::Y,
+            right_elbow: Vec3::Y,
+            left_knee: Vec3::X,
+            right_knee: Vec3::X,
+        }
     }
 }
 
 /// Candidate length units and the factor to metres.
-const UNITS: [(&str, f32); 5] = [("m", 1.0), ("cm", 0.01), ("mm", 0.001), ("in", 0.0254), ("cmu", 0.056_444)];
+const UNITS: [(&str, f32); 5] = [
+    ("m", 1.0),
+    ("cm", 0.01),
+    ("mm", 0.001),
+    ("in", 0.0254),
+    ("cmu", 0.056_444),
+];
 
 /// Converts a clip into humanoid motion.
 pub fn from_bvh(bvh: &Bvh, name: &str, hinges: Hinges) -> anyhow::Result<HumanoidMotion> {
@@ -233,7 +287,9 @@ pub fn from_bvh(bvh: &Bvh, name: &str, hinges: Hinges) -> anyhow::Result<Humanoi
     let (_, scale) = UNITS
         .iter()
         .copied()
-        .min_by(|a, b| ((head_h * a.1 / 1.5).ln().abs()).total_cmp(&(head_h * b.1 / 1.5).ln().abs()))
+        .min_by(|a, b| {
+            ((head_h * a.1 / 1.5).ln().abs()).total_cmp(&(head_h * b.1 / 1.5).ln().abs())
+        })
         .expect("units");
     // Heading: the hips' left axis at frame 0 becomes +X, so the performer faces +Z.
     let left0 = basis * (p0[j(idx::L_UPPER_LEG)].1 - p0[j(idx::R_UPPER_LEG)].1);
@@ -256,8 +312,14 @@ pub fn from_bvh(bvh: &Bvh, name: &str, hinges: Hinges) -> anyhow::Result<Humanoi
         None
     };
     // Clip-local tail vectors (frame 0), in clip units.
-    let local_vec = |f: usize, from: usize, to_point: Vec3| poses[f][from].0.conjugate() * (to_point - poses[f][from].1);
-    let end_site = |c: usize| bvh.joints[c].end_site.map(|e| poses[0][c].1 + poses[0][c].0 * e);
+    let local_vec = |f: usize, from: usize, to_point: Vec3| {
+        poses[f][from].0.conjugate() * (to_point - poses[f][from].1)
+    };
+    let end_site = |c: usize| {
+        bvh.joints[c]
+            .end_site
+            .map(|e| poses[0][c].1 + poses[0][c].0 * e)
+    };
 
     // Frame offsets C_b (T-pose frame → clip joint frame), parents first.
     let mut c_of: [Quat; 55] = [Quat::IDENTITY; 55];
@@ -271,7 +333,10 @@ pub fn from_bvh(bvh: &Bvh, name: &str, hinges: Hinges) -> anyhow::Result<Humanoi
     };
     for b in 0..55 {
         let d = humanoid::rest_direction(&template, b);
-        let parent_c = template.parent(b).map(|p| c_of[p]).unwrap_or(Quat::IDENTITY);
+        let parent_c = template
+            .parent(b)
+            .map(|p| c_of[p])
+            .unwrap_or(Quat::IDENTITY);
         let Some(cj) = map[b] else {
             // Not driven by the clip: it moves with its parent (local identity), in the parent's clip frame.
             c_of[b] = parent_c;
@@ -282,8 +347,13 @@ pub fn from_bvh(bvh: &Bvh, name: &str, hinges: Hinges) -> anyhow::Result<Humanoi
             Some(p) if !has_frame[p] => nearest_mapped_frame(&template, &has_frame, &c_of, p),
             _ => parent_c,
         };
-        let tail_point = tail_joint(b).map(|t| poses[0][t].1).or_else(|| end_site(cj));
-        let u = tail_point.map(|t| local_vec(0, cj, t)).filter(|v| v.length() > 1e-6).map(|v| v.normalize());
+        let tail_point = tail_joint(b)
+            .map(|t| poses[0][t].1)
+            .or_else(|| end_site(cj));
+        let u = tail_point
+            .map(|t| local_vec(0, cj, t))
+            .filter(|v| v.length() > 1e-6)
+            .map(|v| v.normalize());
         has_frame[b] = true;
         c_of[b] = match (b, u) {
             (idx::HIPS, Some(u)) => {
@@ -299,15 +369,26 @@ pub fn from_bvh(bvh: &Bvh, name: &str, hinges: Hinges) -> anyhow::Result<Humanoi
                     idx::L_UPPER_LEG | idx::L_LOWER_LEG => (idx::L_UPPER_LEG, idx::L_LOWER_LEG),
                     _ => (idx::R_UPPER_LEG, idx::R_LOWER_LEG),
                 };
-                match estimate_hinge(&poses, j(upper), j(lower), tail_joint(upper), tail_joint(lower)) {
+                match estimate_hinge(
+                    &poses,
+                    j(upper),
+                    j(lower),
+                    tail_joint(upper),
+                    tail_joint(lower),
+                ) {
                     Some((h_upper, h_lower)) => {
                         let hb = if b == upper { h_upper } else { h_lower };
                         frame_from(d, u, h, hb)
                     }
-                    None => parent_c * Quat::from_rotation_arc(d, (parent_c.conjugate() * u).normalize()),
+                    None => {
+                        parent_c
+                            * Quat::from_rotation_arc(d, (parent_c.conjugate() * u).normalize())
+                    }
                 }
             }
-            (_, Some(u)) => parent_c * Quat::from_rotation_arc(d, (parent_c.conjugate() * u).normalize()),
+            (_, Some(u)) => {
+                parent_c * Quat::from_rotation_arc(d, (parent_c.conjugate() * u).normalize())
+            }
             (_, None) => parent_c,
         };
     }
@@ -327,7 +408,9 @@ pub fn from_bvh(bvh: &Bvh, name: &str, hinges: Hinges) -> anyhow::Result<Humanoi
                         let actual = world_change * (poses[f][t].1 - pose[cj].1);
                         if actual.length() > 1e-6 {
                             let d = humanoid::rest_direction(&template, b);
-                            q = (Quat::from_rotation_arc((q * d).normalize(), actual.normalize()) * q).normalize();
+                            q = (Quat::from_rotation_arc((q * d).normalize(), actual.normalize())
+                                * q)
+                                .normalize();
                         }
                     }
                     q
@@ -352,7 +435,9 @@ pub fn from_bvh(bvh: &Bvh, name: &str, hinges: Hinges) -> anyhow::Result<Humanoi
         head_pos[b] = match map[b] {
             Some(cj) => to_world(p0[cj].1),
             None => match template.parent(b) {
-                Some(p) if b < 25 => tail_joint(p).map(|t| to_world(p0[t].1)).unwrap_or(head_pos[p]),
+                Some(p) if b < 25 => tail_joint(p)
+                    .map(|t| to_world(p0[t].1))
+                    .unwrap_or(head_pos[p]),
                 Some(p) => head_pos[p],
                 None => Vec3::ZERO,
             },
@@ -369,10 +454,16 @@ pub fn from_bvh(bvh: &Bvh, name: &str, hinges: Hinges) -> anyhow::Result<Humanoi
         let d = humanoid::rest_direction(&template, b);
         let len = match (primary[b], map[b]) {
             (Some(c), _) if c < 25 => skel.joints()[c].offset.length(),
-            (_, Some(cj)) => end_site(cj).map(|e| (to_world(e) - to_world(p0[cj].1)).length()).unwrap_or(0.0),
+            (_, Some(cj)) => end_site(cj)
+                .map(|e| (to_world(e) - to_world(p0[cj].1)).length())
+                .unwrap_or(0.0),
             _ => 0.0,
         };
-        let len = if len > 1e-4 { len } else { template.joints()[b].tail.length() };
+        let len = if len > 1e-4 {
+            len
+        } else {
+            template.joints()[b].tail.length()
+        };
         skel.joints_mut()[b].tail = d * len;
     }
     let lens: Vec<f32> = skel.joints().iter().map(|j| j.offset.length()).collect();
@@ -417,10 +508,16 @@ pub fn from_bvh(bvh: &Bvh, name: &str, hinges: Hinges) -> anyhow::Result<Humanoi
     let floor = pct(&mut lows, 0.05) - ball_height;
     let ankle_h = (pct(&mut ankles, 0.05) - floor).clamp(0.03, 0.2);
     props.ankle_height = ankle_h;
-    let (hl, hr) = (skel.joints()[idx::L_UPPER_LEG].offset, skel.joints()[idx::R_UPPER_LEG].offset);
+    let (hl, hr) = (
+        skel.joints()[idx::L_UPPER_LEG].offset,
+        skel.joints()[idx::R_UPPER_LEG].offset,
+    );
     props.hip_width = (hl.x - hr.x).abs().max(0.05);
     props.hip_drop = -(hl.y + hr.y) / 2.0;
-    let (fl, fr) = (skel.joints()[idx::L_TOES].offset, skel.joints()[idx::R_TOES].offset);
+    let (fl, fr) = (
+        skel.joints()[idx::L_TOES].offset,
+        skel.joints()[idx::R_TOES].offset,
+    );
     props.foot_forward = ((fl.z + fr.z) / 2.0).max(0.05);
     props.heel_back = 0.35 * props.foot_forward;
     for r in root.iter_mut() {
@@ -457,7 +554,9 @@ pub fn primary_children(s: &Skeleton) -> [Option<usize>; 55] {
     let mut out = [None; 55];
     for (b, slot) in out.iter_mut().enumerate() {
         let tail = s.joints()[b].tail;
-        *slot = s.children(b).find(|&c| (s.joints()[c].offset - tail).length() < 1e-5);
+        *slot = s
+            .children(b)
+            .find(|&c| (s.joints()[c].offset - tail).length() < 1e-5);
         if b == idx::HIPS {
             *slot = Some(idx::SPINE);
         }
@@ -474,7 +573,11 @@ fn frame_from(a: Vec3, u: Vec3, b: Vec3, v: Vec3) -> Quat {
     let b = (b - a * a.dot(b)).normalize();
     let u = u.normalize();
     let v = v - u * u.dot(v);
-    let v = if v.length() < 1e-6 { u.any_orthonormal_vector() } else { v.normalize() };
+    let v = if v.length() < 1e-6 {
+        u.any_orthonormal_vector()
+    } else {
+        v.normalize()
+    };
     let from = Mat3::from_cols(a, b, a.cross(b));
     let to = Mat3::from_cols(u, v, u.cross(v));
     Quat::from_mat3(&(to * from.transpose())).normalize()
@@ -482,7 +585,13 @@ fn frame_from(a: Vec3, u: Vec3, b: Vec3, v: Vec3) -> Quat {
 
 /// The flexion axis of a hinge (elbow or knee), in the upper and in the lower segment's clip frames, from how
 /// the segments bend over the clip. `None` when the clip barely bends it.
-fn estimate_hinge(poses: &[Vec<(Quat, Vec3)>], upper: usize, lower: usize, upper_tail: Option<usize>, lower_tail: Option<usize>) -> Option<(Vec3, Vec3)> {
+fn estimate_hinge(
+    poses: &[Vec<(Quat, Vec3)>],
+    upper: usize,
+    lower: usize,
+    upper_tail: Option<usize>,
+    lower_tail: Option<usize>,
+) -> Option<(Vec3, Vec3)> {
     let (ut, lt) = (upper_tail?, lower_tail?);
     let mut sum_u = Vec3::ZERO;
     let mut sum_l = Vec3::ZERO;
@@ -509,8 +618,14 @@ fn estimate_hinge(poses: &[Vec<(Quat, Vec3)>], upper: usize, lower: usize, upper
 pub fn frame_fk(skel: &Skeleton, world: &[Quat; 55], root: Vec3, out: &mut [WorldTransform; 55]) {
     for (b, j) in skel.joints().iter().enumerate() {
         out[b] = match j.parent {
-            None => WorldTransform { rotation: world[b], position: root },
-            Some(p) => WorldTransform { rotation: world[b], position: out[p].position + world[p] * j.offset },
+            None => WorldTransform {
+                rotation: world[b],
+                position: root,
+            },
+            Some(p) => WorldTransform {
+                rotation: world[b],
+                position: out[p].position + world[p] * j.offset,
+            },
         };
     }
 }

@@ -30,7 +30,12 @@ pub struct SuitPipeline {
 
 impl SuitPipeline {
     pub fn new(cfg: SolverConfig) -> Self {
-        SuitPipeline { kept: cfg.calibration.clone(), cfg, solver: None, descriptor: None }
+        SuitPipeline {
+            kept: cfg.calibration.clone(),
+            cfg,
+            solver: None,
+            descriptor: None,
+        }
     }
 
     pub fn solver(&self) -> Option<&Solver> {
@@ -42,20 +47,32 @@ impl SuitPipeline {
     }
 
     /// Handles one driver event; poses go to `pose`, other news to `note`.
-    pub fn on_event(&mut self, ev: &DriverEvent<'_>, pose: &mut dyn FnMut(&SolvedPose), note: &mut dyn FnMut(Note<'_>)) {
+    pub fn on_event(
+        &mut self,
+        ev: &DriverEvent<'_>,
+        pose: &mut dyn FnMut(&SolvedPose),
+        note: &mut dyn FnMut(Note<'_>),
+    ) {
         match ev {
             DriverEvent::Descriptor(d) => {
                 let same = self.descriptor.as_ref() == Some(*d);
                 if !same {
                     let mut cfg = self.cfg.clone();
                     // A stored or earlier calibration applies only to the same suit with the same layout.
-                    cfg.calibration = self.kept.clone().filter(|c| c.serial == d.ident.serial_str() && c.zeros.len() == d.channels.len());
+                    cfg.calibration = self.kept.clone().filter(|c| {
+                        c.serial == d.ident.serial_str() && c.zeros.len() == d.channels.len()
+                    });
                     self.solver = Some(Solver::new(d, cfg));
                     self.descriptor = Some((*d).clone());
                 }
                 note(Note::Descriptor(d));
             }
-            DriverEvent::Sample { sample, seq, t_us, lost } => {
+            DriverEvent::Sample {
+                sample,
+                seq,
+                t_us,
+                lost,
+            } => {
                 if let Some(s) = self.solver.as_mut() {
                     if s.push(*seq, *t_us, *lost, sample, pose) {
                         if let Some(c) = s.calibration() {
@@ -86,14 +103,34 @@ pub struct Replayed {
 }
 
 /// Re-solves a take from its recorded raw bytes through the replay transport, with the live decoder and solver.
-pub fn replay(take: &Take, device: &str, cfg: SolverConfig, progress: impl FnMut(usize, usize)) -> anyhow::Result<Replayed> {
-    let dev = take.devices.iter().find(|d| d.name == device).with_context(|| format!("the take has no device {device:?}"))?;
-    let chunks: Vec<ReplayChunk> = dev.raw.iter().map(|(t, b)| ReplayChunk { rx_time_ns: *t, data: b.clone() }).collect();
+pub fn replay(
+    take: &Take,
+    device: &str,
+    cfg: SolverConfig,
+    progress: impl FnMut(usize, usize),
+) -> anyhow::Result<Replayed> {
+    let dev = take
+        .devices
+        .iter()
+        .find(|d| d.name == device)
+        .with_context(|| format!("the take has no device {device:?}"))?;
+    let chunks: Vec<ReplayChunk> = dev
+        .raw
+        .iter()
+        .map(|(t, b)| ReplayChunk {
+            rx_time_ns: *t,
+            data: b.clone(),
+        })
+        .collect();
     replay_chunks(chunks, cfg, progress)
 }
 
 /// Re-solves recorded device reads (see [`replay`]).
-pub fn replay_chunks(chunks: Vec<ReplayChunk>, cfg: SolverConfig, mut progress: impl FnMut(usize, usize)) -> anyhow::Result<Replayed> {
+pub fn replay_chunks(
+    chunks: Vec<ReplayChunk>,
+    cfg: SolverConfig,
+    mut progress: impl FnMut(usize, usize),
+) -> anyhow::Result<Replayed> {
     let total = chunks.len();
     let mut driver = ExoDriver::new(ReplayTransport::new(chunks), DriverConfig::default());
     let mut pipe = SuitPipeline::new(cfg);

@@ -58,7 +58,11 @@ pub struct Skeleton {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SkeletonError {
     #[error("joint {index} ({name}) comes before its parent {parent}")]
-    NotTopological { index: usize, name: String, parent: usize },
+    NotTopological {
+        index: usize,
+        name: String,
+        parent: usize,
+    },
     #[error("skeleton has {0} roots; exactly one is allowed")]
     Roots(usize),
     #[error("duplicate joint name {0}")]
@@ -79,7 +83,10 @@ pub struct Pose {
 impl Pose {
     /// The rest pose of a skeleton with `n` joints.
     pub fn rest(n: usize) -> Self {
-        Pose { rotations: vec![Quat::IDENTITY; n], translations: vec![Vec3::ZERO; n] }
+        Pose {
+            rotations: vec![Quat::IDENTITY; n],
+            translations: vec![Vec3::ZERO; n],
+        }
     }
 }
 
@@ -92,7 +99,10 @@ pub struct WorldTransform {
 
 impl Default for WorldTransform {
     fn default() -> Self {
-        WorldTransform { rotation: Quat::IDENTITY, position: Vec3::ZERO }
+        WorldTransform {
+            rotation: Quat::IDENTITY,
+            position: Vec3::ZERO,
+        }
     }
 }
 
@@ -110,7 +120,11 @@ impl Skeleton {
         for (i, j) in joints.iter().enumerate() {
             if let Some(p) = j.parent {
                 if p >= i {
-                    return Err(SkeletonError::NotTopological { index: i, name: j.name.clone(), parent: p });
+                    return Err(SkeletonError::NotTopological {
+                        index: i,
+                        name: j.name.clone(),
+                        parent: p,
+                    });
                 }
             }
             if !names.insert(j.name.as_str()) {
@@ -146,7 +160,11 @@ impl Skeleton {
 
     /// Children of joint `i`, in order.
     pub fn children(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
-        self.joints.iter().enumerate().filter(move |(_, j)| j.parent == Some(i)).map(|(k, _)| k)
+        self.joints
+            .iter()
+            .enumerate()
+            .filter(move |(_, j)| j.parent == Some(i))
+            .map(|(k, _)| k)
     }
 
     /// Forward kinematics: world transforms of every joint. `out` is resized once and reused.
@@ -156,7 +174,10 @@ impl Skeleton {
             let local_rot = j.rest_rotation * pose.rotations[i];
             let local_pos = j.offset + pose.translations[i];
             out[i] = match j.parent {
-                None => WorldTransform { rotation: local_rot, position: local_pos },
+                None => WorldTransform {
+                    rotation: local_rot,
+                    position: local_pos,
+                },
                 Some(p) => {
                     let pw = out[p];
                     WorldTransform {
@@ -265,7 +286,10 @@ mod tests {
             tail: Vec3::X,
         };
         Skeleton::new(vec![
-            Joint { kind: JointKind::Free, ..j("root", None, Vec3::ZERO) },
+            Joint {
+                kind: JointKind::Free,
+                ..j("root", None, Vec3::ZERO)
+            },
             j("a", Some(0), Vec3::X),
             j("b", Some(1), Vec3::X),
         ])
@@ -290,7 +314,10 @@ mod tests {
         joints.swap(1, 2);
         joints[1].parent = Some(2);
         joints[2].parent = Some(0);
-        assert!(matches!(Skeleton::new(joints), Err(SkeletonError::NotTopological { .. })));
+        assert!(matches!(
+            Skeleton::new(joints),
+            Err(SkeletonError::NotTopological { .. })
+        ));
     }
 
     #[test]
@@ -301,6 +328,11 @@ mod tests {
         pose.rotations[1] = Quat::from_rotation_z(0.5) * Quat::from_rotation_x(0.3);
         s.constrain(&mut pose);
         assert!((twist_angle(pose.rotations[1], Vec3::Z) - 0.5).abs() < 0.05);
-        assert!(rotation_angle(pose.rotations[1], Quat::from_rotation_z(twist_angle(pose.rotations[1], Vec3::Z))) < 1e-5);
+        assert!(
+            rotation_angle(
+                pose.rotations[1],
+                Quat::from_rotation_z(twist_angle(pose.rotations[1], Vec3::Z))
+            ) < 1e-5
+        );
     }
 }

@@ -63,7 +63,12 @@ pub struct SolverConfig {
 
 impl Default for SolverConfig {
     fn default() -> Self {
-        SolverConfig { calibration: None, hold_s: 1.0, proportions: None, max_fill: 1000 }
+        SolverConfig {
+            calibration: None,
+            hold_s: 1.0,
+            proportions: None,
+            max_fill: 1000,
+        }
     }
 }
 
@@ -85,7 +90,15 @@ pub struct SolvedPose {
 
 impl Default for SolvedPose {
     fn default() -> Self {
-        SolvedPose { seq: 0, t_us: 0, flags: 0, root: Vec3::ZERO, local: [Quat::IDENTITY; BONES], world: [Quat::IDENTITY; BONES], feet: 0 }
+        SolvedPose {
+            seq: 0,
+            t_us: 0,
+            flags: 0,
+            root: Vec3::ZERO,
+            local: [Quat::IDENTITY; BONES],
+            world: [Quat::IDENTITY; BONES],
+            feet: 0,
+        }
     }
 }
 
@@ -133,7 +146,9 @@ impl Solver {
     pub fn new(desc: &Descriptor, cfg: SolverConfig) -> Self {
         let layout = SuitLayout::from_descriptor(desc);
         let rate = desc.ident.rate_hz.max(1) as f32;
-        let props = cfg.proportions.unwrap_or_else(|| Proportions::for_height(1.75));
+        let props = cfg
+            .proportions
+            .unwrap_or_else(|| Proportions::for_height(1.75));
         let mut s = Solver {
             layout,
             serial: desc.ident.serial_str().to_string(),
@@ -183,15 +198,28 @@ impl Solver {
     /// Feeds one sample (as the driver unwrapped it). Calls `emit` for every pose that becomes known: none while
     /// the hold is still running, the whole hold when it ends, interpolated poses for lost samples, then this one.
     /// Returns true when this sample completed the calibration.
-    pub fn push(&mut self, seq: u64, t_us: u64, lost: u64, sample: &Sample, emit: &mut dyn FnMut(&SolvedPose)) -> bool {
+    pub fn push(
+        &mut self,
+        seq: u64,
+        t_us: u64,
+        lost: u64,
+        sample: &Sample,
+        emit: &mut dyn FnMut(&SolvedPose),
+    ) -> bool {
         self.stats.samples += 1;
         if self.calibration.is_some() {
             self.solve(seq, t_us, lost, sample, emit);
             return false;
         }
         let start = *self.hold_start.get_or_insert(t_us);
-        self.held.push(Held { seq, t_us, lost, sample: *sample });
-        let done = t_us.saturating_sub(start) as f32 >= self.cfg.hold_s * 1e6 || self.held.len() == self.held.capacity();
+        self.held.push(Held {
+            seq,
+            t_us,
+            lost,
+            sample: *sample,
+        });
+        let done = t_us.saturating_sub(start) as f32 >= self.cfg.hold_s * 1e6
+            || self.held.len() == self.held.capacity();
         if !done {
             return false;
         }
@@ -228,20 +256,36 @@ impl Solver {
                     count += 1;
                 }
                 if count > 0 {
-                    let mean = s.atan2(c).rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * full;
+                    let mean =
+                        s.atan2(c).rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * full;
                     zeros[ch] = Some(mean as f32);
                 }
             }
         }
         let mut lengths = std::collections::BTreeMap::new();
         for l in &self.layout.linear {
-            let vals: Vec<f32> = self.held.iter().filter(|h| h.sample.words[l.channel] & 0xC000 == 0).map(|h| l.length(h.sample.words[l.channel] & 0x3FFF)).collect();
+            let vals: Vec<f32> = self
+                .held
+                .iter()
+                .filter(|h| h.sample.words[l.channel] & 0xC000 == 0)
+                .map(|h| l.length(h.sample.words[l.channel] & 0x3FFF))
+                .collect();
             if !vals.is_empty() {
-                lengths.insert(humanoid::BONES[l.bone].to_string(), vals.iter().sum::<f32>() / vals.len() as f32);
+                lengths.insert(
+                    humanoid::BONES[l.bone].to_string(),
+                    vals.iter().sum::<f32>() / vals.len() as f32,
+                );
             }
         }
         let proportions = proportions_from(&lengths, self.cfg.proportions);
-        Calibration { zeros, lengths, proportions, source: "t-pose hold".into(), samples: self.held.len(), serial: self.serial.clone() }
+        Calibration {
+            zeros,
+            lengths,
+            proportions,
+            source: "t-pose hold".into(),
+            samples: self.held.len(),
+            serial: self.serial.clone(),
+        }
     }
 
     fn apply_calibration(&mut self, c: Calibration) {
@@ -253,7 +297,14 @@ impl Solver {
         self.calibration = Some(c);
     }
 
-    fn solve(&mut self, seq: u64, t_us: u64, lost: u64, sample: &Sample, emit: &mut dyn FnMut(&SolvedPose)) {
+    fn solve(
+        &mut self,
+        seq: u64,
+        t_us: u64,
+        lost: u64,
+        sample: &Sample,
+        emit: &mut dyn FnMut(&SolvedPose),
+    ) {
         let n = (sample.n as usize).min(MAX_CHANNELS);
         for i in 0..n {
             let w = sample.words[i];
@@ -284,7 +335,9 @@ impl Solver {
         for b in &self.layout.bones {
             for (k, &ch) in b.channels.iter().enumerate() {
                 let full = (1u32 << b.bits[k]) as f32;
-                angles[k] = wrap_pi((self.last_word[ch] as f32 - self.zeros[ch]) * std::f32::consts::TAU / full);
+                angles[k] = wrap_pi(
+                    (self.last_word[ch] as f32 - self.zeros[ch]) * std::f32::consts::TAU / full,
+                );
             }
             pose.local[b.bone] = stages::compose(&b.axes, &angles[..b.axes.len()]);
         }
@@ -293,7 +346,9 @@ impl Solver {
         pose.t_us = t_us;
         pose.flags = 0;
         pose.feet = self.feet;
-        pose.root = self.root.update(&self.skeleton, &pose.world, self.feet, t_us);
+        pose.root = self
+            .root
+            .update(&self.skeleton, &pose.world, self.feet, t_us);
         // Lost samples: fill the gap between the previous pose and this one.
         if lost > 0 {
             if let Some(prev) = self.prev.filter(|_| lost <= self.cfg.max_fill) {
@@ -301,7 +356,8 @@ impl Solver {
                     let s = k as f32 / (lost + 1) as f32;
                     let f = &mut self.fill;
                     f.seq = prev.seq + k;
-                    f.t_us = prev.t_us + ((t_us.saturating_sub(prev.t_us)) as f64 * s as f64) as u64;
+                    f.t_us =
+                        prev.t_us + ((t_us.saturating_sub(prev.t_us)) as f64 * s as f64) as u64;
                     f.flags = FLAG_FILLED;
                     f.root = prev.root.lerp(self.pose.root, s);
                     for b in 0..BONES {
@@ -323,13 +379,34 @@ impl Solver {
 }
 
 /// Proportions from measured limb lengths (falling back on an operator's or the template's).
-fn proportions_from(lengths: &std::collections::BTreeMap<String, f32>, given: Option<Proportions>) -> Proportions {
+fn proportions_from(
+    lengths: &std::collections::BTreeMap<String, f32>,
+    given: Option<Proportions>,
+) -> Proportions {
     let base = given.unwrap_or_else(|| Proportions::for_height(1.75));
-    let get = |name: &str, dflt: f32| lengths.get(name).copied().filter(|l| *l > 0.05).unwrap_or(dflt);
-    let ua = [get("LeftUpperArm", base.upper_arm[0]), get("RightUpperArm", base.upper_arm[1])];
-    let la = [get("LeftLowerArm", base.lower_arm[0]), get("RightLowerArm", base.lower_arm[1])];
-    let ul = [get("LeftUpperLeg", base.upper_leg[0]), get("RightUpperLeg", base.upper_leg[1])];
-    let ll = [get("LeftLowerLeg", base.lower_leg[0]), get("RightLowerLeg", base.lower_leg[1])];
+    let get = |name: &str, dflt: f32| {
+        lengths
+            .get(name)
+            .copied()
+            .filter(|l| *l > 0.05)
+            .unwrap_or(dflt)
+    };
+    let ua = [
+        get("LeftUpperArm", base.upper_arm[0]),
+        get("RightUpperArm", base.upper_arm[1]),
+    ];
+    let la = [
+        get("LeftLowerArm", base.lower_arm[0]),
+        get("RightLowerArm", base.lower_arm[1]),
+    ];
+    let ul = [
+        get("LeftUpperLeg", base.upper_leg[0]),
+        get("RightUpperLeg", base.upper_leg[1]),
+    ];
+    let ll = [
+        get("LeftLowerLeg", base.lower_leg[0]),
+        get("RightLowerLeg", base.lower_leg[1]),
+    ];
     match given {
         Some(mut p) => {
             p.upper_arm = ua;
@@ -346,7 +423,12 @@ fn proportions_from(lengths: &std::collections::BTreeMap<String, f32>, given: Op
 /// right toe (the suit's bit order).
 pub fn contact_points(p: &Proportions) -> [(usize, Vec3); 4] {
     let (heel, ball) = humanoid::contact_points(p);
-    [(idx::L_FOOT, heel), (idx::L_TOES, ball), (idx::R_FOOT, heel), (idx::R_TOES, ball)]
+    [
+        (idx::L_FOOT, heel),
+        (idx::L_TOES, ball),
+        (idx::R_FOOT, heel),
+        (idx::R_TOES, ball),
+    ]
 }
 
 /// Positions of the 25 body bones' heads with the root at the origin.
@@ -375,7 +457,15 @@ pub struct RootSolver {
 
 impl RootSolver {
     pub fn new(p: &Proportions) -> Self {
-        RootSolver { points: contact_points(p), prev_offsets: [Vec3::ZERO; 4], prev_feet: 0, root: Vec3::ZERO, vel: Vec3::ZERO, last_t: None, started: false }
+        RootSolver {
+            points: contact_points(p),
+            prev_offsets: [Vec3::ZERO; 4],
+            prev_feet: 0,
+            root: Vec3::ZERO,
+            vel: Vec3::ZERO,
+            last_t: None,
+            started: false,
+        }
     }
 
     /// Forget which points were planted (after a gap), keep position.
@@ -397,7 +487,10 @@ impl RootSolver {
         };
         if !self.started {
             let lowest = if feet & 0xF != 0 {
-                (0..4).filter(|k| feet & (1 << k) != 0).map(|k| off[k].y).fold(f32::INFINITY, f32::min)
+                (0..4)
+                    .filter(|k| feet & (1 << k) != 0)
+                    .map(|k| off[k].y)
+                    .fold(f32::INFINITY, f32::min)
             } else {
                 off.iter().map(|o| o.y).fold(f32::INFINITY, f32::min)
             };
@@ -407,7 +500,10 @@ impl RootSolver {
             let kept = feet & self.prev_feet & 0xF;
             let before = self.root;
             // The lowest planted point is the one really on the floor; points rolling off it weigh less.
-            let low = (0..4).filter(|k| feet & (1 << k) != 0).map(|k| off[k].y).fold(f32::INFINITY, f32::min);
+            let low = (0..4)
+                .filter(|k| feet & (1 << k) != 0)
+                .map(|k| off[k].y)
+                .fold(f32::INFINITY, f32::min);
             if kept != 0 {
                 let mut delta = Vec3::ZERO;
                 let mut n = 0.0;
@@ -436,7 +532,10 @@ impl RootSolver {
                 self.vel = self.vel.lerp(v, a);
             }
             // Nothing goes through the floor; a body resting on it without a planted switch slides to a stop.
-            let lowest = off.iter().map(|o| self.root.y + o.y).fold(f32::INFINITY, f32::min);
+            let lowest = off
+                .iter()
+                .map(|o| self.root.y + o.y)
+                .fold(f32::INFINITY, f32::min);
             if lowest < 0.0 {
                 self.root.y -= lowest;
                 if self.vel.y < 0.0 {

@@ -72,7 +72,11 @@ pub fn fit(axes: &[Vec3], dir: Vec3, target: Quat, prev: &[f32], out: &mut [f32]
             let n = axes[0];
             let t = target * dir;
             let par = n.dot(dir).abs() > 0.999;
-            out[0] = if par { crate::skeleton::twist_angle(target, n) } else { angle_about(n, dir, t) };
+            out[0] = if par {
+                crate::skeleton::twist_angle(target, n)
+            } else {
+                angle_about(n, dir, t)
+            };
         }
         2 => fit2(axes[0], axes[1], dir, target, prev, out),
         3 => fit3(axes, target, prev, out),
@@ -90,7 +94,9 @@ fn fit2(n1: Vec3, n2: Vec3, dir: Vec3, target: Quat, prev: &[f32], out: &mut [f3
     let mut consider = |a: [f32; 2]| {
         let q = compose(&[n1, n2], &a);
         // Direction first (weight 100), then the whole rotation, then continuity.
-        let cost = 100.0 * angle_between(q * dir, t) + rotation_angle(q, target) + 1e-3 * angle_distance(&a, prev);
+        let cost = 100.0 * angle_between(q * dir, t)
+            + rotation_angle(q, target)
+            + 1e-3 * angle_distance(&a, prev);
         if cost < best_cost {
             best_cost = cost;
             best = a;
@@ -130,7 +136,8 @@ fn fit3(axes: &[Vec3], target: Quat, prev: &[f32], out: &mut [f32]) {
     for &t2 in sols.iter().take(k.max(1)) {
         let u = Quat::from_axis_angle(n2, t2) * n3;
         let t1 = angle_about(n1, u, ln3);
-        let m = (Quat::from_axis_angle(n1, t1) * Quat::from_axis_angle(n2, t2)).conjugate() * target;
+        let m =
+            (Quat::from_axis_angle(n1, t1) * Quat::from_axis_angle(n2, t2)).conjugate() * target;
         let t3 = crate::skeleton::twist_angle(m, n3);
         let a = [t1, t2, t3];
         let err = rotation_angle(compose(axes, &a), target);
@@ -184,7 +191,9 @@ fn gauss_newton(axes: &[Vec3], target: Quat, angles: &mut [f32]) {
 /// Solves an n×n augmented system in place (partial pivoting). The solution ends up in column n.
 fn solve_linear(m: &mut [[f64; MAX_STAGES + 1]; MAX_STAGES], n: usize) -> bool {
     for c in 0..n {
-        let p = (c..n).max_by(|&a, &b| m[a][c].abs().total_cmp(&m[b][c].abs())).unwrap_or(c);
+        let p = (c..n)
+            .max_by(|&a, &b| m[a][c].abs().total_cmp(&m[b][c].abs()))
+            .unwrap_or(c);
         if m[p][c].abs() < 1e-12 {
             return false;
         }
@@ -223,7 +232,9 @@ mod tests {
     fn three_stages_fit_exactly() {
         let mut seed = 7u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((seed >> 33) as f32 / (1u64 << 31) as f32) * 2.0 - 1.0
         };
         for axes in layouts() {
@@ -233,7 +244,10 @@ mod tests {
                 let mut out = [0.0; 3];
                 fit(&axes, Vec3::X, q, &truth, &mut out);
                 let err = rotation_angle(compose(&axes, &out), q);
-                assert!(err < 1e-4, "axes {axes:?} truth {truth:?} got {out:?} err {err}");
+                assert!(
+                    err < 1e-4,
+                    "axes {axes:?} truth {truth:?} got {out:?} err {err}"
+                );
             }
         }
     }

@@ -136,17 +136,26 @@ fn smoothstep(x: f32) -> f32 {
 }
 
 /// Synthesizes a suit session from a motion clip.
-pub fn synthesize(bvh: &crate::bvh::Bvh, clip_name: &str, opts: &SynthOptions) -> anyhow::Result<SynthOutput> {
+pub fn synthesize(
+    bvh: &crate::bvh::Bvh,
+    clip_name: &str,
+    opts: &SynthOptions,
+) -> anyhow::Result<SynthOutput> {
     let layout = SuitLayout::from_descriptor(&opts.descriptor);
     let motion = motion::from_bvh(bvh, clip_name, hinges_of(&layout))?;
     let mut rng = Rng::new(opts.seed);
     let desc = opts.descriptor.clone();
     let nch = desc.channels.len().min(MAX_CHANNELS);
-    let zeros: Vec<u16> = (0..nch).map(|_| (rng.next_u64() % (1 << 14)) as u16).collect();
+    let zeros: Vec<u16> = (0..nch)
+        .map(|_| (rng.next_u64() % (1 << 14)) as u16)
+        .collect();
     let rate = opts.rate_hz.max(1) as f64;
     let dt = 1.0 / rate;
     let clip_len = (motion.frames().saturating_sub(1)) as f64 * motion.frame_time;
-    let clip_len = opts.seconds.map(|s| (s as f64).min(clip_len)).unwrap_or(clip_len);
+    let clip_len = opts
+        .seconds
+        .map(|s| (s as f64).min(clip_len))
+        .unwrap_or(clip_len);
     let pre = (opts.hold_s + opts.settle_s) as f64;
     let total = ((pre + clip_len) * rate).floor() as usize + 1;
     let clip_start = (pre * rate).ceil() as usize;
@@ -158,14 +167,23 @@ pub fn synthesize(bvh: &crate::bvh::Bvh, clip_name: &str, opts: &SynthOptions) -
     let mut tpose_pos = [Vec3::ZERO; 25];
     body_positions(skel, &[Quat::IDENTITY; BONES], &mut tpose_pos);
     let pts = contact_points(&motion.proportions);
-    let tpose_low = pts.iter().map(|(b, p)| tpose_pos[*b].y + p.y).fold(f32::INFINITY, f32::min);
+    let tpose_low = pts
+        .iter()
+        .map(|(b, p)| tpose_pos[*b].y + p.y)
+        .fold(f32::INFINITY, f32::min);
     let tpose_root = Vec3::new(motion.root[0].x, -tpose_low, motion.root[0].z);
     let mut truth = Vec::with_capacity(total);
     let mut la = [Quat::IDENTITY; BONES];
     let mut lb = [Quat::IDENTITY; BONES];
     let t0_us = opts.suit_t0_us as u64;
     // Host receive time of a sample: the suit clock mapped to the host, plus USB latency with jitter.
-    let host_of = |t_us: u64, rng: &mut Rng| opts.host_t0_ns + 1_000_000_000 + (t_us - t0_us) * 1000 + 900_000 + (rng.uniform() * 300_000.0) as u64;
+    let host_of = |t_us: u64, rng: &mut Rng| {
+        opts.host_t0_ns
+            + 1_000_000_000
+            + (t_us - t0_us) * 1000
+            + 900_000
+            + (rng.uniform() * 300_000.0) as u64
+    };
     for k in 0..total {
         let t = k as f64 * dt;
         let mut local = [Quat::IDENTITY; BONES];
@@ -192,7 +210,13 @@ pub fn synthesize(bvh: &crate::bvh::Bvh, clip_name: &str, opts: &SynthOptions) -
         }
         let t_us = t0_us + (t * 1e6).round() as u64;
         let rx_ns = host_of(t_us, &mut rng);
-        truth.push(TruthSample { seq: k as u64, t_us, rx_ns, root, local });
+        truth.push(TruthSample {
+            seq: k as u64,
+            t_us,
+            rx_ns,
+            root,
+            local,
+        });
     }
 
     // Foot switches: a contact point that is low and slow, with hysteresis.
@@ -207,7 +231,11 @@ pub fn synthesize(bvh: &crate::bvh::Bvh, clip_name: &str, opts: &SynthOptions) -
         let mut bits = 0u8;
         for (i, (b, p)) in pts.iter().enumerate() {
             let w = ts.root + pos[*b] + world[*b] * *p;
-            let speed = if k == 0 { 0.0 } else { Vec3::new(w.x - prev_pts[i].x, 0.0, w.z - prev_pts[i].z).length() * rate as f32 };
+            let speed = if k == 0 {
+                0.0
+            } else {
+                Vec3::new(w.x - prev_pts[i].x, 0.0, w.z - prev_pts[i].z).length() * rate as f32
+            };
             prev_pts[i] = w;
             state[i] = if k < clip_start {
                 true
@@ -226,21 +254,41 @@ pub fn synthesize(bvh: &crate::bvh::Bvh, clip_name: &str, opts: &SynthOptions) -
     // Stage angles relative to the reconstructed parents; words with zeros, noise and quantisation.
     let mut chunks: Vec<(u64, Vec<u8>)> = Vec::with_capacity(total + 64);
     let mut buf = [0u8; 2048];
-    let mut push = |rx: u64, msg: &Message<'_>, chunks: &mut Vec<(u64, Vec<u8>)>| -> anyhow::Result<()> {
-        let n = encode(msg, &mut buf).map_err(|e| anyhow::anyhow!("encode: {e:?}"))?;
-        chunks.push((rx, buf[..n].to_vec()));
-        Ok(())
-    };
+    let mut push =
+        |rx: u64, msg: &Message<'_>, chunks: &mut Vec<(u64, Vec<u8>)>| -> anyhow::Result<()> {
+            let n = encode(msg, &mut buf).map_err(|e| anyhow::anyhow!("encode: {e:?}"))?;
+            chunks.push((rx, buf[..n].to_vec()));
+            Ok(())
+        };
     let boot_ns = opts.host_t0_ns;
     push(boot_ns, &Message::Log("boot ok"), &mut chunks)?;
     push(boot_ns + 50_000, &Message::Ident(desc.ident), &mut chunks)?;
-    push(boot_ns + 200_000_000, &Message::Ident(desc.ident), &mut chunks)?;
+    push(
+        boot_ns + 200_000_000,
+        &Message::Ident(desc.ident),
+        &mut chunks,
+    )?;
     for (i, c) in desc.channels.iter().enumerate() {
-        push(boot_ns + 200_100_000 + i as u64 * 20_000, &Message::Channel(*c), &mut chunks)?;
+        push(
+            boot_ns + 200_100_000 + i as u64 * 20_000,
+            &Message::Channel(*c),
+            &mut chunks,
+        )?;
     }
-    push(boot_ns + 999_000_000, &Message::Ack(Ack { command: 0x02, result: 0 }), &mut chunks)?;
+    push(
+        boot_ns + 999_000_000,
+        &Message::Ack(Ack {
+            command: 0x02,
+            result: 0,
+        }),
+        &mut chunks,
+    )?;
     let full14 = 1u32 << 14;
-    let mut prev_angles: Vec<Vec<f32>> = layout.bones.iter().map(|b| vec![0.0; b.axes.len()]).collect();
+    let mut prev_angles: Vec<Vec<f32>> = layout
+        .bones
+        .iter()
+        .map(|b| vec![0.0; b.axes.len()])
+        .collect();
     let mut angles = [0.0f32; stages::MAX_STAGES];
     let mut rec_world = [Quat::IDENTITY; BONES];
     let mut lengths = std::collections::BTreeMap::new();
@@ -251,7 +299,12 @@ pub fn synthesize(bvh: &crate::bvh::Bvh, clip_name: &str, opts: &SynthOptions) -
     let mut last_status_us = t0_us;
     for (k, ts) in truth.iter().enumerate() {
         skel.world_rotations(&ts.local, &mut world);
-        let mut s = Sample { seq: (k & 0xFFFF) as u16, t_us: (ts.t_us & 0xFFFF_FFFF) as u32, n: nch as u8, ..Sample::default() };
+        let mut s = Sample {
+            seq: (k & 0xFFFF) as u16,
+            t_us: (ts.t_us & 0xFFFF_FFFF) as u32,
+            n: nch as u8,
+            ..Sample::default()
+        };
         // Pelvis quaternion, Q14, as the host will see it.
         let h = world[idx::HIPS];
         let h = if h.w < 0.0 { -h } else { h };
@@ -259,15 +312,30 @@ pub fn synthesize(bvh: &crate::bvh::Bvh, clip_name: &str, opts: &SynthOptions) -
         let quat = [q14(h.w), q14(h.x), q14(h.y), q14(h.z)];
         s.quat = Some(quat);
         s.feet = Some(feet_bits[k]);
-        let hq = Quat::from_xyzw(quat[1] as f32, quat[2] as f32, quat[3] as f32, quat[0] as f32).normalize();
+        let hq = Quat::from_xyzw(
+            quat[1] as f32,
+            quat[2] as f32,
+            quat[3] as f32,
+            quat[0] as f32,
+        )
+        .normalize();
         // Reconstructed world rotations, parents first: unmeasured bones keep their parent's rotation.
         let mut rec_local = [Quat::IDENTITY; BONES];
         rec_local[idx::HIPS] = hq;
         let mut next_bone = 0;
         for b in 0..BONES {
-            let parent_world = skel.parent(b).map(|p| rec_world[p]).unwrap_or(Quat::IDENTITY);
+            let parent_world = skel
+                .parent(b)
+                .map(|p| rec_world[p])
+                .unwrap_or(Quat::IDENTITY);
             if b != idx::HIPS {
-                if let Some(bi) = layout.bones.iter().skip(next_bone).position(|x| x.bone == b).map(|p| p + next_bone) {
+                if let Some(bi) = layout
+                    .bones
+                    .iter()
+                    .skip(next_bone)
+                    .position(|x| x.bone == b)
+                    .map(|p| p + next_bone)
+                {
                     next_bone = bi + 1;
                     let bs = &layout.bones[bi];
                     let target = (parent_world.conjugate() * world[b]).normalize();
@@ -278,7 +346,9 @@ pub fn synthesize(bvh: &crate::bvh::Bvh, clip_name: &str, opts: &SynthOptions) -
                     rec_local[b] = stages::compose(&bs.axes, &angles[..n]);
                     for (st, &ch) in bs.channels.iter().enumerate() {
                         let full = (1u32 << bs.bits[st]) as f64;
-                        let v = zeros[ch] as f64 + angles[st] as f64 / std::f64::consts::TAU * full + rng.gauss() * opts.noise_lsb as f64;
+                        let v = zeros[ch] as f64
+                            + angles[st] as f64 / std::f64::consts::TAU * full
+                            + rng.gauss() * opts.noise_lsb as f64;
                         s.words[ch] = (v.round().rem_euclid(full) as u32 % full14) as u16;
                     }
                 }
@@ -288,17 +358,32 @@ pub fn synthesize(bvh: &crate::bvh::Bvh, clip_name: &str, opts: &SynthOptions) -
         for l in &layout.linear {
             let full = ((1u32 << l.bits) - 1) as f64;
             let len = lengths[humanoid::BONES[l.bone]] as f64;
-            let v = (len - l.range_min as f64) / (l.range_max - l.range_min) as f64 * full + rng.gauss() * opts.linear_noise_lsb as f64;
+            let v = (len - l.range_min as f64) / (l.range_max - l.range_min) as f64 * full
+                + rng.gauss() * opts.linear_noise_lsb as f64;
             s.words[l.channel] = v.round().clamp(0.0, full) as u16;
         }
         push(ts.rx_ns, &Message::Sample(s), &mut chunks)?;
         if ts.t_us >= last_status_us + 1_000_000 {
             last_status_us = ts.t_us;
-            let st = Status { battery_mv: 3900 - (k / 2400) as u16, temp_c10: 312, dropped: 0, rx_errors: 0 };
+            let st = Status {
+                battery_mv: 3900 - (k / 2400) as u16,
+                temp_c10: 312,
+                dropped: 0,
+                rx_errors: 0,
+            };
             push(ts.rx_ns + 50_000, &Message::Status(st), &mut chunks)?;
         }
     }
-    Ok(SynthOutput { chunks, truth, descriptor: desc, motion, zeros, lengths, clip_start, options: opts.clone() })
+    Ok(SynthOutput {
+        chunks,
+        truth,
+        descriptor: desc,
+        motion,
+        zeros,
+        lengths,
+        clip_start,
+        options: opts.clone(),
+    })
 }
 
 /// Length of a bone on a skeleton: the offset of its primary child.
@@ -341,14 +426,31 @@ pub fn write_take(out: &SynthOutput, path: &Path, command: &str) -> anyhow::Resu
         // Interleave truth poses by time so a streaming reader sees them in order.
         while ti < out.truth.len() && out.truth[ti].rx_ns <= *rx {
             let t = &out.truth[ti];
-            w.write_pose(recording::TOPIC_POSE_TRUTH, t.rx_ns, t.seq, t.t_us, 0, t.root, &t.local)?;
+            w.write_pose(
+                recording::TOPIC_POSE_TRUTH,
+                t.rx_ns,
+                t.seq,
+                t.t_us,
+                0,
+                t.root,
+                &t.local,
+            )?;
             ti += 1;
         }
         w.write_raw(&dev, *rx, bytes)?;
     }
     for t in &out.truth[ti..] {
-        w.write_pose(recording::TOPIC_POSE_TRUTH, t.rx_ns, t.seq, t.t_us, 0, t.root, &t.local)?;
+        w.write_pose(
+            recording::TOPIC_POSE_TRUTH,
+            t.rx_ns,
+            t.seq,
+            t.t_us,
+            0,
+            t.root,
+            &t.local,
+        )?;
     }
-    w.finish().with_context(|| format!("finishing {}", path.display()))?;
+    w.finish()
+        .with_context(|| format!("finishing {}", path.display()))?;
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! Synth → replay → eval on every clip in ../shared/data/motion: the solver's accuracy against the motion each
 //! stream came from (the acceptance figures).
 
+use mocap_drivers::ReplayChunk;
 use mocapd::bvh::Bvh;
 use mocapd::eval::{evaluate, EvalReport};
 use mocapd::layout::SuitLayout;
@@ -8,21 +9,50 @@ use mocapd::pipeline::replay_chunks;
 use mocapd::recording::PoseRecord;
 use mocapd::solver::{SolverConfig, BONES};
 use mocapd::synth::{synthesize, SynthOptions};
-use mocap_drivers::ReplayChunk;
 
 const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/motion");
 
 fn run(clip: &str) -> EvalReport {
     let bvh = Bvh::from_path(std::path::Path::new(&format!("{MOTION}/{clip}.bvh"))).expect("clip");
     let s = synthesize(&bvh, clip, &SynthOptions::default()).expect("synth");
-    let chunks = s.chunks.iter().map(|(t, b)| ReplayChunk { rx_time_ns: *t, data: b.clone() }).collect();
-    let cfg = SolverConfig { proportions: Some(s.motion.proportions), ..SolverConfig::default() };
+    let chunks = s
+        .chunks
+        .iter()
+        .map(|(t, b)| ReplayChunk {
+            rx_time_ns: *t,
+            data: b.clone(),
+        })
+        .collect();
+    let cfg = SolverConfig {
+        proportions: Some(s.motion.proportions),
+        ..SolverConfig::default()
+    };
     let r = replay_chunks(chunks, cfg, |_, _| {}).expect("replay");
     assert_eq!(r.driver.decode.errors, 0);
-    assert_eq!(r.poses.len(), s.truth.len(), "{clip}: a pose for every sample");
-    let truth: Vec<PoseRecord> = s.truth.iter().map(|t| PoseRecord { seq: t.seq, t_us: t.t_us, flags: 0, root: t.root, rotations: t.local.to_vec() }).collect();
-    let solved: Vec<(u64, glam::Vec3, [glam::Quat; BONES])> = r.poses.iter().map(|p| (p.seq, p.root, p.local)).collect();
-    evaluate(&solved, &truth, &SuitLayout::from_descriptor(&s.descriptor), s.clip_start as u64)
+    assert_eq!(
+        r.poses.len(),
+        s.truth.len(),
+        "{clip}: a pose for every sample"
+    );
+    let truth: Vec<PoseRecord> = s
+        .truth
+        .iter()
+        .map(|t| PoseRecord {
+            seq: t.seq,
+            t_us: t.t_us,
+            flags: 0,
+            root: t.root,
+            rotations: t.local.to_vec(),
+        })
+        .collect();
+    let solved: Vec<(u64, glam::Vec3, [glam::Quat; BONES])> =
+        r.poses.iter().map(|p| (p.seq, p.root, p.local)).collect();
+    evaluate(
+        &solved,
+        &truth,
+        &SuitLayout::from_descriptor(&s.descriptor),
+        s.clip_start as u64,
+    )
 }
 
 fn check(clip: &str, walk: bool) {
@@ -31,20 +61,59 @@ fn check(clip: &str, walk: bool) {
     assert!(r.samples > 200, "{clip}: {} samples evaluated", r.samples);
     for b in &r.bones {
         let e = b.error_deg;
-        if ["Spine", "Neck", "LeftUpperArm", "RightUpperArm", "LeftUpperLeg", "RightUpperLeg"].contains(&b.bone.as_str()) {
+        if [
+            "Spine",
+            "Neck",
+            "LeftUpperArm",
+            "RightUpperArm",
+            "LeftUpperLeg",
+            "RightUpperLeg",
+        ]
+        .contains(&b.bone.as_str())
+        {
             assert_eq!(b.stages, 3, "{clip}: {} is a 3-stage bone", b.bone);
-            assert!(e.mean <= 0.5 && e.p95 <= 1.5, "{clip}: {} mean {:.3}° p95 {:.3}°", b.bone, e.mean, e.p95);
+            assert!(
+                e.mean <= 0.5 && e.p95 <= 1.5,
+                "{clip}: {} mean {:.3}° p95 {:.3}°",
+                b.bone,
+                e.mean,
+                e.p95
+            );
         }
         if b.stages > 0 && b.stages < 3 {
-            let f = b.floor_deg.expect("floor for bones with fewer than 3 stages");
-            assert!(e.mean <= f.mean + 0.3, "{clip}: {} mean {:.3}° vs floor {:.3}°", b.bone, e.mean, f.mean);
-            assert!(e.mean >= f.mean - 0.3, "{clip}: {} beats its floor ({:.3}° vs {:.3}°): the floor is wrong", b.bone, e.mean, f.mean);
+            let f = b
+                .floor_deg
+                .expect("floor for bones with fewer than 3 stages");
+            assert!(
+                e.mean <= f.mean + 0.3,
+                "{clip}: {} mean {:.3}° vs floor {:.3}°",
+                b.bone,
+                e.mean,
+                f.mean
+            );
+            assert!(
+                e.mean >= f.mean - 0.3,
+                "{clip}: {} beats its floor ({:.3}° vs {:.3}°): the floor is wrong",
+                b.bone,
+                e.mean,
+                f.mean
+            );
         }
     }
     if walk {
         let root = &r.root;
-        assert!(root.distance_m > 3.0, "{clip}: walks {:.2} m", root.distance_m);
-        assert!(root.rms_pct_of_distance <= 5.0 && root.max_pct_of_distance <= 5.0, "{clip}: root rms {:.2}% max {:.2}% of {:.2} m", root.rms_pct_of_distance, root.max_pct_of_distance, root.distance_m);
+        assert!(
+            root.distance_m > 3.0,
+            "{clip}: walks {:.2} m",
+            root.distance_m
+        );
+        assert!(
+            root.rms_pct_of_distance <= 5.0 && root.max_pct_of_distance <= 5.0,
+            "{clip}: root rms {:.2}% max {:.2}% of {:.2} m",
+            root.rms_pct_of_distance,
+            root.max_pct_of_distance,
+            root.distance_m
+        );
     }
 }
 

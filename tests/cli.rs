@@ -17,8 +17,14 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn mocapd(args: &[&str]) -> (String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_mocapd")).args(args).output().expect("run mocapd");
-    let (o, e) = (String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned());
+    let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(args)
+        .output()
+        .expect("run mocapd");
+    let (o, e) = (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
     assert!(out.status.success(), "mocapd {args:?} failed: {e}");
     (o, e)
 }
@@ -35,8 +41,15 @@ fn eval_json(take: &Path) -> serde_json::Value {
 fn assert_three_stage_bones(r: &serde_json::Value, what: &str) {
     for b in r["bones"].as_array().unwrap() {
         if b["stages"] == 3 {
-            let (m, p95) = (b["error_deg"]["mean"].as_f64().unwrap(), b["error_deg"]["p95"].as_f64().unwrap());
-            assert!(m <= 0.5 && p95 <= 1.5, "{what}: {} mean {m} p95 {p95}", b["bone"]);
+            let (m, p95) = (
+                b["error_deg"]["mean"].as_f64().unwrap(),
+                b["error_deg"]["p95"].as_f64().unwrap(),
+            );
+            assert!(
+                m <= 0.5 && p95 <= 1.5,
+                "{what}: {} mean {m} p95 {p95}",
+                b["bone"]
+            );
         }
     }
 }
@@ -46,7 +59,16 @@ fn synth_replay_export_eval() {
     let d = tmp("chain");
     let take = d.join("jj.mcap");
     let bvh_out = d.join("jj.bvh");
-    mocapd(&["synth", &format!("{MOTION}/cmu_max_jumping_jacks.bvh"), "--out", p(&take), "--rate", "240", "--seed", "3"]);
+    mocapd(&[
+        "synth",
+        &format!("{MOTION}/cmu_max_jumping_jacks.bvh"),
+        "--out",
+        p(&take),
+        "--rate",
+        "240",
+        "--seed",
+        "3",
+    ]);
     let (_, e) = mocapd(&["replay", p(&take), "--export", p(&bvh_out)]);
     assert!(e.contains("decode errors 0"), "{e}");
     let t = Take::open(&take).unwrap();
@@ -64,7 +86,10 @@ fn synth_replay_export_eval() {
     // `export` on a take without recorded poses re-solves it and gives the same file.
     let bvh2 = d.join("jj2.bvh");
     mocapd(&["export", p(&take), "--out", p(&bvh2)]);
-    assert_eq!(std::fs::read_to_string(&bvh_out).unwrap(), std::fs::read_to_string(&bvh2).unwrap());
+    assert_eq!(
+        std::fs::read_to_string(&bvh_out).unwrap(),
+        std::fs::read_to_string(&bvh2).unwrap()
+    );
     // Replay --out writes a take with solved poses; export then uses those.
     let solved = d.join("jj-solved.mcap");
     mocapd(&["replay", p(&take), "--out", p(&solved)]);
@@ -80,7 +105,15 @@ fn synth_replay_export_eval() {
 fn lost_samples_are_filled_on_the_timeline() {
     let d = tmp("lost");
     let bvh = Bvh::from_path(Path::new(&format!("{MOTION}/cmu_max_131_01_mj_walk.bvh"))).unwrap();
-    let mut s = mocapd::synth::synthesize(&bvh, "walk", &mocapd::synth::SynthOptions { seconds: Some(4.0), ..Default::default() }).unwrap();
+    let mut s = mocapd::synth::synthesize(
+        &bvh,
+        "walk",
+        &mocapd::synth::SynthOptions {
+            seconds: Some(4.0),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let samples_before = s.truth.len();
     // Drop every 37th SAMPLE frame after the hold, and a run of 20 (a USB hiccup).
     let mut k = 0;
@@ -95,9 +128,16 @@ fn lost_samples_are_filled_on_the_timeline() {
     mocapd::synth::write_take(&s, &take, "test").unwrap();
     let out = d.join("lossy.bvh");
     let (_, e) = mocapd(&["replay", p(&take), "--export", p(&out)]);
-    assert!(!e.contains("lost samples 0,"), "the replay should report lost samples: {e}");
+    assert!(
+        !e.contains("lost samples 0,"),
+        "the replay should report lost samples: {e}"
+    );
     let b = Bvh::from_path(&out).unwrap();
-    assert_eq!(b.num_frames(), samples_before, "every sample period has a frame: motion keeps its speed");
+    assert_eq!(
+        b.num_frames(),
+        samples_before,
+        "every sample period has a frame: motion keeps its speed"
+    );
     let r = eval_json(&take);
     assert_three_stage_bones(&r, "lossy walk");
 }
@@ -107,12 +147,18 @@ fn bundled_recordings_replay_to_their_truth() {
     for name in ["exo1-walk", "exo1-hop", "exo1-wave"] {
         let take = PathBuf::from(format!("{RECORDINGS}/{name}.mcap"));
         let t = Take::open(&take).unwrap();
-        assert!(!t.truth.is_empty() && t.devices[0].raw.len() > 2000, "{name}");
+        assert!(
+            !t.truth.is_empty() && t.devices[0].raw.len() > 2000,
+            "{name}"
+        );
         let r = eval_json(&take);
         assert_three_stage_bones(&r, name);
         if name == "exo1-walk" {
             let root = &r["root"];
-            assert!(root["rms_pct_of_distance"].as_f64().unwrap() <= 5.0, "{name}: {root}");
+            assert!(
+                root["rms_pct_of_distance"].as_f64().unwrap() <= 5.0,
+                "{name}: {root}"
+            );
         }
     }
 }
@@ -122,8 +168,15 @@ fn bad_input_gives_one_line_errors() {
     let d = tmp("bad");
     let junk = d.join("junk.mcap");
     std::fs::write(&junk, b"not an mcap file at all").unwrap();
-    for args in [vec!["replay", p(&junk)], vec!["eval", p(&junk)], vec!["synth", p(&junk), "--out", "/dev/null"]] {
-        let out = Command::new(env!("CARGO_BIN_EXE_mocapd")).args(&args).output().unwrap();
+    for args in [
+        vec!["replay", p(&junk)],
+        vec!["eval", p(&junk)],
+        vec!["synth", p(&junk), "--out", "/dev/null"],
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+            .args(&args)
+            .output()
+            .unwrap();
         assert!(!out.status.success(), "{args:?} should fail");
         let e = String::from_utf8_lossy(&out.stderr);
         assert_eq!(e.trim().lines().count(), 1, "{args:?}: one line, got {e}");
