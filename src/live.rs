@@ -1,16 +1,647 @@
-//! Live capture, the demo and device listing (being written).
+//! Live capture, the demo and device listing: `mocapd run`, `mocapd demo` and `mocapd devices`.
+//!
+//! [`capture`] is the live path: the calling thread polls an `ExoDriver`, feeds every event to the
+//! [`SuitPipeline`] shared with replay, hands each pose to a sink and everything worth keeping to the
+//! [`Recorder`] thread, and prints a status line every second. `run` captures a suit on a serial port and reopens
+//! it when it is unplugged (keeping the calibration); `demo` plays a bundled recording through a suit emulator on
+//! a pseudo-terminal and captures it exactly as `run` would.
+//!
+//! **Invariant:** the capture thread never blocks on the recorder and does not allocate per sample (queue
+//! messages are fixed-size; JSON only on the rare paths: descriptor, calibration, events, status lines).
+
+mod devices;
+mod recorder;
+mod status;
+
+pub use devices::{driver_for, sysfs_usb, UsbIdent};
+pub use recorder::{Recorder, FLUSH_EVERY, QUEUE_CAPACITY, RAW_CHUNK};
 
 use crate::cli::RunArgs;
-use std::path::PathBuf;
+use crate::layout::descriptor_json;
+use crate::pipeline::{Note, SuitPipeline};
+use crate::recording::{self, Take, TakeSummary, TakeWriter};
+use crate::solver::{Calibration, SolvedPose, SolverConfig};
+use anyhow::{bail, Context};
+use mocap_drivers::exo1::{
+    encode, ChannelDesc, Descriptor, DriverConfig, DriverError, DriverEvent, DriverStats,
+    EmulatorConfig, ExoDriver, Ident, Message, Sample, StreamDecoder, SuitEmulator, VecSource,
+};
+use mocap_drivers::{SerialTransport, Transport, TransportError};
+use serde_json::json;
+use status::{Counters, Status};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-pub fn run(_args: &RunArgs) -> anyhow::Result<()> {
-    anyhow::bail!("run: not implemented yet")
+/// How long one driver poll waits for bytes.
+pub const POLL_TIMEOUT: Duration = Duration::from_millis(20);
+/// How often `run` tries to reopen a port whose device went away.
+pub const REOPEN_EVERY: Duration = Duration::from_millis(250);
+/// Baud rate asked of the port (ignored by USB CDC-ACM).
+pub const BAUD: u32 = 921_600;
+/// The recording `demo` plays by default, relative to the crate.
+pub const DEMO_TAKE: &str = "recordings/exo1-walk.mcap";
+/// How long the demo's virtual suit stays connected after its recording ends.
+const DEMO_LINGER: Duration = Duration::from_millis(300);
+/// Where `demo` records by default (in the current folder).
+pub const DEMO_RECORD: &str = "demo-take.mcap";
+
+/// How to capture.
+#[derive(Debug, Clone)]
+pub struct CaptureOptions {
+    /// Record the take here (refuses to overwrite).
+    pub record: Option<PathBuf>,
+    /// Stop after this many seconds.
+    pub seconds: Option<f32>,
+    pub solver: SolverConfig,
+    /// No status lines or notices.
+    pub quiet: bool,
+    /// Device name in the take (`/device/<name>/raw`).
+    pub device: String,
+    /// Port label for the take and messages.
+    pub port: String,
+    pub status_interval: Duration,
+    pub driver: DriverConfig,
 }
 
+impl Default for CaptureOptions {
+    fn default() -> Self {
+        CaptureOptions {
+            record: None,
+            seconds: None,
+            solver: SolverConfig::default(),
+            quiet: false,
+            device: "exo".into(),
+            port: String::new(),
+            status_interval: Duration::from_secs(1),
+            driver: DriverConfig::default(),
+        }
+    }
+}
+
+/// What a capture did.
+#[derive(Debug, Clone)]
+pub struct CaptureReport {
+    pub samples: u64,
+    pub poses: u64,
+    pub decode_errors: u64,
+    pub lost_samples: u64,
+    /// Recorder messages dropped because its queue was full.
+    pub recorder_drops: u64,
+    pub reconnects: u64,
+    pub calibration: Option<Calibration>,
+    /// The take written, if recording.
+    pub record: Option<TakeSummary>,
+    pub elapsed: Duration,
+}
+
+impl CaptureReport {
+    /// The take file written, if any.
+    pub fn path(&self) -> Option<&Path> {
+        self.record.as_ref().map(|r| r.path.as_path())
+    }
+}
+
+/// Captures from `transport` until `opts.seconds` pass, `stop` is set or the transport disconnects.
+pub fn capture<T: Transport>(
+    transport: T,
+    opts: &CaptureOptions,
+    stop: &AtomicBool,
+    sink: &mut dyn FnMut(&SolvedPose),
+) -> anyhow::Result<CaptureReport> {
+    capture_inner(transport, None, opts, stop, sink)
+}
+
+/// As [`capture`], but a disconnect is not the end: `reopen` is tried every [`REOPEN_EVERY`] until the device
+/// is back (same pipeline, so the calibration is kept) or the run ends.
+pub fn capture_reconnecting<T: Transport>(
+    transport: T,
+    reopen: &mut dyn FnMut() -> Result<T, TransportError>,
+    opts: &CaptureOptions,
+    stop: &AtomicBool,
+    sink: &mut dyn FnMut(&SolvedPose),
+) -> anyhow::Result<CaptureReport> {
+    capture_inner(transport, Some(reopen), opts, stop, sink)
+}
+
+/// Host clock, ns since the UNIX epoch.
+pub(crate) fn wall_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Driver counters summed over the drivers of one capture (one per connection).
+#[derive(Debug, Clone, Copy, Default)]
+struct Totals {
+    samples: u64,
+    decode_errors: u64,
+    lost: u64,
+}
+
+impl Totals {
+    fn with(self, d: Option<&DriverStats>) -> Totals {
+        let Some(d) = d else { return self };
+        Totals {
+            samples: self.samples + d.samples,
+            decode_errors: self.decode_errors + d.decode.errors,
+            lost: self.lost + d.lost_samples,
+        }
+    }
+}
+
+/// The capture thread's state besides the driver.
+struct Session<'a> {
+    opts: &'a CaptureOptions,
+    pipe: SuitPipeline,
+    rec: Option<Recorder>,
+    status: Status,
+    sink: &'a mut dyn FnMut(&SolvedPose),
+    /// Receive time of the current read.
+    rx_ns: u64,
+    poses: u64,
+    skeleton_sent: bool,
+    calibration: Option<Calibration>,
+}
+
+impl Session<'_> {
+    fn say(&self, text: std::fmt::Arguments<'_>) {
+        if !self.opts.quiet {
+            eprintln!("{}: {text}", self.opts.device);
+        }
+    }
+
+    fn event(&mut self, kind: &str) {
+        if let Some(r) = &mut self.rec {
+            r.event(wall_ns(), kind);
+        }
+    }
+
+    fn on_event(&mut self, ev: &DriverEvent<'_>) {
+        match ev {
+            DriverEvent::Raw { bytes, rx_time_ns } => {
+                self.rx_ns = *rx_time_ns;
+                if let Some(r) = &mut self.rec {
+                    r.raw(*rx_time_ns, bytes);
+                }
+            }
+            DriverEvent::Sample { t_us, .. } => self.status.on_sample(self.rx_ns, *t_us),
+            DriverEvent::ClockOffset { offset_us, .. } => self.status.set_offset(*offset_us),
+            DriverEvent::Descriptor(d) => {
+                if let Some(r) = &mut self.rec {
+                    r.descriptor(self.rx_ns, descriptor_json(d));
+                }
+                let id = &d.ident;
+                self.say(format_args!(
+                    "suit {} (firmware {}.{}), {} channels, {} Hz",
+                    id.serial_str(),
+                    id.fw_major,
+                    id.fw_minor,
+                    d.channels.len(),
+                    id.rate_hz
+                ));
+            }
+            DriverEvent::Log(text) => self.say(format_args!("suit log: {text}")),
+            DriverEvent::Rebooted => {
+                self.event("rebooted");
+                self.say(format_args!("the suit rebooted; calibration kept"));
+            }
+            _ => {}
+        }
+        let Session {
+            pipe,
+            rec,
+            status,
+            sink,
+            poses,
+            rx_ns,
+            ..
+        } = self;
+        let (mut calibrated, mut described) = (false, false);
+        pipe.on_event(
+            ev,
+            &mut |p| {
+                *poses += 1;
+                if let Some(r) = rec.as_mut() {
+                    r.pose(status.host_ns(p.t_us).unwrap_or(*rx_ns), p);
+                }
+                sink(p);
+            },
+            &mut |note| match note {
+                Note::Calibrated(_) => calibrated = true,
+                Note::Descriptor(_) => described = true,
+                Note::Rebooted => {}
+            },
+        );
+        if calibrated || described {
+            self.note_calibration();
+        }
+    }
+
+    /// Records a calibration the solver did not have before (from the T-pose hold, or a stored one that applies
+    /// to this suit), and the skeleton once per take.
+    fn note_calibration(&mut self) {
+        let Some(solver) = self.pipe.solver() else {
+            return;
+        };
+        let Some(c) = solver.calibration() else {
+            return;
+        };
+        if self.calibration.as_ref() == Some(c) {
+            return;
+        }
+        if let Some(r) = &mut self.rec {
+            r.json(recording::TOPIC_CALIBRATION, self.rx_ns, c.to_json());
+            if !self.skeleton_sent {
+                r.json(
+                    recording::TOPIC_SKELETON,
+                    self.rx_ns,
+                    crate::skeleton_json(solver.skeleton()),
+                );
+                self.skeleton_sent = true;
+            }
+        }
+        if !self.opts.quiet {
+            eprintln!(
+                "{}: calibrated ({}, {} samples)",
+                self.opts.device, c.source, c.samples
+            );
+        }
+        self.calibration = Some(c.clone());
+    }
+
+    fn state(&self, connected: bool) -> &'static str {
+        match self.pipe.solver() {
+            _ if !connected => "disconnected",
+            None => "waiting for the suit",
+            Some(s) if s.is_calibrated() => "calibrated",
+            Some(_) => "calibrating (T-pose)",
+        }
+    }
+}
+
+fn send_stop<T: Transport>(d: &mut ExoDriver<T>) {
+    let mut buf = [0u8; 16];
+    if let Ok(n) = encode(&Message::Stop, &mut buf) {
+        let _ = d.transport_mut().write(&buf[..n]);
+    }
+}
+
+fn capture_inner<T: Transport>(
+    transport: T,
+    mut reopen: Option<&mut dyn FnMut() -> Result<T, TransportError>>,
+    opts: &CaptureOptions,
+    stop: &AtomicBool,
+    sink: &mut dyn FnMut(&SolvedPose),
+) -> anyhow::Result<CaptureReport> {
+    let start = Instant::now();
+    let deadline = opts
+        .seconds
+        .filter(|s| s.is_finite() && *s >= 0.0)
+        .map(|s| start + Duration::from_secs_f32(s));
+    let rec = match &opts.record {
+        Some(path) => {
+            let mut r =
+                Recorder::spawn(TakeWriter::create(path)?, &opts.device, "exo1", &opts.port)?;
+            r.json(
+                recording::TOPIC_META,
+                wall_ns(),
+                json!({ "kind": "live", "device": opts.device, "port": opts.port, "mocapd": env!("CARGO_PKG_VERSION") }),
+            );
+            Some(r)
+        }
+        None => None,
+    };
+    let mut s = Session {
+        opts,
+        pipe: SuitPipeline::new(opts.solver.clone()),
+        rec,
+        status: Status::new(opts.status_interval),
+        sink,
+        rx_ns: 0,
+        poses: 0,
+        skeleton_sent: false,
+        calibration: None,
+    };
+    let mut driver = Some(ExoDriver::new(transport, opts.driver));
+    let mut done = Totals::default();
+    let mut reconnects = 0u64;
+    let mut last_try = Instant::now();
+    let mut last_error = String::new();
+    loop {
+        let now = Instant::now();
+        if stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| now >= d) {
+            break;
+        }
+        if !opts.quiet && s.status.due(now) {
+            let t = done.with(driver.as_ref().map(|d| d.stats()));
+            let c = Counters {
+                samples: t.samples,
+                poses: s.poses,
+                decode_errors: t.decode_errors,
+                lost: t.lost,
+                recorder_drops: s.rec.as_ref().map_or(0, |r| r.dropped()),
+            };
+            let state = s.state(driver.is_some());
+            eprintln!("{}", s.status.line(now, &c, state));
+        }
+        let Some(d) = driver.as_mut() else {
+            // Disconnected and reconnecting: try the port again every REOPEN_EVERY.
+            let Some(reopen) = reopen.as_mut() else { break };
+            if now.saturating_duration_since(last_try) < REOPEN_EVERY {
+                std::thread::sleep(
+                    POLL_TIMEOUT.min(REOPEN_EVERY - now.saturating_duration_since(last_try)),
+                );
+                continue;
+            }
+            last_try = now;
+            if let Ok(t) = reopen() {
+                driver = Some(ExoDriver::new(t, opts.driver));
+                reconnects += 1;
+                // A new connection is a new clock: keep the calibration, forget the timeline.
+                s.pipe
+                    .on_event(&DriverEvent::Rebooted, &mut |_| {}, &mut |_| {});
+                s.event("reconnected");
+                s.say(format_args!("{} is back", opts.port));
+            }
+            continue;
+        };
+        match d.poll(POLL_TIMEOUT, &mut |ev| s.on_event(&ev)) {
+            Ok(()) => {}
+            Err(DriverError::Transport(TransportError::Disconnected)) => {
+                done = done.with(Some(d.stats()));
+                driver = None;
+                s.event("disconnected");
+                if reopen.is_none() {
+                    break;
+                }
+                s.say(format_args!(
+                    "{} disconnected; reopening every {} ms (calibration kept)",
+                    opts.port,
+                    REOPEN_EVERY.as_millis()
+                ));
+                last_try = now;
+            }
+            Err(e) => {
+                // Reported once per kind of failure; the driver keeps going (a rejected START waits for IDENT).
+                let text = format!("{:#}", anyhow::Error::from(e));
+                if text != last_error {
+                    s.say(format_args!("{text}"));
+                    last_error = text;
+                }
+                std::thread::sleep(POLL_TIMEOUT);
+            }
+        }
+    }
+    if let Some(d) = driver.as_mut() {
+        send_stop(d);
+    }
+    let t = done.with(driver.as_ref().map(|d| d.stats()));
+    let recorder_drops = s.rec.as_ref().map_or(0, |r| r.dropped());
+    let record = match s.rec.take() {
+        Some(r) => Some(r.finish().context("finishing the take")?),
+        None => None,
+    };
+    Ok(CaptureReport {
+        samples: t.samples,
+        poses: s.poses,
+        decode_errors: t.decode_errors,
+        lost_samples: t.lost,
+        recorder_drops,
+        reconnects,
+        calibration: s.calibration,
+        record,
+        elapsed: start.elapsed(),
+    })
+}
+
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// The flag Ctrl-C sets (a second Ctrl-C exits at once).
+fn interrupt_flag() -> &'static AtomicBool {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let r = ctrlc::set_handler(|| {
+            if INTERRUPTED.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+        });
+        if let Err(e) = r {
+            eprintln!("warning: Ctrl-C will not stop the capture cleanly: {e}");
+        }
+    });
+    &INTERRUPTED
+}
+
+fn print_report(r: &CaptureReport) {
+    eprintln!(
+        "captured {:.1} s: {} samples, {} poses, decode errors {}, lost samples {}, recorder drops {}, reconnects {}, calibration: {}",
+        r.elapsed.as_secs_f64(),
+        r.samples,
+        r.poses,
+        r.decode_errors,
+        r.lost_samples,
+        r.recorder_drops,
+        r.reconnects,
+        r.calibration.as_ref().map_or("none", |c| c.source.as_str())
+    );
+    if let Some(t) = &r.record {
+        eprintln!(
+            "wrote {} ({} messages, {} bytes)",
+            t.path.display(),
+            t.messages,
+            t.bytes
+        );
+    }
+}
+
+fn load_calibration(path: Option<&Path>) -> anyhow::Result<Option<Calibration>> {
+    let Some(p) = path else { return Ok(None) };
+    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
+    Ok(Some(Calibration::from_json(&v).with_context(|| {
+        format!("{}: not a calibration", p.display())
+    })?))
+}
+
+/// `mocapd run`: live capture from the suit on `--exo`, reopening it when it is unplugged, until `--seconds` or
+/// Ctrl-C.
+pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    let calibration = load_calibration(args.calibration.as_deref())?;
+    let transport = SerialTransport::open(&args.exo, BAUD)?;
+    let opts = CaptureOptions {
+        record: args.record.clone(),
+        seconds: args.seconds,
+        solver: SolverConfig {
+            calibration,
+            ..SolverConfig::default()
+        },
+        quiet: args.quiet,
+        port: args.exo.clone(),
+        ..CaptureOptions::default()
+    };
+    let stop = interrupt_flag();
+    let path = args.exo.clone();
+    let mut reopen = move || SerialTransport::open(&path, BAUD);
+    let report = capture_reconnecting(transport, &mut reopen, &opts, stop, &mut |_| {})?;
+    print_report(&report);
+    Ok(())
+}
+
+/// The suit's side of a recorded session: the descriptor its IDENT and CHANNELs announce and its samples, decoded
+/// from the raw reads of the device.
+pub fn suit_session<'a>(
+    reads: impl IntoIterator<Item = &'a [u8]>,
+) -> anyhow::Result<(Descriptor, Vec<Sample>)> {
+    let mut dec = StreamDecoder::new();
+    let mut ident: Option<Ident> = None;
+    let mut channels: Vec<Option<ChannelDesc>> = Vec::new();
+    let mut samples = Vec::new();
+    for bytes in reads {
+        dec.push(bytes, |m| match m {
+            Ok(Message::Ident(i)) => {
+                if ident != Some(i) {
+                    channels = vec![None; i.channels as usize];
+                }
+                ident = Some(i);
+            }
+            Ok(Message::Channel(c)) => {
+                if let Some(slot) = channels.get_mut(c.index as usize) {
+                    *slot = Some(c);
+                }
+            }
+            Ok(Message::Sample(s)) => samples.push(s),
+            _ => {}
+        });
+    }
+    let ident = ident.context("the recording has no IDENT")?;
+    let channels: Vec<ChannelDesc> = channels.into_iter().flatten().collect();
+    if channels.len() != ident.channels as usize {
+        bail!(
+            "the recording describes {} of {} channels",
+            channels.len(),
+            ident.channels
+        );
+    }
+    samples.retain(|s: &Sample| s.n as usize == channels.len());
+    if samples.is_empty() {
+        bail!("the recording has no samples");
+    }
+    Ok((Descriptor { ident, channels }, samples))
+}
+
+fn default_demo_take() -> anyhow::Result<PathBuf> {
+    let bundled = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/")).join(DEMO_TAKE);
+    [bundled, PathBuf::from(DEMO_TAKE)].into_iter().find(|p| p.is_file()).with_context(|| {
+        format!("the bundled recording {DEMO_TAKE} is missing; give one with --take (e.g. from `mocapd synth MOTION.bvh --out walk.mcap`)")
+    })
+}
+
+/// `mocapd demo`: a virtual suit on a pseudo-terminal plays a recording; the daemon captures it as `run` would.
+pub fn demo(
+    seconds: Option<f32>,
+    record: Option<PathBuf>,
+    take: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    let take_path = match take {
+        Some(p) => p,
+        None => default_demo_take()?,
+    };
+    let recorded = Take::open(&take_path)?;
+    let dev = recorded
+        .devices
+        .iter()
+        .find(|d| d.name == "exo")
+        .with_context(|| format!("{}: no device \"exo\"", take_path.display()))?;
+    let (descriptor, samples) = suit_session(dev.raw.iter().map(|(_, b)| b.as_slice()))
+        .with_context(|| format!("{}", take_path.display()))?;
+    drop(recorded);
+    let rate = descriptor.ident.rate_hz.max(1);
+    let length_s = samples.len() as f32 / f32::from(rate);
+    let seconds = seconds.unwrap_or(length_s + 1.0);
+    let record = match record {
+        Some(p) => p,
+        None => {
+            let p = PathBuf::from(DEMO_RECORD);
+            if p.is_file() {
+                // The demo's own output from an earlier run.
+                std::fs::remove_file(&p).with_context(|| format!("replacing {}", p.display()))?;
+            }
+            p
+        }
+    };
+    let (host, suit) = serialport::TTYPort::pair().context("opening a pseudo-terminal pair")?;
+    let port = serialport::SerialPort::name(&suit).unwrap_or_else(|| "pty".into());
+    eprintln!(
+        "demo: virtual suit {} on {port} plays {} ({:.1} s at {rate} Hz); capturing {seconds:.1} s into {}",
+        descriptor.ident.serial_str(),
+        take_path.display(),
+        length_s,
+        record.display()
+    );
+    let emu_stop = Arc::new(AtomicBool::new(false));
+    let emulator = {
+        let stop = emu_stop.clone();
+        let cfg = EmulatorConfig {
+            descriptor,
+            realtime: true,
+            boot_log: true,
+            ..EmulatorConfig::default()
+        };
+        std::thread::Builder::new()
+            .name("mocapd-demo-suit".into())
+            .spawn(move || {
+                let mut emu = SuitEmulator::new(
+                    SerialTransport::from_tty(suit),
+                    VecSource::new(samples, false),
+                    cfg,
+                );
+                let r = emu.run(&stop);
+                // Keep the suit end open a moment: a hang-up is reported before the bytes still in the pty.
+                let until = Instant::now() + DEMO_LINGER;
+                while !stop.load(Ordering::Relaxed) && Instant::now() < until {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                r
+            })
+            .context("starting the virtual suit")?
+    };
+    let opts = CaptureOptions {
+        record: Some(record),
+        seconds: Some(seconds),
+        port,
+        ..CaptureOptions::default()
+    };
+    let report = capture(
+        SerialTransport::from_tty(host),
+        &opts,
+        interrupt_flag(),
+        &mut |_| {},
+    );
+    emu_stop.store(true, Ordering::Relaxed);
+    let emulated = emulator.join();
+    let report = report?;
+    match emulated {
+        Ok(Ok(st)) => eprintln!("demo: the virtual suit sent {} samples", st.samples),
+        Ok(Err(e)) => eprintln!(
+            "demo: the virtual suit failed: {:#}",
+            anyhow::Error::from(e)
+        ),
+        Err(_) => eprintln!("demo: the virtual suit panicked"),
+    }
+    print_report(&report);
+    if let Some(p) = report.path() {
+        eprintln!(
+            "demo: the take is in {0}; try `mocapd replay {0} --export demo.bvh`",
+            p.display()
+        );
+    }
+    Ok(())
+}
+
+/// `mocapd devices`: serial ports and HID devices with VID:PID and the driver that would claim each.
 pub fn devices() -> anyhow::Result<()> {
-    anyhow::bail!("devices: not implemented yet")
-}
-
-pub fn demo(_seconds: Option<f32>, _record: Option<PathBuf>, _take: Option<PathBuf>) -> anyhow::Result<()> {
-    anyhow::bail!("demo: not implemented yet")
+    devices::list()
 }

@@ -117,6 +117,22 @@ impl SerialTransport {
     pub fn port(&self) -> &TTYPort {
         &self.port
     }
+
+    /// Reads bytes still queued on a port that reported a hang-up (0 when none are).
+    fn drain_pending(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        use serialport::SerialPort;
+        use std::io::Read;
+        use std::os::fd::{AsRawFd, FromRawFd};
+        if self.port.bytes_to_read().unwrap_or(0) == 0 {
+            return Ok(0);
+        }
+        // SAFETY: the descriptor belongs to `self.port`, which outlives this borrowed `File`;
+        // `ManuallyDrop` keeps the `File` from closing it. Bytes are queued, so the read does not block.
+        let file = std::mem::ManuallyDrop::new(unsafe {
+            std::fs::File::from_raw_fd(self.port.as_raw_fd())
+        });
+        (&*file).read(buf)
+    }
 }
 
 /// Maps an I/O error of a serial port to a transport error. `serialport` drops the OS error
@@ -166,7 +182,19 @@ impl Transport for SerialTransport {
             {
                 Ok(0)
             }
-            Err(e) => Err(map_io(e)),
+            Err(e) => {
+                let err = map_io(e);
+                // serialport reports a hang-up before the bytes still queued on the port: hand those
+                // out first, so a suit unplugged mid-stream loses nothing it had already sent.
+                if err.is_disconnected() {
+                    if let Ok(n) = self.drain_pending(buf) {
+                        if n > 0 {
+                            return Ok(n);
+                        }
+                    }
+                }
+                Err(err)
+            }
         }
     }
 

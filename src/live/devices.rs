@@ -3,7 +3,7 @@
 //! serialport is built without libudev, so USB details of `/dev/ttyACM*` and `/dev/ttyUSB*` fall back on sysfs.
 //! A machine without hidraw (CI, containers) prints "no HID devices" rather than failing.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// One USB identity as far as it is known.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -31,9 +31,12 @@ pub fn list() -> anyhow::Result<()> {
         Ok(ports) => {
             for p in ports {
                 let ident = match &p.port_type {
-                    serialport::SerialPortType::UsbPort(u) => {
-                        Some(UsbIdent { vid: u.vid, pid: u.pid, product: u.product.clone(), serial: u.serial_number.clone() })
-                    }
+                    serialport::SerialPortType::UsbPort(u) => Some(UsbIdent {
+                        vid: u.vid,
+                        pid: u.pid,
+                        product: u.product.clone(),
+                        serial: u.serial_number.clone(),
+                    }),
                     _ => sysfs_usb(&p.port_name),
                 };
                 let kind = match &p.port_type {
@@ -60,7 +63,10 @@ pub fn list() -> anyhow::Result<()> {
                     product: d.product_string().map(str::to_owned),
                     serial: d.serial_number().map(str::to_owned),
                 };
-                println!("  {}", line(&d.path().to_string_lossy(), "hid", Some(&ident)));
+                println!(
+                    "  {}",
+                    line(&d.path().to_string_lossy(), "hid", Some(&ident))
+                );
             }
             if !any {
                 println!("  no HID devices");
@@ -74,7 +80,12 @@ pub fn list() -> anyhow::Result<()> {
 fn line(name: &str, kind: &str, ident: Option<&UsbIdent>) -> String {
     match ident {
         Some(u) => {
-            let mut s = format!("{name:<24} {kind:<9} {:04x}:{:04x}  driver {}", u.vid, u.pid, driver_for(u.vid, u.pid));
+            let mut s = format!(
+                "{name:<24} {kind:<9} {:04x}:{:04x}  driver {}",
+                u.vid,
+                u.pid,
+                driver_for(u.vid, u.pid)
+            );
             if let Some(p) = &u.product {
                 s.push_str(&format!("  product {p:?}"));
             }
@@ -95,11 +106,22 @@ pub fn sysfs_usb(port: &str) -> Option<UsbIdent> {
         return None;
     }
     let dev = Path::new("/sys/class/tty").join(name).join("device");
-    [dev.join(".."), dev.join("../..")].into_iter().find_map(|d| usb_at(&d))
+    [dev.join(".."), dev.join("../..")]
+        .into_iter()
+        .find_map(|d| usb_at(&d))
 }
 
-fn usb_at(dir: &PathBuf) -> Option<UsbIdent> {
-    let read = |f: &str| std::fs::read_to_string(dir.join(f)).ok().map(|s| s.trim().to_string());
+fn usb_at(dir: &Path) -> Option<UsbIdent> {
+    let read = |f: &str| {
+        std::fs::read_to_string(dir.join(f))
+            .ok()
+            .map(|s| s.trim().to_string())
+    };
     let hex = |f: &str| read(f).and_then(|s| u16::from_str_radix(&s, 16).ok());
-    Some(UsbIdent { vid: hex("idVendor")?, pid: hex("idProduct")?, product: read("product"), serial: read("serial") })
+    Some(UsbIdent {
+        vid: hex("idVendor")?,
+        pid: hex("idProduct")?,
+        product: read("product"),
+        serial: read("serial"),
+    })
 }

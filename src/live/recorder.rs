@@ -32,11 +32,32 @@ const SHUTDOWN_WAIT: Duration = Duration::from_secs(5);
 /// One queue message. Fixed-size on purpose: the variants sent per sample hold arrays, not heap data.
 #[allow(clippy::large_enum_variant)] // a boxed pose would allocate per sample
 pub(crate) enum Record {
-    Raw { rx_ns: u64, len: u16, bytes: [u8; RAW_CHUNK] },
-    Pose { time_ns: u64, seq: u64, t_us: u64, flags: u32, root: Vec3, local: [Quat; BONES] },
-    Descriptor { time_ns: u64, json: serde_json::Value },
-    Json { topic: &'static str, time_ns: u64, json: serde_json::Value },
-    Dropped { time_ns: u64, count: u64 },
+    Raw {
+        rx_ns: u64,
+        len: u16,
+        bytes: [u8; RAW_CHUNK],
+    },
+    Pose {
+        time_ns: u64,
+        seq: u64,
+        t_us: u64,
+        flags: u32,
+        root: Vec3,
+        local: [Quat; BONES],
+    },
+    Descriptor {
+        time_ns: u64,
+        json: serde_json::Value,
+    },
+    Json {
+        topic: &'static str,
+        time_ns: u64,
+        json: serde_json::Value,
+    },
+    Dropped {
+        time_ns: u64,
+        count: u64,
+    },
 }
 
 impl Record {
@@ -59,7 +80,12 @@ pub struct Recorder {
 
 impl Recorder {
     /// Starts the writer thread for a take with one device.
-    pub fn spawn(writer: TakeWriter, device: &str, driver: &str, port: &str) -> anyhow::Result<Self> {
+    pub fn spawn(
+        writer: TakeWriter,
+        device: &str,
+        driver: &str,
+        port: &str,
+    ) -> anyhow::Result<Self> {
         Self::spawn_with(writer, device, driver, port, QUEUE_CAPACITY, None)
     }
 
@@ -84,7 +110,13 @@ impl Recorder {
                 writer_main(writer, dev, rx)
             })
             .context("starting the recorder thread")?;
-        Ok(Recorder { tx: Some(tx), dropped: Arc::new(AtomicU64::new(0)), unreported: 0, backlog: VecDeque::new(), thread: Some(thread) })
+        Ok(Recorder {
+            tx: Some(tx),
+            dropped: Arc::new(AtomicU64::new(0)),
+            unreported: 0,
+            backlog: VecDeque::new(),
+            thread: Some(thread),
+        })
     }
 
     /// Records dropped so far because the queue was full (or the writer had failed).
@@ -97,13 +129,24 @@ impl Recorder {
         for piece in data.chunks(RAW_CHUNK) {
             let mut bytes = [0u8; RAW_CHUNK];
             bytes[..piece.len()].copy_from_slice(piece);
-            self.push(Record::Raw { rx_ns, len: piece.len() as u16, bytes });
+            self.push(Record::Raw {
+                rx_ns,
+                len: piece.len() as u16,
+                bytes,
+            });
         }
     }
 
     /// A solved pose, stamped `time_ns` (host time of the sample).
     pub fn pose(&mut self, time_ns: u64, p: &SolvedPose) {
-        self.push(Record::Pose { time_ns, seq: p.seq, t_us: p.t_us, flags: p.flags, root: p.root, local: p.local });
+        self.push(Record::Pose {
+            time_ns,
+            seq: p.seq,
+            t_us: p.t_us,
+            flags: p.flags,
+            root: p.root,
+            local: p.local,
+        });
     }
 
     /// A device descriptor (JSON).
@@ -113,7 +156,11 @@ impl Recorder {
 
     /// JSON to `/calibration`, `/skeleton`, `/meta` or `/events`.
     pub fn json(&mut self, topic: &'static str, time_ns: u64, json: serde_json::Value) {
-        self.push(Record::Json { topic, time_ns, json });
+        self.push(Record::Json {
+            topic,
+            time_ns,
+            json,
+        });
     }
 
     /// An `/events` entry `{"kind": kind}`.
@@ -132,7 +179,8 @@ impl Recorder {
                     break;
                 }
                 Err(TrySendError::Disconnected(_)) => {
-                    self.dropped.fetch_add(1 + self.backlog.len() as u64, Ordering::Relaxed);
+                    self.dropped
+                        .fetch_add(1 + self.backlog.len() as u64, Ordering::Relaxed);
                     self.backlog.clear();
                 }
             }
@@ -142,7 +190,13 @@ impl Recorder {
                 Record::Raw { rx_ns, .. } => *rx_ns,
                 _ => super::wall_ns(),
             };
-            if tx.try_send(Record::Dropped { time_ns, count: self.unreported }).is_ok() {
+            if tx
+                .try_send(Record::Dropped {
+                    time_ns,
+                    count: self.unreported,
+                })
+                .is_ok()
+            {
                 self.unreported = 0;
             }
         }
@@ -178,7 +232,13 @@ impl Recorder {
                 }
             }
             if self.unreported > 0 {
-                let _ = tx.send_deadline(Record::Dropped { time_ns: super::wall_ns(), count: self.unreported }, deadline);
+                let _ = tx.send_deadline(
+                    Record::Dropped {
+                        time_ns: super::wall_ns(),
+                        count: self.unreported,
+                    },
+                    deadline,
+                );
             }
         }
         let thread = self.thread.take().context("recorder already finished")?;
@@ -201,14 +261,22 @@ impl Drop for Recorder {
 
 /// The writer thread: records in, take out. Poses that arrive before the skeleton (the T-pose hold's poses are
 /// solved, and sent, just before the calibration that completes it) wait until it is written.
-fn writer_main(mut w: TakeWriter, dev: DeviceChannels, rx: Receiver<Record>) -> anyhow::Result<TakeSummary> {
+fn writer_main(
+    mut w: TakeWriter,
+    dev: DeviceChannels,
+    rx: Receiver<Record>,
+) -> anyhow::Result<TakeSummary> {
     let mut next_flush = Instant::now() + FLUSH_EVERY;
     let mut skeleton = false;
     let mut held: Vec<Record> = Vec::new();
     loop {
         match rx.recv_deadline(next_flush) {
             Ok(rec) => {
-                if let Record::Json { topic: recording::TOPIC_SKELETON, .. } = rec {
+                if let Record::Json {
+                    topic: recording::TOPIC_SKELETON,
+                    ..
+                } = rec
+                {
                     if skeleton {
                         continue;
                     }
@@ -240,9 +308,35 @@ fn writer_main(mut w: TakeWriter, dev: DeviceChannels, rx: Receiver<Record>) -> 
 fn write(w: &mut TakeWriter, dev: &DeviceChannels, rec: Record) -> anyhow::Result<()> {
     match rec {
         Record::Raw { rx_ns, len, bytes } => w.write_raw(dev, rx_ns, &bytes[..len as usize]),
-        Record::Pose { time_ns, seq, t_us, flags, root, local } => w.write_pose(recording::TOPIC_POSE_SOLVED, time_ns, seq, t_us, flags, root, &local),
+        Record::Pose {
+            time_ns,
+            seq,
+            t_us,
+            flags,
+            root,
+            local,
+        } => w.write_pose(
+            recording::TOPIC_POSE_SOLVED,
+            time_ns,
+            seq,
+            t_us,
+            flags,
+            root,
+            &local,
+        ),
         Record::Descriptor { time_ns, json } => w.write_descriptor(dev, time_ns, &json),
-        Record::Json { topic, time_ns, json } => w.write_json(topic, time_ns, &json),
-        Record::Dropped { time_ns, count } => w.write_json(recording::TOPIC_EVENTS, time_ns, &json!({ "kind": "dropped", "count": count })),
+        Record::Json {
+            topic,
+            time_ns,
+            json,
+        } => w.write_json(topic, time_ns, &json),
+        Record::Dropped { time_ns, count } => w.write_json(
+            recording::TOPIC_EVENTS,
+            time_ns,
+            &json!({ "kind": "dropped", "count": count }),
+        ),
     }
 }
+
+#[cfg(test)]
+mod tests;

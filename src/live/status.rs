@@ -33,7 +33,14 @@ pub(crate) struct Status {
 impl Status {
     pub fn new(interval: Duration) -> Self {
         let now = Instant::now();
-        Status { start: now, last: now, interval, last_samples: 0, offset_us: None, latencies_ms: Vec::with_capacity(MAX_LATENCIES) }
+        Status {
+            start: now,
+            last: now,
+            interval,
+            last_samples: 0,
+            offset_us: None,
+            latencies_ms: Vec::with_capacity(MAX_LATENCIES),
+        }
     }
 
     pub fn set_offset(&mut self, offset_us: i64) {
@@ -42,14 +49,16 @@ impl Status {
 
     /// The host time (ns since the UNIX epoch) of a suit time, once the clock offset is known.
     pub fn host_ns(&self, t_us: u64) -> Option<u64> {
-        self.offset_us.map(|o| (t_us as i64 - o).max(0) as u64 * 1000)
+        self.offset_us
+            .map(|o| (t_us as i64 - o).max(0) as u64 * 1000)
     }
 
     /// Notes one sample's latency.
     pub fn on_sample(&mut self, rx_ns: u64, t_us: u64) {
         if let Some(host_ns) = self.host_ns(t_us) {
             if self.latencies_ms.len() < self.latencies_ms.capacity() {
-                self.latencies_ms.push((rx_ns as f64 - host_ns as f64) as f32 * 1e-6);
+                self.latencies_ms
+                    .push((rx_ns as f64 - host_ns as f64) as f32 * 1e-6);
             }
         }
     }
@@ -60,7 +69,10 @@ impl Status {
 
     /// Formats the line for the interval that ends now and starts the next one.
     pub fn line(&mut self, now: Instant, c: &Counters, state: &str) -> String {
-        let dt = now.saturating_duration_since(self.last).as_secs_f64().max(1e-6);
+        let dt = now
+            .saturating_duration_since(self.last)
+            .as_secs_f64()
+            .max(1e-6);
         let rate = c.samples.saturating_sub(self.last_samples) as f64 / dt;
         self.last = now;
         self.last_samples = c.samples;

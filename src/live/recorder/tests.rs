@@ -1,0 +1,120 @@
+//! The recorder never blocks its caller: a full queue drops and counts, and the count reaches `/events`.
+
+use super::*;
+use crate::recording::Take;
+
+fn temp_path(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("mocapd-recorder-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    let _ = std::fs::remove_file(&p);
+    p
+}
+
+#[test]
+fn full_queue_drops_are_counted_and_reported() {
+    let path = temp_path("drops.mcap");
+    let (open, gate) = crossbeam_channel::bounded::<()>(1);
+    let mut rec = Recorder::spawn_with(
+        TakeWriter::create(&path).unwrap(),
+        "exo",
+        "exo1",
+        "test",
+        4,
+        Some(gate),
+    )
+    .unwrap();
+    // The writer is paused: 4 fit, the other 6 are dropped, and none of the pushes waits.
+    let t = Instant::now();
+    for i in 0..10u8 {
+        rec.raw(1_000 + u64::from(i), &[i; 3]);
+    }
+    assert!(
+        t.elapsed() < Duration::from_secs(1),
+        "pushing into a full queue blocked"
+    );
+    assert_eq!(rec.dropped(), 6);
+    assert_eq!(rec.unreported, 6);
+    // A rare record is not dropped: it waits in the backlog.
+    rec.event(2_000, "disconnected");
+    assert_eq!(rec.dropped(), 6);
+    assert_eq!(rec.backlog.len(), 1);
+    // Let the writer run; once there is room the drop count is reported before the next record.
+    open.send(()).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !rec.tx.as_ref().unwrap().is_empty() {
+        assert!(
+            Instant::now() < deadline,
+            "the writer never drained the queue"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    rec.raw(3_000, b"after");
+    assert_eq!(
+        rec.unreported, 0,
+        "the drop count was not handed over once there was room"
+    );
+    assert!(rec.backlog.is_empty());
+    assert_eq!(rec.dropped(), 6);
+    rec.finish().unwrap();
+
+    let take = Take::open(&path).unwrap();
+    let raw: Vec<&[u8]> = take.devices[0]
+        .raw
+        .iter()
+        .map(|(_, b)| b.as_slice())
+        .collect();
+    assert_eq!(
+        raw,
+        vec![&[0u8; 3][..], &[1; 3], &[2; 3], &[3; 3], b"after"]
+    );
+    assert!(
+        take.events
+            .contains(&serde_json::json!({ "kind": "disconnected" })),
+        "{:?}",
+        take.events
+    );
+    assert!(
+        take.events
+            .contains(&serde_json::json!({ "kind": "dropped", "count": 6 })),
+        "{:?}",
+        take.events
+    );
+    let _ = std::fs::remove_file(&path);
+}
+
+#[test]
+fn long_reads_are_split_and_poses_wait_for_the_skeleton() {
+    let path = temp_path("split.mcap");
+    let mut rec =
+        Recorder::spawn(TakeWriter::create(&path).unwrap(), "exo", "exo1", "test").unwrap();
+    let data: Vec<u8> = (0..(RAW_CHUNK * 2 + 7)).map(|i| i as u8).collect();
+    rec.raw(5, &data);
+    let pose = SolvedPose {
+        seq: 9,
+        t_us: 99,
+        ..SolvedPose::default()
+    };
+    rec.pose(6, &pose);
+    rec.json(
+        recording::TOPIC_SKELETON,
+        7,
+        serde_json::json!({ "joints": [] }),
+    );
+    let summary = rec.finish().unwrap();
+    assert_eq!(summary.path, path);
+    let take = Take::open(&path).unwrap();
+    let raw = &take.devices[0].raw;
+    assert_eq!(raw.len(), 3);
+    assert!(raw.iter().all(|(t, _)| *t == 5));
+    assert_eq!(
+        raw.iter()
+            .flat_map(|(_, b)| b.iter().copied())
+            .collect::<Vec<u8>>(),
+        data
+    );
+    assert_eq!(take.solved.len(), 1);
+    assert_eq!((take.solved[0].seq, take.solved[0].t_us), (9, 99));
+    assert!(take.skeleton.is_some());
+    let _ = std::fs::remove_file(&path);
+}

@@ -1,0 +1,391 @@
+//! Live capture without hardware: a suit emulator on one end of a pseudo-terminal pair, the live path on the
+//! other, checked against replay of the same bytes; and `mocapd demo` end to end.
+
+use mocap_drivers::exo1::{default_layout, EmulatorConfig, SuitEmulator, VecSource};
+use mocap_drivers::SerialTransport;
+use mocapd::bvh::Bvh;
+use mocapd::layout::descriptor_json;
+use mocapd::live::{self, CaptureOptions};
+use mocapd::pipeline;
+use mocapd::recording::Take;
+use mocapd::solver::{SolvedPose, SolverConfig};
+use mocapd::synth::{self, SynthOptions, SynthOutput};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+fn motion(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/motion")
+        .join(name)
+}
+
+/// A fresh folder for one test.
+fn temp_dir(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mocapd-live-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A synthesized session at `rate` Hz. At 250 Hz the suit clock of every sample is a whole number of µs, so the
+/// emulator's clock (floored) and the synthesizer's (rounded) agree and the poses can be compared exactly.
+fn synthesize(clip: &str, seconds: f32, rate: u16) -> SynthOutput {
+    let bvh = Bvh::from_path(&motion(clip)).unwrap();
+    let mut descriptor = default_layout();
+    descriptor.ident.rate_hz = rate;
+    let opts = SynthOptions {
+        rate_hz: rate,
+        seconds: Some(seconds),
+        descriptor,
+        ..SynthOptions::default()
+    };
+    synth::synthesize(&bvh, clip, &opts).unwrap()
+}
+
+fn assert_same_poses(what: &str, got: &[(u64, glam::Vec3, Vec<glam::Quat>)], want: &[SolvedPose]) {
+    assert_eq!(got.len(), want.len(), "{what}: pose count");
+    for (g, w) in got.iter().zip(want) {
+        assert_eq!(g.0, w.seq, "{what}: seq");
+        assert!(
+            (g.1 - w.root).abs().max_element() <= 1e-5,
+            "{what}: seq {} root {} vs {}",
+            w.seq,
+            g.1,
+            w.root
+        );
+        assert_eq!(g.2.len(), w.local.len(), "{what}: bones");
+        for (b, (q, r)) in g.2.iter().zip(&w.local).enumerate() {
+            let d = (glam::Vec4::from(*q) - glam::Vec4::from(*r))
+                .abs()
+                .max_element();
+            assert!(d <= 1e-6, "{what}: seq {} bone {b}: {q} vs {r}", w.seq);
+        }
+    }
+}
+
+#[test]
+fn live_capture_over_a_pty_gives_the_poses_of_replay() {
+    let dir = temp_dir("pty");
+    let s = synthesize("cmu_max_jumping_jacks.bvh", 3.0, 250);
+    let (descriptor, samples) =
+        live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
+    assert_eq!(descriptor, s.descriptor);
+    assert_eq!(samples.len(), s.truth.len());
+
+    // The virtual suit on the pty's slave end, as fast as the port takes it; the live path on the master end.
+    let (host, suit) = serialport::TTYPort::pair().unwrap();
+    let emu_stop = Arc::new(AtomicBool::new(false));
+    let cfg = EmulatorConfig {
+        descriptor,
+        realtime: false,
+        boot_log: true,
+        t0_us: s.options.suit_t0_us,
+        status_every_s: 1.0,
+    };
+    let stop = emu_stop.clone();
+    // The suit end stays open until the capture is done: serialport reports a hang-up before the bytes still
+    // buffered in the pty, so closing it at once would cut off the tail.
+    let emulator = std::thread::Builder::new()
+        .name("test-suit".into())
+        .spawn(move || {
+            let mut emu = SuitEmulator::new(
+                SerialTransport::from_tty(suit),
+                VecSource::new(samples, false),
+                cfg,
+            );
+            let stats = emu.run(&stop).unwrap();
+            while !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            stats
+        })
+        .unwrap();
+    let take_path = dir.join("live.mcap");
+    let opts = CaptureOptions {
+        record: Some(take_path.clone()),
+        seconds: Some(60.0),
+        quiet: true,
+        port: "pty".into(),
+        ..CaptureOptions::default()
+    };
+    let expected = s.truth.len();
+    let mut live_poses: Vec<SolvedPose> = Vec::new();
+    let done = AtomicBool::new(false);
+    let report = live::capture(SerialTransport::from_tty(host), &opts, &done, &mut |p| {
+        live_poses.push(*p);
+        if live_poses.len() == expected {
+            done.store(true, Ordering::Relaxed);
+        }
+    })
+    .unwrap();
+    emu_stop.store(true, Ordering::Relaxed);
+    let emulated = emulator.join().unwrap();
+    assert_eq!(emulated.samples, s.truth.len() as u64);
+    assert_eq!(
+        report.samples,
+        s.truth.len() as u64,
+        "samples lost on the way: {report:?}"
+    );
+    assert_eq!(
+        (
+            report.decode_errors,
+            report.lost_samples,
+            report.recorder_drops
+        ),
+        (0, 0, 0),
+        "{report:?}"
+    );
+    assert_eq!(report.poses, live_poses.len() as u64);
+    assert_eq!(report.path(), Some(take_path.as_path()));
+
+    // Replay of the synthesized bytes themselves.
+    let synth_path = dir.join("synth.mcap");
+    synth::write_take(&s, &synth_path, "tests/live.rs").unwrap();
+    let replayed = pipeline::replay(
+        &Take::open(&synth_path).unwrap(),
+        "exo",
+        SolverConfig::default(),
+        |_, _| {},
+    )
+    .unwrap();
+    assert!(replayed.poses.len() > 500, "{} poses", replayed.poses.len());
+    let live_rows: Vec<_> = live_poses
+        .iter()
+        .map(|p| (p.seq, p.root, p.local.to_vec()))
+        .collect();
+    assert_same_poses("live vs replay", &live_rows, &replayed.poses);
+    assert_eq!(report.calibration, replayed.calibration);
+
+    // The live take holds the raw bytes, descriptor, calibration, skeleton and the poses it was captured with,
+    // and replays into them.
+    let take = Take::open(&take_path).unwrap();
+    assert!(!take.recovered);
+    let dev = take
+        .devices
+        .iter()
+        .find(|d| d.name == "exo")
+        .expect("device exo");
+    assert_eq!(dev.port, "pty");
+    let raw_bytes: usize = dev.raw.iter().map(|(_, b)| b.len()).sum();
+    let sample_frames: usize = s
+        .chunks
+        .iter()
+        .skip(3 + s.descriptor.channels.len() + 1)
+        .map(|(_, b)| b.len())
+        .sum();
+    assert!(
+        raw_bytes >= sample_frames,
+        "{raw_bytes} raw bytes recorded, the samples alone are {sample_frames}"
+    );
+    assert_eq!(
+        dev.descriptors.first(),
+        Some(&descriptor_json(&s.descriptor))
+    );
+    let cal =
+        mocapd::solver::Calibration::from_json(take.calibration.as_ref().expect("calibration"))
+            .unwrap();
+    assert_eq!(Some(cal), replayed.calibration);
+    let skel: mocapd::skeleton::Skeleton =
+        serde_json::from_value(take.skeleton.clone().expect("skeleton")).unwrap();
+    assert_eq!(&skel, replayed.skeleton.as_ref().unwrap());
+    let recorded: Vec<_> = take
+        .solved
+        .iter()
+        .map(|p| (p.seq, p.root, p.rotations.clone()))
+        .collect();
+    assert_same_poses("recorded vs replay", &recorded, &replayed.poses);
+    assert!(take
+        .solved
+        .iter()
+        .zip(&live_poses)
+        .all(|(r, l)| r.flags == l.flags && r.t_us == l.t_us));
+    assert!(
+        !take.events.iter().any(|e| e["kind"] == "dropped"),
+        "{:?}",
+        take.events
+    );
+    let again = pipeline::replay(&take, "exo", SolverConfig::default(), |_, _| {}).unwrap();
+    assert_same_poses("live take replayed", &recorded, &again.poses);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn demo_runs_end_to_end() {
+    let dir = temp_dir("demo");
+    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE);
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mocapd"));
+    let record = dir.join("d.mcap");
+    cmd.args(["demo", "--seconds", "3", "--record"])
+        .arg(&record)
+        .current_dir(&dir);
+    if !bundled.is_file() {
+        let s = synthesize("cmu_max_131_01_mj_walk.bvh", 4.0, 240);
+        let take = dir.join("walk.mcap");
+        synth::write_take(&s, &take, "tests/live.rs").unwrap();
+        cmd.arg("--take").arg(&take);
+    }
+    let out = cmd.output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "demo failed: {stderr}");
+    let status_lines = stderr
+        .lines()
+        .filter(|l| l.contains(" Hz | poses "))
+        .count();
+    assert!(
+        status_lines >= 2,
+        "{status_lines} status lines in:\n{stderr}"
+    );
+    assert!(
+        stderr.contains("mocapd replay"),
+        "no replay hint in:\n{stderr}"
+    );
+    let take = Take::open(&record).unwrap();
+    assert!(!take.solved.is_empty(), "no poses recorded:\n{stderr}");
+    assert!(take.calibration.is_some() && take.skeleton.is_some());
+    assert!(!take.devices[0].raw.is_empty() && !take.devices[0].descriptors.is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn devices_lists_without_hardware() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .arg("devices")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("serial ports:") && stdout.contains("HID devices:"),
+        "{stdout}"
+    );
+    assert_eq!(live::driver_for(0x1209, 0x0001), "exo1");
+    assert!(live::driver_for(0x5D70, 0x0100).starts_with("5dt"));
+    assert_eq!(live::driver_for(0x0403, 0x6001), "-");
+}
+
+/// Runs a virtual suit playing `samples` on the slave end of a new pty pair, keeping it open until `release`
+/// says so; returns the host end.
+fn virtual_suit(
+    descriptor: mocap_drivers::Descriptor,
+    samples: Vec<mocap_drivers::Sample>,
+    release: impl Fn() -> bool + Send + 'static,
+) -> (SerialTransport, std::thread::JoinHandle<u64>) {
+    let (host, suit) = serialport::TTYPort::pair().unwrap();
+    let cfg = EmulatorConfig {
+        descriptor,
+        realtime: false,
+        boot_log: true,
+        t0_us: 0,
+        status_every_s: 1.0,
+    };
+    let t = std::thread::spawn(move || {
+        let never = AtomicBool::new(false);
+        let mut emu = SuitEmulator::new(
+            SerialTransport::from_tty(suit),
+            VecSource::new(samples, false),
+            cfg,
+        );
+        let stats = emu.run(&never).unwrap();
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
+        while !release() && std::time::Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        stats.samples
+    });
+    (SerialTransport::from_tty(host), t)
+}
+
+#[test]
+fn unplugging_the_suit_keeps_the_calibration() {
+    let dir = temp_dir("reconnect");
+    let s = synthesize("cmu_max_jumping_jacks.bvh", 3.0, 250);
+    let (descriptor, samples) =
+        live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
+    let (first, second) = (600, 400);
+    let seen = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let done = Arc::new(AtomicBool::new(false));
+    // The first connection plays the T-pose hold and some motion, then the suit is unplugged once its poses are in.
+    let seen1 = seen.clone();
+    let (t1, suit1) = virtual_suit(descriptor.clone(), samples[..first].to_vec(), move || {
+        seen1.load(Ordering::Relaxed) >= first
+    });
+    let mut suits = vec![suit1];
+    let mut plugged = 0;
+    let mut reopen = || {
+        plugged += 1;
+        if plugged > 1 {
+            return Err(mocap_drivers::TransportError::Disconnected);
+        }
+        let d = done.clone();
+        let (t, suit) = virtual_suit(
+            descriptor.clone(),
+            samples[first..first + second].to_vec(),
+            move || d.load(Ordering::Relaxed),
+        );
+        suits.push(suit);
+        Ok(t)
+    };
+    let take_path = dir.join("reconnect.mcap");
+    let opts = CaptureOptions {
+        record: Some(take_path.clone()),
+        seconds: Some(60.0),
+        quiet: true,
+        port: "pty".into(),
+        ..CaptureOptions::default()
+    };
+    let mut poses: Vec<SolvedPose> = Vec::new();
+    let report = live::capture_reconnecting(t1, &mut reopen, &opts, &done, &mut |p| {
+        poses.push(*p);
+        seen.store(poses.len(), Ordering::Relaxed);
+        if poses.len() == first + second {
+            done.store(true, Ordering::Relaxed);
+        }
+    })
+    .unwrap();
+    done.store(true, Ordering::Relaxed);
+    let sent: Vec<u64> = suits.into_iter().map(|t| t.join().unwrap()).collect();
+    assert_eq!(sent, vec![first as u64, second as u64]);
+    assert_eq!(report.reconnects, 1, "{report:?}");
+    assert_eq!(poses.len(), first + second, "{report:?}");
+
+    // The calibration is the first connection's (the second starts mid-motion, no T-pose to calibrate from), and
+    // the second connection's poses come out with the same rotations as a replay of the whole session.
+    let synth_path = dir.join("synth.mcap");
+    synth::write_take(&s, &synth_path, "tests/live.rs").unwrap();
+    let replayed = pipeline::replay(
+        &Take::open(&synth_path).unwrap(),
+        "exo",
+        SolverConfig::default(),
+        |_, _| {},
+    )
+    .unwrap();
+    assert_eq!(report.calibration, replayed.calibration);
+    for (k, (l, r)) in poses.iter().zip(&replayed.poses).enumerate() {
+        for (b, (q, w)) in l.local.iter().zip(&r.local).enumerate() {
+            let d = (glam::Vec4::from(*q) - glam::Vec4::from(*w))
+                .abs()
+                .max_element();
+            assert!(d <= 1e-6, "pose {k} bone {b}: {q} vs {w}");
+        }
+    }
+    let take = Take::open(&take_path).unwrap();
+    let kinds: Vec<&str> = take
+        .events
+        .iter()
+        .filter_map(|e| e["kind"].as_str())
+        .collect();
+    assert_eq!(kinds, vec!["disconnected", "reconnected"]);
+    assert_eq!(take.solved.len(), first + second);
+    assert_eq!(
+        take.devices[0].descriptors.len(),
+        2,
+        "one descriptor per connection"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
