@@ -180,7 +180,8 @@ fn synth_cmd(
     Ok(())
 }
 
-fn load_calibration(path: Option<&Path>) -> anyhow::Result<Option<Calibration>> {
+/// Reads a stored calibration (the JSON of a take's `/calibration`).
+pub(crate) fn load_calibration(path: Option<&Path>) -> anyhow::Result<Option<Calibration>> {
     let Some(p) = path else { return Ok(None) };
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
     let v: serde_json::Value =

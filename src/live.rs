@@ -456,20 +456,10 @@ fn print_report(r: &CaptureReport) {
     }
 }
 
-fn load_calibration(path: Option<&Path>) -> anyhow::Result<Option<Calibration>> {
-    let Some(p) = path else { return Ok(None) };
-    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
-    Ok(Some(Calibration::from_json(&v).with_context(|| {
-        format!("{}: not a calibration", p.display())
-    })?))
-}
-
 /// `mocapd run`: live capture from the suit on `--exo`, reopening it when it is unplugged, until `--seconds` or
 /// Ctrl-C.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
-    let calibration = load_calibration(args.calibration.as_deref())?;
+    let calibration = crate::cli::load_calibration(args.calibration.as_deref())?;
     let transport = SerialTransport::open(&args.exo, BAUD)?;
     let opts = CaptureOptions {
         record: args.record.clone(),
