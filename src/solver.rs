@@ -391,22 +391,16 @@ fn proportions_from(
             .filter(|l| *l > 0.05)
             .unwrap_or(dflt)
     };
-    let ua = [
-        get("LeftUpperArm", base.upper_arm[0]),
-        get("RightUpperArm", base.upper_arm[1]),
-    ];
-    let la = [
-        get("LeftLowerArm", base.lower_arm[0]),
-        get("RightLowerArm", base.lower_arm[1]),
-    ];
-    let ul = [
-        get("LeftUpperLeg", base.upper_leg[0]),
-        get("RightUpperLeg", base.upper_leg[1]),
-    ];
-    let ll = [
-        get("LeftLowerLeg", base.lower_leg[0]),
-        get("RightLowerLeg", base.lower_leg[1]),
-    ];
+    let pair = |bone: &str, d: [f32; 2]| {
+        [
+            get(&format!("Left{bone}"), d[0]),
+            get(&format!("Right{bone}"), d[1]),
+        ]
+    };
+    let ua = pair("UpperArm", base.upper_arm);
+    let la = pair("LowerArm", base.lower_arm);
+    let ul = pair("UpperLeg", base.upper_leg);
+    let ll = pair("LowerLeg", base.lower_leg);
     match given {
         Some(mut p) => {
             p.upper_arm = ua;

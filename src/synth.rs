@@ -422,24 +422,7 @@ pub fn write_take(out: &SynthOutput, path: &Path, command: &str) -> anyhow::Resu
     )?;
     w.write_descriptor(&dev, t0, &descriptor_json(&out.descriptor))?;
     let mut ti = 0;
-    for (rx, bytes) in &out.chunks {
-        // Interleave truth poses by time so a streaming reader sees them in order.
-        while ti < out.truth.len() && out.truth[ti].rx_ns <= *rx {
-            let t = &out.truth[ti];
-            w.write_pose(
-                recording::TOPIC_POSE_TRUTH,
-                t.rx_ns,
-                t.seq,
-                t.t_us,
-                0,
-                t.root,
-                &t.local,
-            )?;
-            ti += 1;
-        }
-        w.write_raw(&dev, *rx, bytes)?;
-    }
-    for t in &out.truth[ti..] {
+    let write_truth = |w: &mut TakeWriter, t: &TruthSample| {
         w.write_pose(
             recording::TOPIC_POSE_TRUTH,
             t.rx_ns,
@@ -448,7 +431,18 @@ pub fn write_take(out: &SynthOutput, path: &Path, command: &str) -> anyhow::Resu
             0,
             t.root,
             &t.local,
-        )?;
+        )
+    };
+    for (rx, bytes) in &out.chunks {
+        // Interleave truth poses by time so a streaming reader sees them in order.
+        while ti < out.truth.len() && out.truth[ti].rx_ns <= *rx {
+            write_truth(&mut w, &out.truth[ti])?;
+            ti += 1;
+        }
+        w.write_raw(&dev, *rx, bytes)?;
+    }
+    for t in &out.truth[ti..] {
+        write_truth(&mut w, t)?;
     }
     w.finish()
         .with_context(|| format!("finishing {}", path.display()))?;
