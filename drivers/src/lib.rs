@@ -23,10 +23,12 @@
 #![deny(missing_docs)]
 
 pub mod exo1;
+pub mod glove;
 pub mod transport;
 
 pub use exo1::{
     decode_frame, default_layout, encode, Descriptor, DriverConfig, DriverError, DriverEvent,
     DriverStats, ExoDriver, Message, Sample, StreamDecoder, SuitEmulator,
 };
+pub use glove::{GloveDriver, GloveError, GloveEvent, GloveInfo, GloveModel, GloveSample, Hand};
 pub use transport::{ReplayChunk, ReplayTransport, SerialTransport, Transport, TransportError};
