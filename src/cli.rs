@@ -66,6 +66,18 @@ pub enum Command {
         /// Use only the first N seconds of the clip.
         #[arg(long)]
         seconds: Option<f32>,
+        /// Leap Motion hand recording (leapjs-playback JSON) for a glove on the left hand.
+        #[arg(long, value_name = "L.json")]
+        left_hand: Option<PathBuf>,
+        /// Leap Motion hand recording for a glove on the right hand.
+        #[arg(long, value_name = "R.json")]
+        right_hand: Option<PathBuf>,
+        /// Glove model: 5dt14, 5dt5, cyberglove22, cyberglove18 or opengloves.
+        #[arg(long, value_name = "MODEL")]
+        glove: Option<mocap_drivers::GloveModel>,
+        /// Full scale of an OpenGloves board: 4095 (ESP32) or 1023 (AVR).
+        #[arg(long, default_value_t = 4095)]
+        glove_full_scale: u16,
     },
     /// Serial ports and HID devices, with VID:PID and the driver that would claim each.
     Devices,
@@ -109,7 +121,19 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
             rate,
             seed,
             seconds,
-        } => synth_cmd(&motion, &out, rate, seed, seconds),
+            left_hand,
+            right_hand,
+            glove,
+            glove_full_scale,
+        } => {
+            let gloves = glove_synth(
+                left_hand.as_deref(),
+                right_hand.as_deref(),
+                glove,
+                glove_full_scale,
+            )?;
+            synth_cmd(&motion, &out, rate, seed, seconds, gloves)
+        }
         Command::Replay {
             take,
             export,
@@ -133,12 +157,41 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// The gloves `synth` was asked for: a model and at least one hand clip, or neither.
+fn glove_synth(
+    left: Option<&Path>,
+    right: Option<&Path>,
+    model: Option<mocap_drivers::GloveModel>,
+    full_scale: u16,
+) -> anyhow::Result<Option<synth::GloveSynth>> {
+    let Some(model) = model else {
+        if left.is_some() || right.is_some() {
+            bail!("--left-hand/--right-hand need --glove MODEL (5dt14, 5dt5, cyberglove22, cyberglove18, opengloves)");
+        }
+        return Ok(None);
+    };
+    if left.is_none() && right.is_none() {
+        bail!("--glove {model} needs --left-hand L.json and/or --right-hand R.json");
+    }
+    if model == mocap_drivers::GloveModel::OpenGloves && !matches!(full_scale, 1023 | 4095) {
+        bail!(
+            "--glove-full-scale {full_scale}: OpenGloves boards report 1023 (AVR) or 4095 (ESP32)"
+        );
+    }
+    let mut gs = synth::GloveSynth::new(model);
+    gs.full_scale = full_scale;
+    gs.left = left.map(crate::leap::load).transpose()?;
+    gs.right = right.map(crate::leap::load).transpose()?;
+    Ok(Some(gs))
+}
+
 fn synth_cmd(
     motion: &Path,
     out: &Path,
     rate: u16,
     seed: u64,
     seconds: Option<f32>,
+    gloves: Option<synth::GloveSynth>,
 ) -> anyhow::Result<()> {
     let bvh = Bvh::from_path(motion)?;
     if rate == 0 || rate > 1000 {
@@ -151,6 +204,7 @@ fn synth_cmd(
         seed,
         seconds,
         descriptor: desc,
+        gloves,
         ..SynthOptions::default()
     };
     let name = motion
@@ -159,11 +213,25 @@ fn synth_cmd(
         .unwrap_or_default();
     let s = synth::synthesize(&bvh, &name, &opts)
         .with_context(|| format!("synthesizing {}", motion.display()))?;
-    let command = format!(
+    let mut command = format!(
         "mocapd synth {} --out {} --rate {rate} --seed {seed}",
         motion.display(),
         out.display()
     );
+    if let Some(g) = &opts.gloves {
+        command += &format!(" --glove {}", g.model);
+    }
+    for g in &s.gloves {
+        eprintln!(
+            "{}: {} {} glove, {} samples at {} Hz from {}",
+            g.device,
+            g.hand,
+            g.model,
+            g.truth.len(),
+            g.rate_hz,
+            g.clip
+        );
+    }
     synth::write_take(&s, out, &command)?;
     let bytes: usize = s.chunks.iter().map(|c| c.1.len()).sum();
     eprintln!(
@@ -209,7 +277,7 @@ pub fn resolve(
             .unwrap_or(0) as u64,
         "solving",
     );
-    let r = pipeline::replay(take, "exo", cfg, |done, _| bar.set_position(done as u64))?;
+    let r = pipeline::replay_take(take, cfg, |done, _| bar.set_position(done as u64))?;
     bar.finish_and_clear();
     Ok(r)
 }
@@ -426,7 +494,8 @@ fn eval_cmd(path: &Path, json: bool) -> anyhow::Result<()> {
         .and_then(|v| v.as_u64())
         .unwrap_or(0);
     let solved: Vec<(u64, Vec3, [Quat; BONES])> = poses.iter().map(|p| (p.0, p.2, p.3)).collect();
-    let report = eval::evaluate(&solved, &take.truth, &layout, from);
+    let mut report = eval::evaluate(&solved, &take.truth, &layout, from);
+    report.hands = eval::evaluate_hands(&take.hand_truth, &r.gloves);
     if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

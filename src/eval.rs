@@ -15,6 +15,9 @@ use crate::stages;
 use glam::{Quat, Vec3};
 use serde::Serialize;
 
+mod hands;
+pub use hands::{evaluate_hands, hand_text, FingerReport, HandReport, QuantityReport};
+
 /// Error statistics in degrees.
 #[derive(Debug, Clone, Copy, Serialize, Default)]
 pub struct Stats {
@@ -66,6 +69,9 @@ pub struct EvalReport {
     pub first_seq: u64,
     pub bones: Vec<BoneReport>,
     pub root: RootReport,
+    /// The gloves, when the take has them (see [`evaluate_hands`]).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub hands: Vec<HandReport>,
 }
 
 /// Compares solved poses with the truth, over the truth samples from `from_seq` on.
@@ -127,6 +133,7 @@ pub fn evaluate(
         first_seq: from_seq,
         bones,
         root: root_report(&roots),
+        hands: Vec::new(),
     }
 }
 
@@ -240,6 +247,9 @@ impl EvalReport {
             "root: rms {:.3} m, max {:.3} m, final {:.3} m over {:.2} m travelled (rms {:.2}%, max {:.2}% of distance)",
             r.rms_m, r.max_m, r.final_m, r.distance_m, r.rms_pct_of_distance, r.max_pct_of_distance
         );
+        for h in &self.hands {
+            s.push_str(&hand_text(h));
+        }
         s
     }
 }

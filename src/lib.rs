@@ -5,8 +5,11 @@
 //! and transports live in the `mocap-drivers` crate.
 
 pub mod bvh;
+pub mod gloves;
+pub mod hand;
 pub mod humanoid;
 pub mod layout;
+pub mod leap;
 pub mod motion;
 pub mod pipeline;
 pub mod recording;

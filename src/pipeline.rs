@@ -11,6 +11,12 @@ use mocap_drivers::exo1::{Descriptor, DriverConfig, DriverEvent, ExoDriver};
 use mocap_drivers::{ReplayChunk, ReplayTransport, TransportError};
 use std::time::Duration;
 
+mod gloves;
+pub use gloves::{
+    apply_hand, glove_devices, glove_driver, join_hands, replay_glove, GloveDevice, GlovePipeline,
+    HandSolved, HostClock, ReplayedGlove,
+};
+
 /// What the pipeline reports, besides poses.
 #[derive(Debug)]
 pub enum Note<'a> {
@@ -100,6 +106,10 @@ pub struct Replayed {
     pub calibration: Option<Calibration>,
     pub skeleton: Option<crate::skeleton::Skeleton>,
     pub driver: mocap_drivers::DriverStats,
+    /// The suit's clock on the host's (from the receive times of its samples).
+    pub clock: HostClock,
+    /// The take's gloves, re-solved and joined to `poses` (see [`replay_take`]).
+    pub gloves: Vec<ReplayedGlove>,
 }
 
 /// Re-solves a take from its recorded raw bytes through the replay transport, with the live decoder and solver.
@@ -136,11 +146,19 @@ pub fn replay_chunks(
     let mut pipe = SuitPipeline::new(cfg);
     let mut poses = Vec::new();
     let mut reads = 0usize;
+    let mut clock = HostClock::default();
+    let mut last_rx = 0u64;
     loop {
         let mut on_pose = |p: &SolvedPose| poses.push(*p);
         let r = driver.poll(Duration::from_millis(1), &mut |ev| {
-            if let DriverEvent::Raw { .. } = ev {
-                reads += 1;
+            match ev {
+                DriverEvent::Raw { rx_time_ns, .. } => {
+                    reads += 1;
+                    last_rx = rx_time_ns;
+                }
+                DriverEvent::Sample { t_us, .. } => clock.observe(t_us, last_rx),
+                DriverEvent::Rebooted => clock.reset(),
+                _ => {}
             }
             pipe.on_event(&ev, &mut on_pose, &mut |_| {});
         });
@@ -161,5 +179,46 @@ pub fn replay_chunks(
         calibration: pipe.solver().and_then(|s| s.calibration().cloned()),
         skeleton: pipe.solver().map(|s| s.skeleton().clone()),
         driver: stats,
+        clock,
+        gloves: Vec::new(),
     })
+}
+
+/// Re-solves a whole take: the suit, then every glove through its own driver, joined on the host clock. A stored
+/// calibration's glove entries are used for the gloves they name (by hand and model); the others calibrate
+/// from the take's opening poses. The gloves' calibrations are added to the result's calibration.
+pub fn replay_take(
+    take: &Take,
+    cfg: SolverConfig,
+    progress: impl FnMut(usize, usize),
+) -> anyhow::Result<Replayed> {
+    let hold_s = cfg.hold_s;
+    let stored: Vec<crate::gloves::GloveCalibration> = cfg
+        .calibration
+        .as_ref()
+        .map(|c| c.gloves.clone())
+        .unwrap_or_default();
+    let mut r = replay(take, "exo", cfg, progress)?;
+    for dev in glove_devices(take) {
+        let cal = stored
+            .iter()
+            .find(|c| c.hand_side() == Some(dev.hand) && c.glove_model() == Some(dev.model))
+            .cloned()
+            .map(|mut c| {
+                c.source = "stored".into();
+                c
+            });
+        r.gloves.push(replay_glove(take, &dev, cal, hold_s)?);
+    }
+    if let Some(skel) = r.skeleton.clone() {
+        join_hands(&mut r.poses, &r.clock, &skel, &r.gloves);
+    }
+    if let Some(c) = r.calibration.as_mut() {
+        c.gloves = r
+            .gloves
+            .iter()
+            .filter_map(|g| g.calibration.clone())
+            .collect();
+    }
+    Ok(r)
 }

@@ -11,6 +11,7 @@
 //! | `/device/<name>/raw` | `mocapd.raw` (no schema) | bytes exactly as read from the port, one message per read |
 //! | `/device/<name>/descriptor` | `json` (`jsonschema`) | device descriptor |
 //! | `/calibration`, `/skeleton`, `/meta`, `/events` | `json` (`jsonschema`) | caller-supplied JSON |
+//! | `/hand/truth` | `json` (`jsonschema`) | synthetic takes: `{hand, device, seq, phase, angles}` per glove sample |
 //! | `/pose/solved`, `/pose/truth` | `mocapd.pose.v1` (no schema) | see [`encode_pose`] |
 
 mod pose;
@@ -40,6 +41,8 @@ pub const TOPIC_SKELETON: &str = "/skeleton";
 pub const TOPIC_META: &str = "/meta";
 /// `/events`: gaps, drops and other events as JSON.
 pub const TOPIC_EVENTS: &str = "/events";
+/// `/hand/truth`: ground-truth finger joint angles per glove sample (synthetic takes), JSON.
+pub const TOPIC_HAND_TRUTH: &str = "/hand/truth";
 /// `/pose/solved`: poses from the solver.
 pub const TOPIC_POSE_SOLVED: &str = "/pose/solved";
 /// `/pose/truth`: ground-truth poses (synthetic takes).

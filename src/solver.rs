@@ -36,6 +36,9 @@ pub struct Calibration {
     pub samples: usize,
     /// Serial number of the suit this calibration belongs to.
     pub serial: String,
+    /// The data gloves' calibrations (open/fist/spread per sensor), one per glove.
+    #[serde(default)]
+    pub gloves: Vec<crate::gloves::GloveCalibration>,
 }
 
 impl Calibration {
@@ -285,6 +288,7 @@ impl Solver {
             source: "t-pose hold".into(),
             samples: self.held.len(),
             serial: self.serial.clone(),
+            gloves: Vec::new(),
         }
     }
 

@@ -20,6 +20,11 @@ use mocap_drivers::exo1::{encode, Ack, Descriptor, Message, Sample, Status, MAX_
 use serde_json::json;
 use std::path::Path;
 
+mod gloves;
+pub use gloves::{
+    synthesize_glove, wrist_angles, GloveStream, GloveSynth, HandTimeline, HandTruth, Phase,
+};
+
 /// Synthesizer settings.
 #[derive(Debug, Clone)]
 pub struct SynthOptions {
@@ -40,6 +45,8 @@ pub struct SynthOptions {
     pub suit_t0_us: u32,
     /// Clip seconds to use (None = all).
     pub seconds: Option<f32>,
+    /// Data gloves to synthesize beside the suit.
+    pub gloves: Option<GloveSynth>,
 }
 
 impl Default for SynthOptions {
@@ -55,6 +62,7 @@ impl Default for SynthOptions {
             host_t0_ns: 1_767_225_600_000_000_000,
             suit_t0_us: 5_000_000,
             seconds: None,
+            gloves: None,
         }
     }
 }
@@ -112,6 +120,8 @@ pub struct SynthOutput {
     /// Sample index where the clip itself starts (after hold and settle).
     pub clip_start: usize,
     pub options: SynthOptions,
+    /// The gloves, when asked for.
+    pub gloves: Vec<GloveStream>,
 }
 
 /// The suit's hinge axes from its descriptor: the first stage of each lower limb (elbow and knee flexion).
@@ -156,7 +166,14 @@ pub fn synthesize(
         .seconds
         .map(|s| (s as f64).min(clip_len))
         .unwrap_or(clip_len);
-    let pre = (opts.hold_s + opts.settle_s) as f64;
+    // With gloves, the arms stay in the T-pose through the hands' calibration poses.
+    let tpose_s = (opts.hold_s
+        + opts
+            .gloves
+            .as_ref()
+            .map(GloveSynth::calibration_s)
+            .unwrap_or(0.0)) as f64;
+    let pre = tpose_s + opts.settle_s as f64;
     let total = ((pre + clip_len) * rate).floor() as usize + 1;
     let clip_start = (pre * rate).ceil() as usize;
 
@@ -188,10 +205,10 @@ pub fn synthesize(
         let t = k as f64 * dt;
         let mut local = [Quat::IDENTITY; BONES];
         let root;
-        if t < opts.hold_s as f64 {
+        if t < tpose_s {
             root = tpose_root;
         } else if t < pre {
-            let s = smoothstep(((t - opts.hold_s as f64) / opts.settle_s.max(1e-3) as f64) as f32);
+            let s = smoothstep(((t - tpose_s) / opts.settle_s.max(1e-3) as f64) as f32);
             for b in 0..BONES {
                 local[b] = Quat::IDENTITY.slerp(first_local[b], s);
             }
@@ -217,6 +234,41 @@ pub fn synthesize(
             root,
             local,
         });
+    }
+
+    // Gloves: finger angles into the truth poses, and each glove's own stream on the same clock.
+    let mut glove_streams = Vec::new();
+    if let Some(gs) = &opts.gloves {
+        let timeline = HandTimeline {
+            hold_s: opts.hold_s as f64,
+            move_s: gs.move_s as f64,
+            fist_s: gs.fist_s as f64,
+            spread_s: gs.spread_s as f64,
+            settle_from: tpose_s,
+            clip_from: pre,
+        };
+        let duration = (total - 1) as f64 * dt;
+        let host_at = |t: f64| opts.host_t0_ns + 1_000_000_000 + (t * 1e9) as u64;
+        for (hand, clip) in [
+            (mocap_drivers::Hand::Left, &gs.left),
+            (mocap_drivers::Hand::Right, &gs.right),
+        ] {
+            let Some(clip) = clip else { continue };
+            for (k, ts) in truth.iter_mut().enumerate() {
+                timeline
+                    .at(clip, k as f64 * dt)
+                    .0
+                    .write_local(hand, &mut ts.local);
+            }
+            let bone = match hand {
+                mocap_drivers::Hand::Left => idx::L_HAND,
+                mocap_drivers::Hand::Right => idx::R_HAND,
+            };
+            let wrist = |t: f64| truth[((t / dt).round() as usize).min(total - 1)].local[bone];
+            glove_streams.push(synthesize_glove(
+                gs, hand, clip, &timeline, duration, &host_at, &wrist, &mut rng,
+            )?);
+        }
     }
 
     // Foot switches: a contact point that is low and slow, with hysteresis.
@@ -383,6 +435,7 @@ pub fn synthesize(
         lengths,
         clip_start,
         options: opts.clone(),
+        gloves: glove_streams,
     })
 }
 
@@ -418,9 +471,61 @@ pub fn write_take(out: &SynthOutput, path: &Path, command: &str) -> anyhow::Resu
             "truth_proportions": out.motion.proportions,
             // What an operator would enter for this performer (the suit measures the limbs itself).
             "performer": out.motion.proportions,
+            "clip_start_s": out.clip_start as f64 / out.options.rate_hz.max(1) as f64,
+            "gloves": out.gloves.iter().map(|g| json!({
+                "device": g.device,
+                "model": g.model.as_str(),
+                "hand": g.hand.as_str(),
+                "clip": g.clip,
+                "rate_hz": g.rate_hz,
+                "full_scale": g.full_scale,
+                "serial": g.serial,
+                "sensor_open": g.physics.open,
+                "sensor_gain_counts_per_rad": g.physics.gain,
+                "sensor_curvature": g.physics.curvature,
+                "sensor_crosstalk": g.physics.crosstalk,
+                "noise_counts": g.physics.noise,
+            })).collect::<Vec<_>>(),
         }),
     )?;
     w.write_descriptor(&dev, t0, &descriptor_json(&out.descriptor))?;
+    let mut glove_devs = Vec::new();
+    for g in &out.gloves {
+        let d = w.add_device(&g.device, g.model.as_str(), "synth")?;
+        w.write_descriptor(&d, t0, &glove_descriptor_json(g))?;
+        glove_devs.push(d);
+    }
+    // Every glove read and hand truth, merged by time with the suit's so a streaming reader sees them in order.
+    let mut glove_events: Vec<(u64, usize, usize, bool)> = Vec::new();
+    for (gi, g) in out.gloves.iter().enumerate() {
+        glove_events.extend(
+            g.chunks
+                .iter()
+                .enumerate()
+                .map(|(i, c)| (c.0, gi, i, false)),
+        );
+        glove_events.extend(
+            g.truth
+                .iter()
+                .enumerate()
+                .map(|(i, t)| (t.rx_ns, gi, i, true)),
+        );
+    }
+    glove_events.sort_by_key(|e| (e.0, e.3));
+    let mut gi_next = 0;
+    let write_glove = |w: &mut TakeWriter, e: &(u64, usize, usize, bool)| -> anyhow::Result<()> {
+        let g = &out.gloves[e.1];
+        if e.3 {
+            let t = &g.truth[e.2];
+            w.write_json(
+                recording::TOPIC_HAND_TRUTH,
+                t.rx_ns,
+                &json!({"hand": g.hand.as_str(), "device": g.device, "seq": t.seq, "phase": t.phase.as_str(), "angles": t.angles}),
+            )
+        } else {
+            w.write_raw(&glove_devs[e.1], e.0, &g.chunks[e.2].1)
+        }
+    };
     let mut ti = 0;
     let write_truth = |w: &mut TakeWriter, t: &TruthSample| {
         w.write_pose(
@@ -439,12 +544,31 @@ pub fn write_take(out: &SynthOutput, path: &Path, command: &str) -> anyhow::Resu
             write_truth(&mut w, &out.truth[ti])?;
             ti += 1;
         }
+        while gi_next < glove_events.len() && glove_events[gi_next].0 <= *rx {
+            write_glove(&mut w, &glove_events[gi_next])?;
+            gi_next += 1;
+        }
         w.write_raw(&dev, *rx, bytes)?;
     }
     for t in &out.truth[ti..] {
         write_truth(&mut w, t)?;
     }
+    for e in &glove_events[gi_next..] {
+        write_glove(&mut w, e)?;
+    }
     w.finish()
         .with_context(|| format!("finishing {}", path.display()))?;
     Ok(())
+}
+
+/// A synthesized glove's descriptor: what the driver would learn from the device or the operator.
+pub fn glove_descriptor_json(g: &GloveStream) -> serde_json::Value {
+    json!({
+        "model": g.model.as_str(),
+        "hand": g.hand.as_str(),
+        "serial": g.serial,
+        "full_scale": g.full_scale,
+        "rate_hz": g.rate_hz,
+        "sensors": g.model.sensor_names(),
+    })
 }

@@ -22,13 +22,19 @@
 //! (or `uucp`) group.
 #![deny(missing_docs)]
 
+pub mod cyberglove;
 pub mod exo1;
+pub mod fivedt;
 pub mod glove;
+pub mod hid;
+pub mod opengloves;
 pub mod transport;
 
 pub use exo1::{
     decode_frame, default_layout, encode, Descriptor, DriverConfig, DriverError, DriverEvent,
     DriverStats, ExoDriver, Message, Sample, StreamDecoder, SuitEmulator,
 };
+pub use fivedt::{FiveDtDriver, FiveDtStats};
 pub use glove::{GloveDriver, GloveError, GloveEvent, GloveInfo, GloveModel, GloveSample, Hand};
+pub use hid::{HidDeviceInfo, HidTransport};
 pub use transport::{ReplayChunk, ReplayTransport, SerialTransport, Transport, TransportError};

@@ -18,8 +18,8 @@ use mcap::MAGIC;
 use super::pose::{decode_pose, PoseRecord};
 use super::{
     JSON_ENCODING, MAX_DECODED_BYTES, MAX_RECORD_BYTES, MAX_TAKE_FILE_BYTES, POSE_ENCODING,
-    RAW_ENCODING, TOPIC_CALIBRATION, TOPIC_EVENTS, TOPIC_META, TOPIC_POSE_SOLVED, TOPIC_POSE_TRUTH,
-    TOPIC_SKELETON,
+    RAW_ENCODING, TOPIC_CALIBRATION, TOPIC_EVENTS, TOPIC_HAND_TRUTH, TOPIC_META, TOPIC_POSE_SOLVED,
+    TOPIC_POSE_TRUTH, TOPIC_SKELETON,
 };
 
 mod op {
@@ -56,6 +56,8 @@ pub struct Take {
     pub truth: Vec<PoseRecord>,
     /// `/events`, in file order.
     pub events: Vec<serde_json::Value>,
+    /// `/hand/truth`, in file order.
+    pub hand_truth: Vec<serde_json::Value>,
     /// The file had no footer (a killed writer): this is what its complete chunks held.
     pub recovered: bool,
 }
@@ -185,6 +187,7 @@ enum Route {
     Skeleton,
     Meta,
     Events,
+    HandTruth,
     Solved,
     Truth,
     /// A topic a take does not define: read and ignored.
@@ -335,6 +338,7 @@ impl Builder {
                 TOPIC_SKELETON => (Route::Skeleton, JSON_ENCODING),
                 TOPIC_META => (Route::Meta, JSON_ENCODING),
                 TOPIC_EVENTS => (Route::Events, JSON_ENCODING),
+                TOPIC_HAND_TRUTH => (Route::HandTruth, JSON_ENCODING),
                 TOPIC_POSE_SOLVED => (Route::Solved, POSE_ENCODING),
                 TOPIC_POSE_TRUTH => (Route::Truth, POSE_ENCODING),
                 _ => return Ok(Route::Other),
@@ -391,6 +395,10 @@ impl Builder {
             Route::Events => {
                 let value = json()?;
                 take.events.push(value);
+            }
+            Route::HandTruth => {
+                let value = json()?;
+                take.hand_truth.push(value);
             }
             Route::Solved => {
                 let value = pose()?;

@@ -20,8 +20,8 @@ use mcap::{Compression, WriteOptions};
 use super::pose::{encode_pose, POSE_HEADER_LEN};
 use super::{
     descriptor_topic, raw_topic, JSON_ENCODING, METADATA_NAME, POSE_ENCODING, PROFILE,
-    RAW_ENCODING, TOPIC_CALIBRATION, TOPIC_EVENTS, TOPIC_META, TOPIC_POSE_SOLVED, TOPIC_POSE_TRUTH,
-    TOPIC_SKELETON,
+    RAW_ENCODING, TOPIC_CALIBRATION, TOPIC_EVENTS, TOPIC_HAND_TRUTH, TOPIC_META, TOPIC_POSE_SOLVED,
+    TOPIC_POSE_TRUTH, TOPIC_SKELETON,
 };
 
 /// Target uncompressed chunk size: a chunk closes by itself past this, or at [`TakeWriter::flush`].
@@ -37,7 +37,7 @@ const POSE_LAYOUT: &str = "little-endian: seq u64, t_us u64, flags u32 (bit0 = f
      rotations in skeleton order; log_time = publish_time = host time of the sample, ns since the UNIX epoch";
 
 /// The JSON channels: topic, schema name, description.
-const JSON_TOPICS: [(&str, &str, &str); 4] = [
+const JSON_TOPICS: [(&str, &str, &str); 5] = [
     (
         TOPIC_CALIBRATION,
         "mocapd.Calibration",
@@ -57,6 +57,11 @@ const JSON_TOPICS: [(&str, &str, &str); 4] = [
         TOPIC_EVENTS,
         "mocapd.Event",
         "recorder events such as {\"kind\":\"gap\"} or {\"kind\":\"dropped\",\"count\":n}",
+    ),
+    (
+        TOPIC_HAND_TRUTH,
+        "mocapd.HandTruth",
+        "ground-truth finger joint angles (radians) of one glove sample: {hand, device, seq, phase, angles}",
     ),
 ];
 const DESCRIPTOR_SCHEMA: &str = "mocapd.DeviceDescriptor";
@@ -255,7 +260,7 @@ impl TakeWriter {
                 let Some(&(topic, schema_name, description)) =
                     JSON_TOPICS.iter().find(|(t, _, _)| *t == topic)
                 else {
-                    bail!("not a JSON topic of a take (expected one of /calibration, /skeleton, /meta, /events)");
+                    bail!("not a JSON topic of a take (expected one of /calibration, /skeleton, /meta, /events, /hand/truth)");
                 };
                 let schema = self.json_schema(schema_name, description)?;
                 let meta = BTreeMap::from([("layout".to_string(), json_layout(description))]);

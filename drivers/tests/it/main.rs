@@ -2,9 +2,12 @@
 
 mod alloc;
 mod capture;
+mod cyberglove;
 mod driver;
 mod emulator;
+mod fivedt;
 mod garbage;
+mod opengloves;
 mod pty;
 mod transport;
 mod util;

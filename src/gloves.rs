@@ -1,0 +1,801 @@
+//! Glove sensors to finger joint angles: what each model's sensors measure, calibration (stored, or from a take's opening poses) and the per-sample hand solve.
+//!
+//! Every sensor of a model measures one [`Quantity`] of the hand (a joint's flexion, the mean flexion over a
+//! finger's joints, the spread between two fingers, ...) through an unknown offset and gain: ranges are a small,
+//! device- and performer-specific part of full scale, and sensors can be inverted. A [`GloveCalibration`] holds
+//! each sensor's raw value in the open, flat hand and its signed gain (counts per radian), learnt from the fist
+//! (flexion sensors) and the spread hand (spread sensors; a nominal gain when the take has no spread pose).
+//! [`solve`] inverts the sensors and fills what the glove does not measure from anatomical coupling (DIP from
+//! PIP, a whole-finger curl split in the proportions of the reference fist).
+//!
+//! A take without a stored calibration calibrates itself ([`SelfCalibrator`]): the suit's T-pose hold with open,
+//! flat hands gives the open values, the next steady pose far from open is the fist, and a steady pose after it
+//! with the fingers straight but spread is the spread hand.
+
+use crate::hand::{HandAngles, MIDDLE, THUMB};
+use mocap_drivers::glove::MAX_SENSORS;
+use mocap_drivers::{GloveModel, Hand};
+use serde::{Deserialize, Serialize};
+
+/// What one sensor measures, in radians.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Quantity {
+    /// Flexion of one joint (finger, segment).
+    Flex(u8, u8),
+    /// Mean flexion over a finger's segments `from..=to` (a bend sensor or tendon spanning several joints).
+    Curl { finger: u8, from: u8, to: u8 },
+    /// Abduction of finger `a` minus abduction of finger `b` (a sensor between two fingers).
+    Spread(u8, u8),
+    /// Abduction of one finger relative to the hand's long axis.
+    Abd(u8),
+    /// Palm arch.
+    Arch,
+    /// Wrist pitch (0) or yaw (1).
+    Wrist(u8),
+}
+
+use Quantity::*;
+
+const fn curl(finger: u8, from: u8, to: u8) -> Quantity {
+    Curl { finger, from, to }
+}
+
+const FIVEDT14: [Quantity; 14] = [
+    Flex(0, 1),
+    Flex(0, 2),
+    Spread(0, 1),
+    Flex(1, 0),
+    Flex(1, 1),
+    Spread(1, 2),
+    Flex(2, 0),
+    Flex(2, 1),
+    Spread(2, 3),
+    Flex(3, 0),
+    Flex(3, 1),
+    Spread(3, 4),
+    Flex(4, 0),
+    Flex(4, 1),
+];
+const FIVEDT5: [Quantity; 5] = [
+    curl(0, 1, 2),
+    curl(1, 0, 1),
+    curl(2, 0, 1),
+    curl(3, 0, 1),
+    curl(4, 0, 1),
+];
+const CYBERGLOVE22: [Quantity; 22] = [
+    Flex(0, 0),
+    Flex(0, 1),
+    Flex(0, 2),
+    Spread(0, 1),
+    Flex(1, 0),
+    Flex(1, 1),
+    Flex(1, 2),
+    Flex(2, 0),
+    Flex(2, 1),
+    Flex(2, 2),
+    Spread(1, 2),
+    Flex(3, 0),
+    Flex(3, 1),
+    Flex(3, 2),
+    Spread(2, 3),
+    Flex(4, 0),
+    Flex(4, 1),
+    Flex(4, 2),
+    Spread(3, 4),
+    Arch,
+    Wrist(0),
+    Wrist(1),
+];
+const CYBERGLOVE18: [Quantity; 18] = [
+    Flex(0, 0),
+    Flex(0, 1),
+    Flex(0, 2),
+    Spread(0, 1),
+    Flex(1, 0),
+    Flex(1, 1),
+    Flex(2, 0),
+    Flex(2, 1),
+    Spread(1, 2),
+    Flex(3, 0),
+    Flex(3, 1),
+    Spread(2, 3),
+    Flex(4, 0),
+    Flex(4, 1),
+    Spread(3, 4),
+    Arch,
+    Wrist(0),
+    Wrist(1),
+];
+const OPENGLOVES: [Quantity; 10] = [
+    curl(0, 0, 2),
+    curl(1, 0, 2),
+    curl(2, 0, 2),
+    curl(3, 0, 2),
+    curl(4, 0, 2),
+    Abd(0),
+    Abd(1),
+    Abd(2),
+    Abd(3),
+    Abd(4),
+];
+
+/// What each sensor of `model` measures, in the driver's sensor order.
+pub fn quantities(model: GloveModel) -> &'static [Quantity] {
+    match model {
+        GloveModel::FiveDt14 => &FIVEDT14,
+        GloveModel::FiveDt5 => &FIVEDT5,
+        GloveModel::CyberGlove22 => &CYBERGLOVE22,
+        GloveModel::CyberGlove18 => &CYBERGLOVE18,
+        GloveModel::OpenGloves => &OPENGLOVES,
+    }
+}
+
+impl Quantity {
+    /// The value of this quantity on a hand, radians.
+    pub fn measure(&self, a: &HandAngles) -> f32 {
+        match *self {
+            Flex(f, s) => a.flex[f as usize][s as usize],
+            Curl { finger, from, to } => {
+                let f = &a.flex[finger as usize][from as usize..=to as usize];
+                f.iter().sum::<f32>() / f.len() as f32
+            }
+            Spread(x, y) => a.abd[x as usize] - a.abd[y as usize],
+            Abd(f) => a.abd[f as usize],
+            Arch => a.arch,
+            Wrist(k) => a.wrist[k as usize],
+        }
+    }
+
+    /// True for quantities that measure finger flexion (the accuracy target is about these).
+    pub fn is_flexion(&self) -> bool {
+        matches!(self, Flex(..) | Curl { .. })
+    }
+
+    /// True for quantities calibrated from the spread pose.
+    pub fn is_spread(&self) -> bool {
+        matches!(self, Spread(..) | Abd(_))
+    }
+
+    /// The finger this quantity belongs to (the first one for spreads), if any.
+    pub fn finger(&self) -> Option<usize> {
+        match *self {
+            Flex(f, _) | Curl { finger: f, .. } | Spread(f, _) | Abd(f) => Some(f as usize),
+            Arch | Wrist(_) => None,
+        }
+    }
+
+    /// A short label such as `Index PIP`, `Ring curl (MCP-DIP)` or `Index-Middle spread`.
+    pub fn label(&self) -> String {
+        use crate::hand::{FINGERS, JOINTS};
+        match *self {
+            Flex(f, s) => format!("{} {}", FINGERS[f as usize], JOINTS[f as usize][s as usize]),
+            Curl { finger, from, to } => format!(
+                "{} curl ({}-{})",
+                FINGERS[finger as usize],
+                JOINTS[finger as usize][from as usize],
+                JOINTS[finger as usize][to as usize]
+            ),
+            Spread(x, y) => format!("{}-{} spread", FINGERS[x as usize], FINGERS[y as usize]),
+            Abd(f) => format!("{} splay", FINGERS[f as usize]),
+            Arch => "palm arch".into(),
+            Wrist(0) => "wrist pitch".into(),
+            Wrist(_) => "wrist yaw".into(),
+        }
+    }
+}
+
+/// Raw-count properties of a model's sensors.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorScale {
+    /// Smallest and largest count the wire can carry.
+    pub min: u16,
+    pub max: u16,
+    /// Typical magnitude of the gain, counts per radian (the nominal gain for sensors no pose calibrates).
+    pub counts_per_rad: f32,
+}
+
+/// Typical raw ranges: 5DT fibres use ~800-1300 of 4095 counts over a fist (~1.6 rad of mean bend), CyberGlove
+/// 8-bit sensors ~100-150 of 254, OpenGloves' firmware maps its own min/max to nearly the full scale.
+pub fn scale(model: GloveModel, full_scale: u16) -> SensorScale {
+    match model {
+        GloveModel::FiveDt14 | GloveModel::FiveDt5 => SensorScale {
+            min: 0,
+            max: 4095,
+            counts_per_rad: 650.0,
+        },
+        GloveModel::CyberGlove22 | GloveModel::CyberGlove18 => {
+            if full_scale > 254 {
+                SensorScale {
+                    min: 1,
+                    max: 4094,
+                    counts_per_rad: 1200.0,
+                }
+            } else {
+                SensorScale {
+                    min: 1,
+                    max: 254,
+                    counts_per_rad: 75.0,
+                }
+            }
+        }
+        GloveModel::OpenGloves => SensorScale {
+            min: 0,
+            max: full_scale.max(1),
+            counts_per_rad: full_scale.max(1) as f32 / 1.45,
+        },
+    }
+}
+
+/// One glove's calibration: per sensor, the raw value with the hand open and flat and the signed gain.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GloveCalibration {
+    /// Model name (`5dt14`, ...).
+    pub model: String,
+    /// `left` or `right`.
+    pub hand: String,
+    /// Raw value per sensor with the hand open and flat, fingers together.
+    pub open: Vec<f32>,
+    /// Raw value per sensor in the fist, when one was seen.
+    pub fist: Option<Vec<f32>>,
+    /// Raw value per sensor with the fingers spread, when one was seen.
+    pub spread: Option<Vec<f32>>,
+    /// Counts per radian per sensor, signed (negative for inverted sensors).
+    pub gain: Vec<f32>,
+    /// How each gain was found: `fist`, `spread` or `nominal`.
+    pub gain_source: Vec<String>,
+    /// `opening poses`, `guided` or `stored`.
+    pub source: String,
+    /// Device serial number, when known.
+    pub serial: Option<String>,
+    /// Warnings worth showing an operator (dead sensors, a missing pose).
+    pub warnings: Vec<String>,
+}
+
+impl GloveCalibration {
+    /// Builds a calibration from mean raw values in the reference poses.
+    pub fn from_poses(
+        model: GloveModel,
+        hand: Hand,
+        full_scale: u16,
+        open: &[f32],
+        fist: Option<&[f32]>,
+        spread: Option<&[f32]>,
+    ) -> GloveCalibration {
+        let q = quantities(model);
+        let sc = scale(model, full_scale);
+        let (flat, fist_a, spread_a) =
+            (HandAngles::flat(), HandAngles::fist(), HandAngles::spread());
+        // A sensor that moves less than this between poses is not telling us its gain.
+        let min_span = 0.02 * (sc.max - sc.min) as f32;
+        let mut gain = Vec::with_capacity(q.len());
+        let mut gain_source = Vec::with_capacity(q.len());
+        let mut warnings = Vec::new();
+        for (i, qi) in q.iter().enumerate() {
+            let pick = if qi.is_spread() {
+                spread.map(|s| (s[i], qi.measure(&spread_a) - qi.measure(&flat), "spread"))
+            } else if qi.is_flexion() {
+                fist.map(|f| (f[i], qi.measure(&fist_a) - qi.measure(&flat), "fist"))
+            } else {
+                None
+            };
+            let mut g = None;
+            if let Some((raw, dq, src)) = pick {
+                let span = raw - open[i];
+                if dq.abs() > 1e-3 && span.abs() >= min_span {
+                    g = Some((span / dq, src));
+                } else if dq.abs() > 1e-3 {
+                    warnings.push(format!(
+                        "{}: moved only {:.0} counts between open and {src}; using the nominal gain",
+                        qi.label(),
+                        span.abs()
+                    ));
+                }
+            }
+            let (g, src) = g.unwrap_or((sc.counts_per_rad, "nominal"));
+            gain.push(g);
+            gain_source.push(src.to_string());
+        }
+        if fist.is_none() {
+            warnings.push("no fist seen: flexion gains are nominal".into());
+        }
+        GloveCalibration {
+            model: model.as_str().into(),
+            hand: hand.as_str().into(),
+            open: open.to_vec(),
+            fist: fist.map(<[f32]>::to_vec),
+            spread: spread.map(<[f32]>::to_vec),
+            gain,
+            gain_source,
+            source: "opening poses".into(),
+            serial: None,
+            warnings,
+        }
+    }
+
+    /// The model this calibration is for.
+    pub fn glove_model(&self) -> Option<GloveModel> {
+        self.model.parse().ok()
+    }
+
+    /// The hand this calibration is for.
+    pub fn hand_side(&self) -> Option<Hand> {
+        self.hand.parse().ok()
+    }
+}
+
+/// Coupling of unmeasured joints, from the reference fist: DIP follows PIP, the thumb's CMC follows its MCP.
+fn coupled(a: &mut HandAngles, measured: &[[bool; 3]; 5]) {
+    let fist = HandAngles::fist();
+    for f in 0..5 {
+        for s in 0..3 {
+            if measured[f][s] {
+                continue;
+            }
+            // Follow the nearest measured joint of the same finger, in the fist's proportions.
+            let near = [s.wrapping_sub(1), s + 1, s.wrapping_sub(2), s + 2]
+                .into_iter()
+                .find(|&k| k < 3 && measured[f][k]);
+            if let Some(k) = near {
+                let ratio = fist.flex[f][s] / fist.flex[f][k];
+                a.flex[f][s] = a.flex[f][k] * ratio;
+            }
+        }
+    }
+}
+
+/// Which joints' flexion a model measures directly (a joint covered by a curl counts as measured by its curl).
+pub fn measured_joints(model: GloveModel) -> [[bool; 3]; 5] {
+    let mut m = [[false; 3]; 5];
+    for q in quantities(model) {
+        match *q {
+            Flex(f, s) => m[f as usize][s as usize] = true,
+            Curl { finger, from, to } => {
+                for s in from..=to {
+                    m[finger as usize][s as usize] = true;
+                }
+            }
+            _ => {}
+        }
+    }
+    m
+}
+
+/// Raw values → hand angles with a calibration. Allocation-free.
+pub fn solve(model: GloveModel, cal: &GloveCalibration, raw: &[u16], out: &mut HandAngles) {
+    let q = quantities(model);
+    let n = q
+        .len()
+        .min(raw.len())
+        .min(cal.open.len())
+        .min(cal.gain.len());
+    let fist = HandAngles::fist();
+    let flat = HandAngles::flat();
+    let mut a = HandAngles::default();
+    let mut spreads = [f32::NAN; 5];
+    let mut abd = [f32::NAN; 5];
+    let mut only_curls = [[false; 3]; 5];
+    for i in 0..n {
+        let v = (raw[i] as f32 - cal.open[i]) / cal.gain[i] + q[i].measure(&flat);
+        match q[i] {
+            Flex(f, s) => a.flex[f as usize][s as usize] = v,
+            Curl { finger, from, to } => {
+                let f = finger as usize;
+                let fist_mean = q[i].measure(&fist);
+                let c = if fist_mean.abs() > 1e-6 {
+                    v / fist_mean
+                } else {
+                    0.0
+                };
+                for s in 0..3 {
+                    a.flex[f][s] = c * fist.flex[f][s];
+                }
+                for s in from..=to {
+                    only_curls[f][s as usize] = true;
+                }
+            }
+            Spread(x, _) => spreads[x as usize] = v,
+            Abd(f) => abd[f as usize] = v,
+            Arch => a.arch = v,
+            Wrist(k) => a.wrist[k as usize] = v,
+        }
+    }
+    // Unmeasured joints of per-joint gloves follow their neighbours; curls already set all three.
+    let mut measured = measured_joints(model);
+    for f in 0..5 {
+        if only_curls[f].iter().any(|x| *x) {
+            measured[f] = [true; 3];
+        }
+    }
+    coupled(&mut a, &measured);
+    // Abduction: absolute where the glove measures it, otherwise chained from the spreads, anchored on the
+    // middle finger (whose own abduction no glove senses).
+    for f in 0..5 {
+        if !abd[f].is_nan() {
+            a.abd[f] = abd[f];
+        }
+    }
+    if spreads.iter().any(|s| !s.is_nan()) {
+        let s = |k: usize| if spreads[k].is_nan() { 0.0 } else { spreads[k] };
+        a.abd[MIDDLE] = 0.0;
+        a.abd[1] = a.abd[MIDDLE] + s(1);
+        a.abd[3] = a.abd[MIDDLE] - s(2);
+        a.abd[4] = a.abd[3] - s(3);
+        a.abd[THUMB] = a.abd[1] + s(0);
+    }
+    a.clamp();
+    *out = a;
+}
+
+/// How a take's opening calibrates a glove: the first `hold_s` of samples are the open, flat hand (the suit's
+/// T-pose hold); the next steady pose far from open is the fist; a steady pose after it with the fingers
+/// straight and the spread sensors far from open is the spread hand.
+pub struct SelfCalibrator {
+    model: GloveModel,
+    hand: Hand,
+    full_scale: u16,
+    hold_s: f64,
+    t0: Option<f64>,
+    samples: Vec<(f64, [u16; MAX_SENSORS])>,
+    done: Option<GloveCalibration>,
+}
+
+/// How long a pose must stay steady to count, seconds.
+pub const STEADY_S: f64 = 0.5;
+/// Give up looking for a fist this long after the hold, seconds.
+pub const GIVE_UP_S: f64 = 12.0;
+
+impl SelfCalibrator {
+    pub fn new(model: GloveModel, hand: Hand, full_scale: u16, hold_s: f32) -> Self {
+        let rate = model.nominal_rate_hz() as f64 * 1.5;
+        let cap = ((hold_s as f64 + GIVE_UP_S + 1.0) * rate) as usize;
+        SelfCalibrator {
+            model,
+            hand,
+            full_scale,
+            hold_s: hold_s as f64,
+            t0: None,
+            samples: Vec::with_capacity(cap),
+            done: None,
+        }
+    }
+
+    /// The calibration once found.
+    pub fn calibration(&self) -> Option<&GloveCalibration> {
+        self.done.as_ref()
+    }
+
+    /// Feeds one sample (time in seconds on any clock). Returns the calibration the moment it is complete.
+    pub fn push(&mut self, t: f64, raw: &[u16]) -> Option<&GloveCalibration> {
+        if self.done.is_some() {
+            return None;
+        }
+        let t0 = *self.t0.get_or_insert(t);
+        if self.samples.len() < self.samples.capacity() {
+            let mut v = [0u16; MAX_SENSORS];
+            let n = raw.len().min(MAX_SENSORS);
+            v[..n].copy_from_slice(&raw[..n]);
+            self.samples.push((t - t0, v));
+        }
+        let elapsed = t - t0;
+        if elapsed < self.hold_s + STEADY_S {
+            return None;
+        }
+        let full = self.samples.len() == self.samples.capacity();
+        let give_up = elapsed > self.hold_s + GIVE_UP_S || full;
+        if let Some(c) = self.analyse(give_up) {
+            self.done = Some(c);
+        }
+        self.done.as_ref()
+    }
+
+    fn mean(&self, range: std::ops::Range<usize>, n: usize) -> Vec<f32> {
+        let mut m = vec![0.0f32; n];
+        let k = range.len().max(1) as f32;
+        for (_, v) in &self.samples[range] {
+            for i in 0..n {
+                m[i] += v[i] as f32 / k;
+            }
+        }
+        m
+    }
+
+    /// Steady plateaus after the hold: index ranges where every sensor stays within a tolerance for `STEADY_S`.
+    fn analyse(&self, give_up: bool) -> Option<GloveCalibration> {
+        let q = quantities(self.model);
+        let n = q.len();
+        let sc = scale(self.model, self.full_scale);
+        let span = (sc.max - sc.min) as f32;
+        let hold_end = self
+            .samples
+            .partition_point(|(t, _)| *t < self.hold_s - 0.1);
+        let hold_start = self
+            .samples
+            .partition_point(|(t, _)| *t < 0.2f64.min(self.hold_s * 0.2));
+        if hold_end <= hold_start {
+            return None;
+        }
+        let open = self.mean(hold_start..hold_end, n);
+        let dev = |v: &[u16; MAX_SENSORS], pick: &dyn Fn(&Quantity) -> bool| -> f32 {
+            let (mut s, mut c) = (0.0f32, 0usize);
+            for i in 0..n {
+                if pick(&q[i]) {
+                    s += (v[i] as f32 - open[i]).abs();
+                    c += 1;
+                }
+            }
+            if c == 0 {
+                0.0
+            } else {
+                s / c as f32 / span
+            }
+        };
+        let flexion = |x: &Quantity| x.is_flexion();
+        let spreading = |x: &Quantity| x.is_spread();
+        let tol = 0.03 * span;
+        // Plateaus: maximal runs after the hold where a trailing STEADY_S window stays within `tol`.
+        let mut plateaus: Vec<(usize, usize)> = Vec::new();
+        let mut lo = hold_end;
+        let mut run_start: Option<usize> = None;
+        let mut mins = [0u16; MAX_SENSORS];
+        let mut maxs = [0u16; MAX_SENSORS];
+        for k in hold_end..self.samples.len() {
+            let tk = self.samples[k].0;
+            while self.samples[lo].0 < tk - STEADY_S {
+                lo += 1;
+            }
+            let window_ok = tk - self.samples[lo].0 >= STEADY_S * 0.9 && {
+                mins[..n].copy_from_slice(&self.samples[lo].1[..n]);
+                maxs[..n].copy_from_slice(&self.samples[lo].1[..n]);
+                for (_, v) in &self.samples[lo..=k] {
+                    for i in 0..n {
+                        mins[i] = mins[i].min(v[i]);
+                        maxs[i] = maxs[i].max(v[i]);
+                    }
+                }
+                (0..n).all(|i| (maxs[i] - mins[i]) as f32 <= tol)
+            };
+            match (window_ok, run_start) {
+                (true, None) => run_start = Some(lo),
+                (false, Some(s)) => {
+                    plateaus.push((s, k));
+                    run_start = None;
+                }
+                _ => {}
+            }
+        }
+        let open_run = run_start;
+        if let Some(s) = open_run {
+            plateaus.push((s, self.samples.len()));
+        }
+        let mid = |(a, b): (usize, usize)| &self.samples[(a + b) / 2].1;
+        // The fist: the first closed plateau whose flexion sensors are far from open.
+        let fist_idx = plateaus.iter().position(|&p| dev(mid(p), &flexion) > 0.06);
+        let Some(fi) = fist_idx else {
+            return give_up.then(|| {
+                let mut c = GloveCalibration::from_poses(
+                    self.model,
+                    self.hand,
+                    self.full_scale,
+                    &open,
+                    None,
+                    None,
+                );
+                c.warnings
+                    .push("no steady fist after the T-pose hold".into());
+                c
+            });
+        };
+        let fist_p = plateaus[fi];
+        let fist_still_running = fist_p.1 == self.samples.len();
+        if fist_still_running && !give_up {
+            return None;
+        }
+        let trim = |(a, b): (usize, usize)| {
+            let edge = (b - a) / 6;
+            (a + edge)..(b - edge).max(a + edge + 1)
+        };
+        let fist = self.mean(trim(fist_p), n);
+        let fist_dev = dev(mid(fist_p), &flexion);
+        // The spread hand: the next plateau with straight fingers and spread sensors far from open.
+        let has_spread_sensors = q.iter().any(Quantity::is_spread);
+        let mut spread = None;
+        if has_spread_sensors {
+            for &p in &plateaus[fi + 1..] {
+                let v = mid(p);
+                if dev(v, &flexion) < 0.3 * fist_dev && dev(v, &spreading) > 0.03 {
+                    if p.1 == self.samples.len() && !give_up {
+                        return None;
+                    }
+                    spread = Some(self.mean(trim(p), n));
+                    break;
+                }
+            }
+            // Wait for a spread pose until the hand has been doing something else for a while.
+            let t_after_fist =
+                self.samples.last().map(|s| s.0).unwrap_or(0.0) - self.samples[fist_p.1 - 1].0;
+            if spread.is_none() && t_after_fist < 2.0 * STEADY_S + 1.0 && !give_up {
+                return None;
+            }
+        }
+        let mut c = GloveCalibration::from_poses(
+            self.model,
+            self.hand,
+            self.full_scale,
+            &open,
+            Some(&fist),
+            spread.as_deref(),
+        );
+        if has_spread_sensors && spread.is_none() {
+            c.warnings
+                .push("no spread pose: spread gains are nominal".into());
+        }
+        Some(c)
+    }
+}
+
+/// The device side of the sensor model, for the synthesizer: per sensor an open value, a signed gain, a small
+/// curvature and crosstalk from the neighbouring joint, so a two-point calibration is good but not exact.
+#[derive(Debug, Clone)]
+pub struct SensorPhysics {
+    pub open: Vec<f32>,
+    pub gain: Vec<f32>,
+    /// Relative curvature: the response is gain·(x + curvature·x²/x_fist).
+    pub curvature: Vec<f32>,
+    /// Fraction of the next joint's flexion a flexion sensor also picks up.
+    pub crosstalk: Vec<f32>,
+    /// Noise, counts (standard deviation).
+    pub noise: f32,
+    pub scale: SensorScale,
+}
+
+impl SensorPhysics {
+    /// Random but plausible sensors for a glove of `model`.
+    pub fn random(
+        model: GloveModel,
+        full_scale: u16,
+        rng: &mut crate::synth::Rng,
+    ) -> SensorPhysics {
+        let q = quantities(model);
+        let sc = scale(model, full_scale);
+        let span = (sc.max - sc.min) as f32;
+        let mut p = SensorPhysics {
+            open: Vec::new(),
+            gain: Vec::new(),
+            curvature: Vec::new(),
+            crosstalk: Vec::new(),
+            noise: match model {
+                GloveModel::FiveDt14 | GloveModel::FiveDt5 => 2.0,
+                GloveModel::CyberGlove22 | GloveModel::CyberGlove18 if full_scale <= 254 => 0.4,
+                GloveModel::CyberGlove22 | GloveModel::CyberGlove18 => 4.0,
+                GloveModel::OpenGloves => 0.002 * full_scale as f32,
+            },
+            scale: sc,
+        };
+        let (flat, fist) = (HandAngles::flat(), HandAngles::fist());
+        for qi in q {
+            let mag = if model == GloveModel::OpenGloves && qi.is_flexion() {
+                // The firmware maps its own running min/max onto the full scale: a fist reads 80-92 % of it.
+                let x_fist = (qi.measure(&fist) - qi.measure(&flat)).abs().max(0.3);
+                span * (0.80 + 0.12 * rng.uniform() as f32) / x_fist
+            } else if model == GloveModel::OpenGloves {
+                // Splay: ±45° over about ±40 % of the scale around its middle.
+                span * (0.45 + 0.1 * rng.uniform() as f32) / std::f32::consts::FRAC_PI_2
+            } else {
+                sc.counts_per_rad * (0.75 + 0.5 * rng.uniform() as f32)
+            };
+            let inverted = rng.uniform() < 0.25 && model != GloveModel::OpenGloves;
+            let gain = if inverted { -mag } else { mag };
+            // Leave room for the whole range of motion on the side the sensor moves to.
+            let reach = mag * 2.2;
+            let (lo, hi) = if qi.is_spread() {
+                (
+                    sc.min as f32 + reach * 0.5 + 0.05 * span,
+                    sc.max as f32 - reach * 0.5 - 0.05 * span,
+                )
+            } else if inverted {
+                (
+                    sc.min as f32 + reach + 0.02 * span,
+                    sc.max as f32 - 0.05 * span,
+                )
+            } else {
+                (
+                    sc.min as f32 + 0.05 * span,
+                    sc.max as f32 - reach - 0.02 * span,
+                )
+            };
+            let open = if model == GloveModel::OpenGloves && !qi.is_spread() {
+                sc.min as f32 + (0.02 + 0.05 * rng.uniform() as f32) * span
+            } else if model == GloveModel::OpenGloves {
+                (sc.min as f32 + sc.max as f32) / 2.0 + (rng.uniform() as f32 - 0.5) * 0.04 * span
+            } else {
+                lo + (hi - lo).max(0.0) * rng.uniform() as f32
+            };
+            p.open.push(open);
+            p.gain.push(gain);
+            p.curvature.push((rng.uniform() as f32 - 0.5) * 0.08);
+            p.crosstalk.push(if qi.is_flexion() {
+                0.04 * rng.uniform() as f32
+            } else {
+                0.0
+            });
+        }
+        p
+    }
+
+    /// The raw counts the glove reports for hand `a`.
+    pub fn raw(
+        &self,
+        model: GloveModel,
+        a: &HandAngles,
+        rng: &mut crate::synth::Rng,
+        out: &mut [u16],
+    ) {
+        let q = quantities(model);
+        let flat = HandAngles::flat();
+        let fist = HandAngles::fist();
+        for (i, qi) in q.iter().enumerate() {
+            let x = qi.measure(a) - qi.measure(&flat);
+            let xf = (qi.measure(&fist) - qi.measure(&flat)).abs().max(0.3);
+            let mut y = x + self.curvature[i] * x * x.abs() / xf;
+            if let Flex(f, s) = *qi {
+                if s < 2 {
+                    y += self.crosstalk[i] * a.flex[f as usize][s as usize + 1];
+                }
+            }
+            let v = self.open[i] + self.gain[i] * y + rng.gauss() as f32 * self.noise;
+            out[i] = v
+                .round()
+                .clamp(self.scale.min as f32, self.scale.max as f32) as u16;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::Rng;
+
+    #[test]
+    fn every_model_has_one_quantity_per_sensor() {
+        for m in GloveModel::ALL {
+            assert_eq!(quantities(m).len(), m.sensors(), "{m}");
+        }
+    }
+
+    #[test]
+    fn noise_free_linear_sensors_solve_exactly_after_calibration() {
+        let mut rng = Rng::new(3);
+        for m in GloveModel::ALL {
+            let fs = if m == GloveModel::OpenGloves {
+                4095
+            } else {
+                254
+            };
+            let mut ph = SensorPhysics::random(m, fs, &mut rng);
+            ph.noise = 0.0;
+            ph.curvature.iter_mut().for_each(|c| *c = 0.0);
+            ph.crosstalk.iter_mut().for_each(|c| *c = 0.0);
+            let mut raw = [0u16; MAX_SENSORS];
+            let n = m.sensors();
+            let mut pose = |a: &HandAngles| -> Vec<f32> {
+                ph.raw(m, a, &mut rng, &mut raw);
+                raw[..n].iter().map(|v| *v as f32).collect()
+            };
+            let open = pose(&HandAngles::flat());
+            let fist = pose(&HandAngles::fist());
+            let spread = pose(&HandAngles::spread());
+            let cal =
+                GloveCalibration::from_poses(m, Hand::Left, fs, &open, Some(&fist), Some(&spread));
+            let target = HandAngles::fist().lerp(&HandAngles::flat(), 0.5);
+            ph.raw(m, &target, &mut rng, &mut raw);
+            let mut out = HandAngles::default();
+            solve(m, &cal, &raw[..n], &mut out);
+            for qi in quantities(m).iter().filter(|q| q.is_flexion()) {
+                let err = (qi.measure(&out) - qi.measure(&target)).to_degrees().abs();
+                // Quantisation only (an 8-bit CyberGlove count is about 0.8°).
+                assert!(err < 1.0, "{m} {}: {err}°", qi.label());
+            }
+        }
+    }
+}
