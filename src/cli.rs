@@ -111,6 +111,14 @@ pub struct RunArgs {
     /// Print no status lines.
     #[arg(long)]
     pub quiet: bool,
+    /// A data glove: MODEL:PATH[:left|right], MODEL one of 5dt14, 5dt5, cyberglove22, cyberglove18, opengloves;
+    /// PATH a serial port, a hidraw path, or `auto` to find it by USB id. Give it once per hand (the first glove
+    /// without a hand is the left one).
+    #[arg(long, value_name = "MODEL:PATH")]
+    pub glove: Vec<crate::live::GloveSpec>,
+    /// Full scale of OpenGloves boards: 4095 (ESP32) or 1023 (AVR).
+    #[arg(long, default_value_t = 4095)]
+    pub glove_full_scale: u16,
 }
 
 pub fn main(cli: Cli) -> anyhow::Result<()> {

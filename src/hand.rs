@@ -103,7 +103,7 @@ pub fn limits() -> HandLimits {
             finger,
         ],
         abd: [
-            (deg(-30.0), deg(70.0)),
+            (deg(-60.0), deg(80.0)),
             (deg(-15.0), deg(35.0)),
             (deg(-20.0), deg(20.0)),
             (deg(-35.0), deg(15.0)),

@@ -6,7 +6,7 @@
 //! direction gives its joint angles. Leap's thumb has a zero-length metacarpal, so its three bones are the
 //! anatomical metacarpal, proximal and distal phalanges: the humanoid's Thumb Proximal, Intermediate and Distal.
 
-use crate::hand::{flexion_axis, hinge_angle, proximal_angles, rest_dir, HandAngles};
+use crate::hand::{flexion_axis, hinge_angle, proximal_angles, rest_dir, HandAngles, MIDDLE};
 use anyhow::{bail, Context};
 use glam::{Mat3, Quat, Vec3};
 use mocap_drivers::Hand;
@@ -220,6 +220,21 @@ pub fn parse(doc: &Value, name: &str) -> anyhow::Result<HandClip> {
     for (ts, h) in &raw {
         times.push((ts - t0) / 1e6);
         out.push(angles_of(h));
+    }
+    // Abduction is measured from the hand's midline, the middle finger's axis (anatomical convention): turn
+    // Leap's palm direction onto the middle finger's mean heading over the frames where it is fairly straight.
+    let straight: Vec<f32> = out
+        .iter()
+        .filter(|a| a.flex[MIDDLE][0].abs() < 40f32.to_radians())
+        .map(|a| a.abd[MIDDLE])
+        .collect();
+    if !straight.is_empty() {
+        let off = straight.iter().sum::<f32>() / straight.len() as f32;
+        for a in &mut out {
+            for f in 0..5 {
+                a.abd[f] -= off;
+            }
+        }
     }
     Ok(HandClip {
         name: name.to_owned(),

@@ -10,22 +10,26 @@
 //! messages are fixed-size; JSON only on the rare paths: descriptor, calibration, events, status lines).
 
 mod devices;
+mod gloves;
 mod recorder;
 mod status;
 
 pub use devices::{driver_for, sysfs_usb, UsbIdent};
+pub use gloves::{hardware_opener, GloveSpec, Opener, GLOVE_QUEUE, HAND_HISTORY};
 pub use recorder::{Recorder, FLUSH_EVERY, QUEUE_CAPACITY, RAW_CHUNK};
 
 use crate::cli::RunArgs;
 use crate::layout::descriptor_json;
-use crate::pipeline::{Note, SuitPipeline};
+use crate::pipeline::{apply_hand, GlovePipeline, HostClock, Note, SuitPipeline};
 use crate::recording::{self, Take, TakeSummary, TakeWriter};
 use crate::solver::{Calibration, SolvedPose, SolverConfig};
 use anyhow::{bail, Context};
+use gloves::{GloveMsg, GloveThreads, HandHistory};
 use mocap_drivers::exo1::{
     encode, ChannelDesc, Descriptor, DriverConfig, DriverError, DriverEvent, DriverStats,
     EmulatorConfig, ExoDriver, Ident, Message, Sample, StreamDecoder, SuitEmulator, VecSource,
 };
+use mocap_drivers::{GloveInfo, Hand};
 use mocap_drivers::{SerialTransport, Transport, TransportError};
 use serde_json::json;
 use status::{Counters, Status};
@@ -40,8 +44,8 @@ pub const POLL_TIMEOUT: Duration = Duration::from_millis(20);
 pub const REOPEN_EVERY: Duration = Duration::from_millis(250);
 /// Baud rate asked of the port (ignored by USB CDC-ACM).
 pub const BAUD: u32 = 921_600;
-/// The recording `demo` plays by default, relative to the crate.
-pub const DEMO_TAKE: &str = "recordings/exo1-walk.mcap";
+/// The recording `demo` plays by default, relative to the crate: a suit and two gloves.
+pub const DEMO_TAKE: &str = "recordings/exo1-walk-gloves.mcap";
 /// How long the demo's virtual suit stays connected after its recording ends.
 const DEMO_LINGER: Duration = Duration::from_millis(300);
 /// Where `demo` records by default (in the current folder).
@@ -63,6 +67,8 @@ pub struct CaptureOptions {
     pub port: String,
     pub status_interval: Duration,
     pub driver: DriverConfig,
+    /// The gloves worn with the suit (their transports come with the capture call).
+    pub gloves: Vec<GloveSpec>,
 }
 
 impl Default for CaptureOptions {
@@ -76,6 +82,7 @@ impl Default for CaptureOptions {
             port: String::new(),
             status_interval: Duration::from_secs(1),
             driver: DriverConfig::default(),
+            gloves: Vec::new(),
         }
     }
 }
@@ -94,6 +101,10 @@ pub struct CaptureReport {
     /// The take written, if recording.
     pub record: Option<TakeSummary>,
     pub elapsed: Duration,
+    /// Per glove: device name and samples solved.
+    pub gloves: Vec<(String, u64)>,
+    /// Glove queue messages dropped because the capture thread fell behind.
+    pub glove_drops: u64,
 }
 
 impl CaptureReport {
@@ -110,7 +121,62 @@ pub fn capture<T: Transport>(
     stop: &AtomicBool,
     sink: &mut dyn FnMut(&SolvedPose),
 ) -> anyhow::Result<CaptureReport> {
-    capture_inner(transport, None, opts, stop, sink)
+    capture_inner(transport, None, Vec::new(), opts, stop, sink)
+}
+
+/// As [`capture`] (or [`capture_reconnecting`] with `reopen`), with gloves: one opener per entry of
+/// `opts.gloves`, each run on its own thread that reopens its glove when it goes away.
+pub fn capture_with_gloves<T: Transport>(
+    transport: T,
+    reopen: Option<&mut dyn FnMut() -> Result<T, TransportError>>,
+    openers: Vec<Opener>,
+    opts: &CaptureOptions,
+    stop: &'static AtomicBool,
+    sink: &mut dyn FnMut(&SolvedPose),
+) -> anyhow::Result<CaptureReport> {
+    if openers.len() != opts.gloves.len() {
+        bail!(
+            "{} glove openers for {} gloves",
+            openers.len(),
+            opts.gloves.len()
+        );
+    }
+    let hands = glove_hands(&opts.gloves)?;
+    let gloves = opts
+        .gloves
+        .iter()
+        .cloned()
+        .zip(hands)
+        .zip(openers)
+        .map(|((s, h), o)| (s, h, o))
+        .collect();
+    capture_inner(transport, reopen, gloves, opts, stop, sink)
+}
+
+/// Which hand each glove is on: as given, else the first unclaimed of left, right.
+pub fn glove_hands(specs: &[GloveSpec]) -> anyhow::Result<Vec<Hand>> {
+    let mut taken: Vec<Hand> = specs.iter().filter_map(|s| s.hand).collect();
+    let mut out = Vec::new();
+    for s in specs {
+        let h = match s.hand {
+            Some(h) => h,
+            None => {
+                let h = [Hand::Left, Hand::Right]
+                    .into_iter()
+                    .find(|h| !taken.contains(h))
+                    .context("more than two gloves")?;
+                taken.push(h);
+                h
+            }
+        };
+        out.push(h);
+    }
+    for h in [Hand::Left, Hand::Right] {
+        if out.iter().filter(|x| **x == h).count() > 1 {
+            bail!("two gloves on the {h} hand");
+        }
+    }
+    Ok(out)
 }
 
 /// As [`capture`], but a disconnect is not the end: `reopen` is tried every [`REOPEN_EVERY`] until the device
@@ -122,7 +188,7 @@ pub fn capture_reconnecting<T: Transport>(
     stop: &AtomicBool,
     sink: &mut dyn FnMut(&SolvedPose),
 ) -> anyhow::Result<CaptureReport> {
-    capture_inner(transport, Some(reopen), opts, stop, sink)
+    capture_inner(transport, Some(reopen), Vec::new(), opts, stop, sink)
 }
 
 /// Host clock, ns since the UNIX epoch.
@@ -163,6 +229,50 @@ struct Session<'a> {
     poses: u64,
     skeleton_sent: bool,
     calibration: Option<Calibration>,
+    gloves: Vec<LiveGlove>,
+    /// The humanoid template, for the finger bones' parents.
+    hand_skel: crate::skeleton::Skeleton,
+    /// The suit's clock on the host's, from sample receive times (joins gloves to poses).
+    clock: HostClock,
+}
+
+/// One glove in a live capture.
+struct LiveGlove {
+    spec: GloveSpec,
+    hand: Hand,
+    pipe: GlovePipeline,
+    history: HandHistory,
+    /// Index of its device in the take.
+    dev: u8,
+    connected: bool,
+    info: Option<GloveInfo>,
+}
+
+impl LiveGlove {
+    fn name(&self) -> String {
+        format!("glove-{}", self.hand)
+    }
+
+    fn descriptor(&self) -> serde_json::Value {
+        json!({
+            "model": self.spec.model.as_str(),
+            "hand": self.hand.as_str(),
+            "port": self.spec.path,
+            "full_scale": self.info.as_ref().map_or(self.spec.full_scale, |i| i.full_scale),
+            "serial": self.info.as_ref().and_then(|i| i.serial.clone()),
+            "version": self.info.as_ref().and_then(|i| i.version.clone()),
+            "rate_hz": self.spec.model.nominal_rate_hz(),
+            "sensors": self.spec.model.sensor_names(),
+        })
+    }
+
+    fn state(&self) -> &'static str {
+        match (self.connected, self.pipe.calibration().is_some()) {
+            (false, _) => "disconnected",
+            (true, true) => "calibrated",
+            (true, false) => "calibrating (open hand, fist, spread)",
+        }
+    }
 }
 
 impl Session<'_> {
@@ -186,7 +296,10 @@ impl Session<'_> {
                     r.raw(*rx_time_ns, bytes);
                 }
             }
-            DriverEvent::Sample { t_us, .. } => self.status.on_sample(self.rx_ns, *t_us),
+            DriverEvent::Sample { t_us, .. } => {
+                self.status.on_sample(self.rx_ns, *t_us);
+                self.clock.observe(*t_us, self.rx_ns);
+            }
             DriverEvent::ClockOffset { offset_us, .. } => self.status.set_offset(*offset_us),
             DriverEvent::Descriptor(d) => {
                 if let Some(r) = &mut self.rec {
@@ -204,6 +317,7 @@ impl Session<'_> {
             }
             DriverEvent::Log(text) => self.say(format_args!("suit log: {text}")),
             DriverEvent::Rebooted => {
+                self.clock.reset();
                 self.event("rebooted");
                 self.say(format_args!("the suit rebooted; calibration kept"));
             }
@@ -216,6 +330,9 @@ impl Session<'_> {
             sink,
             poses,
             rx_ns,
+            gloves,
+            hand_skel,
+            clock,
             ..
         } = self;
         let (mut calibrated, mut described) = (false, false);
@@ -223,10 +340,17 @@ impl Session<'_> {
             ev,
             &mut |p| {
                 *poses += 1;
-                if let Some(r) = rec.as_mut() {
-                    r.pose(status.host_ns(p.t_us).unwrap_or(*rx_ns), p);
+                let host = clock.host_ns(p.t_us);
+                let mut p = *p;
+                for g in gloves.iter() {
+                    if let Some(h) = g.history.at(host) {
+                        apply_hand(&mut p, hand_skel, g.hand, &h.angles);
+                    }
                 }
-                sink(p);
+                if let Some(r) = rec.as_mut() {
+                    r.pose(host.or(status.host_ns(p.t_us)).unwrap_or(*rx_ns), &p);
+                }
+                sink(&p);
             },
             &mut |note| match note {
                 Note::Calibrated(_) => calibrated = true,
@@ -248,7 +372,13 @@ impl Session<'_> {
         let Some(c) = solver.calibration() else {
             return;
         };
-        if self.calibration.as_ref() == Some(c) {
+        let mut c = c.clone();
+        c.gloves = self
+            .gloves
+            .iter()
+            .filter_map(|g| g.pipe.calibration().cloned())
+            .collect();
+        if self.calibration.as_ref() == Some(&c) {
             return;
         }
         if let Some(r) = &mut self.rec {
@@ -262,22 +392,116 @@ impl Session<'_> {
                 self.skeleton_sent = true;
             }
         }
-        if !self.opts.quiet {
+        let body_new = self
+            .calibration
+            .as_ref()
+            .is_none_or(|old| old.zeros != c.zeros || old.source != c.source);
+        if !self.opts.quiet && body_new {
             eprintln!(
                 "{}: calibrated ({}, {} samples)",
                 self.opts.device, c.source, c.samples
             );
         }
-        self.calibration = Some(c.clone());
+        self.calibration = Some(c);
     }
 
-    fn state(&self, connected: bool) -> &'static str {
-        match self.pipe.solver() {
+    /// Takes everything the glove threads queued: raw reads to the recorder, samples through each glove's
+    /// pipeline into its hand history.
+    fn drain_gloves(&mut self, rx: &crossbeam_channel::Receiver<GloveMsg>) {
+        while let Ok(m) = rx.try_recv() {
+            match m {
+                GloveMsg::Raw {
+                    glove,
+                    rx_ns,
+                    len,
+                    bytes,
+                } => {
+                    if let (Some(r), Some(g)) = (&mut self.rec, self.gloves.get(glove as usize)) {
+                        r.raw_on(g.dev, rx_ns, &bytes[..len as usize]);
+                    }
+                }
+                GloveMsg::Sample {
+                    glove,
+                    rx_ns,
+                    sample,
+                } => {
+                    let Some(g) = self.gloves.get_mut(glove as usize) else {
+                        continue;
+                    };
+                    let history = &mut g.history;
+                    let done = g.pipe.on_sample(rx_ns, &sample, &mut |h| history.push(*h));
+                    if done {
+                        let (name, src, warn) = {
+                            let c = g.pipe.calibration().expect("just calibrated");
+                            (g.name(), c.source.clone(), c.warnings.join("; "))
+                        };
+                        self.say(format_args!(
+                            "{name} calibrated ({src}){}",
+                            if warn.is_empty() {
+                                String::new()
+                            } else {
+                                format!(": {warn}")
+                            }
+                        ));
+                        self.note_calibration();
+                    }
+                }
+                GloveMsg::Info { glove, info } => {
+                    let Some(g) = self.gloves.get_mut(glove as usize) else {
+                        continue;
+                    };
+                    g.info = Some(info);
+                    let (dev, desc, name) = (g.dev, g.descriptor(), g.name());
+                    if let Some(r) = &mut self.rec {
+                        r.descriptor_on(dev, wall_ns(), desc.clone());
+                    }
+                    self.say(format_args!("{name}: {desc}"));
+                }
+                GloveMsg::Connected { glove } => {
+                    let Some(g) = self.gloves.get_mut(glove as usize) else {
+                        continue;
+                    };
+                    g.connected = true;
+                    let text = format!(
+                        "{} ({}) connected on {}",
+                        g.name(),
+                        g.spec.model,
+                        g.spec.path
+                    );
+                    let kind = format!("{} connected", g.name());
+                    self.say(format_args!("{text}"));
+                    self.event(&kind);
+                }
+                GloveMsg::Disconnected { glove, why } => {
+                    let Some(g) = self.gloves.get_mut(glove as usize) else {
+                        continue;
+                    };
+                    let was = std::mem::replace(&mut g.connected, false);
+                    let name = g.name();
+                    self.say(format_args!(
+                        "{name}: {why}; retrying every {} ms",
+                        REOPEN_EVERY.as_millis()
+                    ));
+                    if was {
+                        self.event(&format!("{name} disconnected"));
+                    }
+                }
+            }
+        }
+    }
+
+    fn state(&self, connected: bool) -> String {
+        let suit = match self.pipe.solver() {
             _ if !connected => "disconnected",
             None => "waiting for the suit",
             Some(s) if s.is_calibrated() => "calibrated",
             Some(_) => "calibrating (T-pose)",
+        };
+        let mut s = suit.to_string();
+        for g in &self.gloves {
+            s += &format!(" | {} {} ({} samples)", g.name(), g.state(), g.pipe.samples);
         }
+        s
     }
 }
 
@@ -291,6 +515,7 @@ fn send_stop<T: Transport>(d: &mut ExoDriver<T>) {
 fn capture_inner<T: Transport>(
     transport: T,
     mut reopen: Option<&mut dyn FnMut() -> Result<T, TransportError>>,
+    glove_openers: Vec<(GloveSpec, Hand, Opener)>,
     opts: &CaptureOptions,
     stop: &AtomicBool,
     sink: &mut dyn FnMut(&SolvedPose),
@@ -300,10 +525,52 @@ fn capture_inner<T: Transport>(
         .seconds
         .filter(|s| s.is_finite() && *s >= 0.0)
         .map(|s| start + Duration::from_secs_f32(s));
+    let stored_gloves = opts
+        .solver
+        .calibration
+        .as_ref()
+        .map(|c| c.gloves.clone())
+        .unwrap_or_default();
+    let live_gloves: Vec<LiveGlove> = glove_openers
+        .iter()
+        .enumerate()
+        .map(|(i, (spec, hand, _))| {
+            let stored = stored_gloves
+                .iter()
+                .find(|c| c.hand_side() == Some(*hand) && c.glove_model() == Some(spec.model))
+                .cloned()
+                .map(|mut c| {
+                    c.source = "stored".into();
+                    c
+                });
+            LiveGlove {
+                spec: spec.clone(),
+                hand: *hand,
+                pipe: GlovePipeline::new(
+                    spec.model,
+                    *hand,
+                    spec.full_scale,
+                    stored,
+                    opts.solver.hold_s,
+                ),
+                history: HandHistory::new(),
+                dev: (i + 1) as u8,
+                connected: false,
+                info: None,
+            }
+        })
+        .collect();
     let rec = match &opts.record {
         Some(path) => {
-            let mut r =
-                Recorder::spawn(TakeWriter::create(path)?, &opts.device, "exo1", &opts.port)?;
+            let names: Vec<String> = live_gloves.iter().map(LiveGlove::name).collect();
+            let mut devices = vec![(opts.device.as_str(), "exo1", opts.port.as_str())];
+            for (g, n) in live_gloves.iter().zip(&names) {
+                devices.push((n.as_str(), g.spec.model.as_str(), g.spec.path.as_str()));
+            }
+            let mut r = Recorder::spawn_devices(TakeWriter::create(path)?, &devices)?;
+            for g in &live_gloves {
+                r.descriptor_on(g.dev, wall_ns(), g.descriptor());
+            }
             r.json(
                 recording::TOPIC_META,
                 wall_ns(),
@@ -323,6 +590,15 @@ fn capture_inner<T: Transport>(
         poses: 0,
         skeleton_sent: false,
         calibration: None,
+        gloves: live_gloves,
+        hand_skel: crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.75)),
+        clock: HostClock::default(),
+    };
+    // The glove threads stop with the capture (their own flag) or with Ctrl-C.
+    let glove_threads = if glove_openers.is_empty() {
+        None
+    } else {
+        Some(GloveThreads::spawn(glove_openers, interrupt_flag())?)
     };
     let mut driver = Some(ExoDriver::new(transport, opts.driver));
     let mut done = Totals::default();
@@ -344,7 +620,7 @@ fn capture_inner<T: Transport>(
                 recorder_drops: s.rec.as_ref().map_or(0, |r| r.dropped()),
             };
             let state = s.state(driver.is_some());
-            eprintln!("{}", s.status.line(now, &c, state));
+            eprintln!("{}", s.status.line(now, &c, &state));
         }
         let Some(d) = driver.as_mut() else {
             // Disconnected and reconnecting: try the port again every REOPEN_EVERY.
@@ -367,6 +643,9 @@ fn capture_inner<T: Transport>(
             }
             continue;
         };
+        if let Some(g) = &glove_threads {
+            s.drain_gloves(&g.rx);
+        }
         match d.poll(POLL_TIMEOUT, &mut |ev| s.on_event(&ev)) {
             Ok(()) => {}
             Err(DriverError::Transport(TransportError::Disconnected)) => {
@@ -397,6 +676,14 @@ fn capture_inner<T: Transport>(
     if let Some(d) = driver.as_mut() {
         send_stop(d);
     }
+    let mut glove_drops = 0;
+    if let Some(g) = glove_threads {
+        s.drain_gloves(&g.rx);
+        glove_drops = g.drops.load(Ordering::Relaxed);
+        g.stop();
+    }
+    let glove_report: Vec<(String, u64)> =
+        s.gloves.iter().map(|g| (g.name(), g.pipe.solved)).collect();
     let t = done.with(driver.as_ref().map(|d| d.stats()));
     let recorder_drops = s.rec.as_ref().map_or(0, |r| r.dropped());
     let record = match s.rec.take() {
@@ -413,6 +700,8 @@ fn capture_inner<T: Transport>(
         calibration: s.calibration,
         record,
         elapsed: start.elapsed(),
+        gloves: glove_report,
+        glove_drops,
     })
 }
 
@@ -446,6 +735,12 @@ fn print_report(r: &CaptureReport) {
         r.reconnects,
         r.calibration.as_ref().map_or("none", |c| c.source.as_str())
     );
+    for (name, n) in &r.gloves {
+        eprintln!("{name}: {n} samples solved");
+    }
+    if r.glove_drops > 0 {
+        eprintln!("glove queue drops: {}", r.glove_drops);
+    }
     if let Some(t) = &r.record {
         eprintln!(
             "wrote {} ({} messages, {} bytes)",
@@ -461,6 +756,18 @@ fn print_report(r: &CaptureReport) {
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let calibration = crate::cli::load_calibration(args.calibration.as_deref())?;
     let transport = SerialTransport::open(&args.exo, BAUD)?;
+    let mut gloves = args.glove.clone();
+    for g in &mut gloves {
+        if g.model == mocap_drivers::GloveModel::OpenGloves {
+            g.full_scale = args.glove_full_scale;
+        }
+    }
+    let hands = glove_hands(&gloves)?;
+    let openers: Vec<Opener> = gloves
+        .iter()
+        .zip(&hands)
+        .map(|(g, h)| hardware_opener(g, *h))
+        .collect();
     let opts = CaptureOptions {
         record: args.record.clone(),
         seconds: args.seconds,
@@ -470,12 +777,20 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         },
         quiet: args.quiet,
         port: args.exo.clone(),
+        gloves,
         ..CaptureOptions::default()
     };
     let stop = interrupt_flag();
     let path = args.exo.clone();
     let mut reopen = move || SerialTransport::open(&path, BAUD);
-    let report = capture_reconnecting(transport, &mut reopen, &opts, stop, &mut |_| {})?;
+    let report = capture_with_gloves(
+        transport,
+        Some(&mut reopen),
+        openers,
+        &opts,
+        stop,
+        &mut |_| {},
+    )?;
     print_report(&report);
     Ok(())
 }
@@ -547,6 +862,20 @@ pub fn demo(
         .with_context(|| format!("{}: no device \"exo\"", take_path.display()))?;
     let (descriptor, samples) = suit_session(dev.raw.iter().map(|(_, b)| b.as_slice()))
         .with_context(|| format!("{}", take_path.display()))?;
+    let virtual_gloves = crate::pipeline::glove_devices(&recorded)
+        .into_iter()
+        .map(|g| {
+            let values = glove_session(&recorded, &g)?;
+            let raw = recorded
+                .devices
+                .iter()
+                .find(|d| d.name == g.device)
+                .map(|d| d.raw.clone())
+                .unwrap_or_default();
+            Ok((g, values, raw))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()
+        .with_context(|| format!("{}", take_path.display()))?;
     drop(recorded);
     let rate = descriptor.ident.rate_hz.max(1);
     let length_s = samples.len() as f32 / f32::from(rate);
@@ -598,20 +927,41 @@ pub fn demo(
             })
             .context("starting the virtual suit")?
     };
+    let mut specs = Vec::new();
+    let mut openers: Vec<Opener> = Vec::new();
+    let mut glove_emulators = Vec::new();
+    for (g, values, raw) in virtual_gloves {
+        let (spec, opener, thread) = virtual_glove(&g, values, raw, emu_stop.clone())?;
+        eprintln!(
+            "demo: virtual {} glove ({}) on {}",
+            g.hand, g.model, spec.path
+        );
+        specs.push(spec);
+        openers.push(opener);
+        if let Some(t) = thread {
+            glove_emulators.push(t);
+        }
+    }
     let opts = CaptureOptions {
         record: Some(record),
         seconds: Some(seconds),
         port,
+        gloves: specs,
         ..CaptureOptions::default()
     };
-    let report = capture(
+    let report = capture_with_gloves(
         SerialTransport::from_tty(host),
+        None,
+        openers,
         &opts,
         interrupt_flag(),
         &mut |_| {},
     );
     emu_stop.store(true, Ordering::Relaxed);
     let emulated = emulator.join();
+    for t in glove_emulators {
+        let _ = t.join();
+    }
     let report = report?;
     match emulated {
         Ok(Ok(st)) => eprintln!("demo: the virtual suit sent {} samples", st.samples),
@@ -629,6 +979,141 @@ pub fn demo(
         );
     }
     Ok(())
+}
+
+/// The raw sensor values of a recorded glove, sample by sample, decoded by its driver.
+pub fn glove_session(
+    take: &Take,
+    g: &crate::pipeline::GloveDevice,
+) -> anyhow::Result<Vec<Vec<u16>>> {
+    let d = take
+        .devices
+        .iter()
+        .find(|d| d.name == g.device)
+        .with_context(|| format!("no device {:?}", g.device))?;
+    let chunks = d
+        .raw
+        .iter()
+        .map(|(t, b)| mocap_drivers::ReplayChunk {
+            rx_time_ns: *t,
+            data: b.clone(),
+        })
+        .collect();
+    let mut driver = crate::pipeline::glove_driver(
+        g.model,
+        mocap_drivers::ReplayTransport::new(chunks),
+        g.full_scale,
+        Some(g.hand),
+        false,
+    );
+    let mut out = Vec::new();
+    loop {
+        let r = driver.poll(Duration::from_millis(1), &mut |ev| {
+            if let mocap_drivers::GloveEvent::Sample { sample, .. } = ev {
+                out.push(sample.values().to_vec());
+            }
+        });
+        match r {
+            Ok(()) => {}
+            Err(mocap_drivers::GloveError::Transport(TransportError::Disconnected)) => break,
+            Err(e) => return Err(e).context("decoding the recorded glove"),
+        }
+    }
+    if out.is_empty() {
+        bail!("glove {} has no samples", g.device);
+    }
+    Ok(out)
+}
+
+/// A virtual glove for the demo: serial gloves get their device-side emulator on a pseudo-terminal; a 5DT (USB
+/// HID, no pseudo-terminal) replays its recorded reports in real time through the HID replay backend.
+#[allow(clippy::type_complexity)]
+fn virtual_glove(
+    g: &crate::pipeline::GloveDevice,
+    values: Vec<Vec<u16>>,
+    raw: Vec<(u64, Vec<u8>)>,
+    stop: Arc<AtomicBool>,
+) -> anyhow::Result<(GloveSpec, Opener, Option<std::thread::JoinHandle<()>>)> {
+    use mocap_drivers::GloveModel;
+    let spec_for = |path: String| GloveSpec {
+        model: g.model,
+        path,
+        hand: Some(g.hand),
+        full_scale: g.full_scale,
+    };
+    if g.model.is_hid() {
+        let chunks: Vec<mocap_drivers::ReplayChunk> = raw
+            .into_iter()
+            .map(|(t, data)| mocap_drivers::ReplayChunk {
+                rx_time_ns: t,
+                data,
+            })
+            .collect();
+        let mut once = Some(mocap_drivers::ReplayTransport::new(chunks).realtime());
+        let opener: Opener = Box::new(move || {
+            once.take()
+                .map(|t| Box::new(t) as Box<dyn Transport>)
+                .context("the virtual glove has finished its recording")
+        });
+        return Ok((spec_for("hid-replay".into()), opener, None));
+    }
+    let (host, dev) =
+        serialport::TTYPort::pair().context("opening a pseudo-terminal pair for a glove")?;
+    let path = serialport::SerialPort::name(&dev).unwrap_or_else(|| "pty".into());
+    let rate = g.model.nominal_rate_hz();
+    let model = g.model;
+    let full_scale = g.full_scale;
+    let thread = std::thread::Builder::new()
+        .name(format!("mocapd-demo-glove-{}", g.hand))
+        .spawn(move || {
+            let mut k = 0usize;
+            let t = SerialTransport::from_tty(dev);
+            let _ = match model {
+                GloveModel::OpenGloves => {
+                    use mocap_drivers::opengloves::{EmuFrame, EmulatorConfig, GloveEmulator};
+                    let src = move |f: &mut EmuFrame| {
+                        let Some(v) = values.get(k) else { return false };
+                        k += 1;
+                        f.curl.copy_from_slice(&v[..5]);
+                        f.splay.copy_from_slice(&v[5..10]);
+                        true
+                    };
+                    let cfg = EmulatorConfig {
+                        full_scale,
+                        rate_hz: rate,
+                        realtime: true,
+                        send_splay: true,
+                        ..EmulatorConfig::default()
+                    };
+                    GloveEmulator::new(t, src, cfg).run(&stop).map(|_| ())
+                }
+                _ => {
+                    use mocap_drivers::cyberglove::{EmulatorConfig, GloveEmulator};
+                    let src = move |out: &mut [u16]| {
+                        let Some(v) = values.get(k) else { return false };
+                        k += 1;
+                        let n = out.len().min(v.len());
+                        out[..n].copy_from_slice(&v[..n]);
+                        true
+                    };
+                    let cfg = EmulatorConfig {
+                        model,
+                        realtime: true,
+                        rate_hz: rate,
+                        ..EmulatorConfig::default()
+                    };
+                    GloveEmulator::new(t, src, cfg).run(&stop).map(|_| ())
+                }
+            };
+        })
+        .context("starting a virtual glove")?;
+    let mut once = Some(host);
+    let opener: Opener = Box::new(move || {
+        once.take()
+            .map(|h| Box::new(SerialTransport::from_tty(h)) as Box<dyn Transport>)
+            .context("the virtual glove has gone")
+    });
+    Ok((spec_for(path), opener, Some(thread)))
 }
 
 /// `mocapd devices`: serial ports and HID devices with VID:PID and the driver that would claim each.

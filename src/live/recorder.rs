@@ -33,6 +33,8 @@ const SHUTDOWN_WAIT: Duration = Duration::from_secs(5);
 #[allow(clippy::large_enum_variant)] // a boxed pose would allocate per sample
 pub(crate) enum Record {
     Raw {
+        /// Index of the device in the take (0 = the suit).
+        dev: u8,
         rx_ns: u64,
         len: u16,
         bytes: [u8; RAW_CHUNK],
@@ -46,6 +48,7 @@ pub(crate) enum Record {
         local: [Quat; BONES],
     },
     Descriptor {
+        dev: u8,
         time_ns: u64,
         json: serde_json::Value,
     },
@@ -86,20 +89,45 @@ impl Recorder {
         driver: &str,
         port: &str,
     ) -> anyhow::Result<Self> {
-        Self::spawn_with(writer, device, driver, port, QUEUE_CAPACITY, None)
+        Self::spawn_devices(writer, &[(device, driver, port)])
+    }
+
+    /// Starts the writer thread for a take with several devices (name, driver, port); they are numbered in this
+    /// order for [`Recorder::raw_on`] and [`Recorder::descriptor_on`].
+    pub fn spawn_devices(
+        writer: TakeWriter,
+        devices: &[(&str, &str, &str)],
+    ) -> anyhow::Result<Self> {
+        Self::spawn_inner(writer, devices, QUEUE_CAPACITY, None)
     }
 
     /// As [`spawn`](Self::spawn), with a queue capacity and, for tests, a gate the writer thread waits on before
     /// it takes the first record (it opens when a `()` arrives or the sender is dropped).
+    #[cfg(test)]
     pub(crate) fn spawn_with(
-        mut writer: TakeWriter,
+        writer: TakeWriter,
         device: &str,
         driver: &str,
         port: &str,
         capacity: usize,
         gate: Option<Receiver<()>>,
     ) -> anyhow::Result<Self> {
-        let dev = writer.add_device(device, driver, port)?;
+        Self::spawn_inner(writer, &[(device, driver, port)], capacity, gate)
+    }
+
+    fn spawn_inner(
+        mut writer: TakeWriter,
+        devices: &[(&str, &str, &str)],
+        capacity: usize,
+        gate: Option<Receiver<()>>,
+    ) -> anyhow::Result<Self> {
+        if devices.is_empty() || devices.len() > usize::from(u8::MAX) {
+            anyhow::bail!("a take records 1..=255 devices");
+        }
+        let dev = devices
+            .iter()
+            .map(|(name, driver, port)| writer.add_device(name, driver, port))
+            .collect::<anyhow::Result<Vec<_>>>()?;
         let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
         let thread = std::thread::Builder::new()
             .name("mocapd-recorder".into())
@@ -124,12 +152,18 @@ impl Recorder {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Bytes of one read, split into queue-sized pieces.
+    /// Bytes of one read of the first device (the suit), split into queue-sized pieces.
     pub fn raw(&mut self, rx_ns: u64, data: &[u8]) {
+        self.raw_on(0, rx_ns, data)
+    }
+
+    /// Bytes of one read of device `dev`, split into queue-sized pieces.
+    pub fn raw_on(&mut self, dev: u8, rx_ns: u64, data: &[u8]) {
         for piece in data.chunks(RAW_CHUNK) {
             let mut bytes = [0u8; RAW_CHUNK];
             bytes[..piece.len()].copy_from_slice(piece);
             self.push(Record::Raw {
+                dev,
                 rx_ns,
                 len: piece.len() as u16,
                 bytes,
@@ -149,9 +183,14 @@ impl Recorder {
         });
     }
 
-    /// A device descriptor (JSON).
+    /// The first device's descriptor (JSON).
     pub fn descriptor(&mut self, time_ns: u64, json: serde_json::Value) {
-        self.push(Record::Descriptor { time_ns, json });
+        self.descriptor_on(0, time_ns, json)
+    }
+
+    /// Device `dev`'s descriptor (JSON).
+    pub fn descriptor_on(&mut self, dev: u8, time_ns: u64, json: serde_json::Value) {
+        self.push(Record::Descriptor { dev, time_ns, json });
     }
 
     /// JSON to `/calibration`, `/skeleton`, `/meta` or `/events`.
@@ -263,7 +302,7 @@ impl Drop for Recorder {
 /// solved, and sent, just before the calibration that completes it) wait until it is written.
 fn writer_main(
     mut w: TakeWriter,
-    dev: DeviceChannels,
+    dev: Vec<DeviceChannels>,
     rx: Receiver<Record>,
 ) -> anyhow::Result<TakeSummary> {
     let mut next_flush = Instant::now() + FLUSH_EVERY;
@@ -305,9 +344,18 @@ fn writer_main(
     w.finish()
 }
 
-fn write(w: &mut TakeWriter, dev: &DeviceChannels, rec: Record) -> anyhow::Result<()> {
+fn write(w: &mut TakeWriter, devs: &[DeviceChannels], rec: Record) -> anyhow::Result<()> {
+    let dev_of = |i: u8| {
+        devs.get(usize::from(i))
+            .context("record for a device the take does not have")
+    };
     match rec {
-        Record::Raw { rx_ns, len, bytes } => w.write_raw(dev, rx_ns, &bytes[..len as usize]),
+        Record::Raw {
+            dev,
+            rx_ns,
+            len,
+            bytes,
+        } => w.write_raw(dev_of(dev)?, rx_ns, &bytes[..len as usize]),
         Record::Pose {
             time_ns,
             seq,
@@ -324,7 +372,9 @@ fn write(w: &mut TakeWriter, dev: &DeviceChannels, rec: Record) -> anyhow::Resul
             root,
             &local,
         ),
-        Record::Descriptor { time_ns, json } => w.write_descriptor(dev, time_ns, &json),
+        Record::Descriptor { dev, time_ns, json } => {
+            w.write_descriptor(dev_of(dev)?, time_ns, &json)
+        }
         Record::Json {
             topic,
             time_ns,
