@@ -1,4 +1,4 @@
-//! The command line: `synth`, `run`, `replay`, `export`, `eval`, `devices`, `demo` (a contract: tools and checks
+//! The command line: `synth`, `run`, `replay`, `export`, `eval`, `devices`, `demo`, `calibrate` (a contract: tools and checks
 //! call these exactly as documented in the README).
 
 use crate::bvh::Bvh;
@@ -81,6 +81,21 @@ pub enum Command {
     },
     /// Serial ports and HID devices, with VID:PID and the driver that would claim each.
     Devices,
+    /// Guided glove calibration: open flat hands, fists, spread hands, held steady; writes a file for --calibration.
+    Calibrate {
+        /// A glove: MODEL:PATH[:left|right] as for `run`.
+        #[arg(long, value_name = "MODEL:PATH", required = true)]
+        glove: Vec<crate::live::GloveSpec>,
+        /// Where to write the calibration (JSON).
+        #[arg(long)]
+        out: PathBuf,
+        /// Full scale of OpenGloves boards: 4095 (ESP32) or 1023 (AVR).
+        #[arg(long, default_value_t = 4095)]
+        glove_full_scale: u16,
+        /// Give up on a pose after this many seconds.
+        #[arg(long, default_value_t = 30.0)]
+        step_timeout: f32,
+    },
     /// A virtual suit on a pseudo-terminal replays a bundled recording; the daemon captures it as `run` would.
     Demo {
         #[arg(long)]
@@ -157,6 +172,12 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
         Command::Eval { take, json } => eval_cmd(&take, json),
         Command::Run(args) => crate::live::run(&args),
         Command::Devices => crate::live::devices(),
+        Command::Calibrate {
+            glove,
+            out,
+            glove_full_scale,
+            step_timeout,
+        } => crate::live::calibrate_cmd(&glove, glove_full_scale, step_timeout, &out),
         Command::Demo {
             seconds,
             record,
@@ -256,24 +277,60 @@ fn synth_cmd(
     Ok(())
 }
 
-/// Reads a stored calibration (the JSON of a take's `/calibration`).
-pub(crate) fn load_calibration(path: Option<&Path>) -> anyhow::Result<Option<Calibration>> {
-    let Some(p) = path else { return Ok(None) };
+/// A stored calibration file: a take's `/calibration` (suit and gloves), or the gloves alone as
+/// `mocapd calibrate` writes them (`{"gloves": [...]}`).
+#[derive(Debug, Clone, Default)]
+pub struct StoredCalibration {
+    pub body: Option<Calibration>,
+    pub gloves: Vec<crate::gloves::GloveCalibration>,
+}
+
+/// Reads a stored calibration file (see [`StoredCalibration`]).
+pub(crate) fn load_calibration(path: Option<&Path>) -> anyhow::Result<StoredCalibration> {
+    let Some(p) = path else {
+        return Ok(StoredCalibration::default());
+    };
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
     let v: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
-    Ok(Some(Calibration::from_json(&v).with_context(|| {
-        format!("{}: not a calibration", p.display())
-    })?))
+    if v.get("zeros").is_none() {
+        if let Some(g) = v.get("gloves") {
+            let gloves = serde_json::from_value(g.clone())
+                .with_context(|| format!("{}: not a glove calibration", p.display()))?;
+            return Ok(StoredCalibration { body: None, gloves });
+        }
+    }
+    let body = Calibration::from_json(&v)
+        .with_context(|| format!("{}: not a calibration", p.display()))?;
+    Ok(StoredCalibration {
+        gloves: body.gloves.clone(),
+        body: Some(body),
+    })
 }
 
-/// Re-solves the suit in a take.
+/// Re-solves the suit and gloves of a take (a stored calibration's gloves apply to the gloves they name).
 pub fn resolve(
     take: &Take,
     calibration: Option<Calibration>,
 ) -> anyhow::Result<pipeline::Replayed> {
+    let gloves = calibration
+        .as_ref()
+        .map(|c| c.gloves.clone())
+        .unwrap_or_default();
+    resolve_with(
+        take,
+        StoredCalibration {
+            body: calibration,
+            gloves,
+        },
+    )
+}
+
+/// As [`resolve`], from a stored calibration file's contents.
+pub fn resolve_with(take: &Take, stored: StoredCalibration) -> anyhow::Result<pipeline::Replayed> {
     let cfg = SolverConfig {
-        calibration,
+        calibration: stored.body,
+        gloves: stored.gloves,
         proportions: performer_of(take),
         ..SolverConfig::default()
     };
@@ -314,7 +371,7 @@ fn replay_cmd(
     calibration: Option<&Path>,
 ) -> anyhow::Result<()> {
     let take = Take::open(path)?;
-    let r = resolve(&take, load_calibration(calibration)?)?;
+    let r = resolve_with(&take, load_calibration(calibration)?)?;
     let d = &r.driver;
     eprintln!(
         "{}: {} poses from {} samples; decode errors {}, lost samples {}, calibration: {}",

@@ -227,6 +227,25 @@ pub fn scale(model: GloveModel, full_scale: u16) -> SensorScale {
     }
 }
 
+/// The typical gain of one sensor, counts per radian: what a sensor reads per radian when no pose tells.
+pub fn nominal_gain(model: GloveModel, full_scale: u16, q: &Quantity) -> f32 {
+    let sc = scale(model, full_scale);
+    if model != GloveModel::OpenGloves {
+        return sc.counts_per_rad;
+    }
+    let span = (sc.max - sc.min) as f32;
+    if q.is_flexion() {
+        // The firmware maps its own running min/max onto the full scale: a fist reads about 80 % of it.
+        let x_fist = (q.measure(&HandAngles::fist()) - q.measure(&HandAngles::flat()))
+            .abs()
+            .max(0.3);
+        span * 0.80 / x_fist
+    } else {
+        // Splay: ±90° over about ±50 % of the scale around its middle.
+        span * 0.5 / std::f32::consts::FRAC_PI_2
+    }
+}
+
 /// One glove's calibration: per sensor, the raw value with the hand open and flat and the signed gain.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GloveCalibration {
@@ -292,7 +311,7 @@ impl GloveCalibration {
                     ));
                 }
             }
-            let (g, src) = g.unwrap_or((sc.counts_per_rad, "nominal"));
+            let (g, src) = g.unwrap_or((nominal_gain(model, full_scale, qi), "nominal"));
             gain.push(g);
             gain_source.push(src.to_string());
         }
@@ -327,15 +346,15 @@ impl GloveCalibration {
 /// Coupling of unmeasured joints, from the reference fist: DIP follows PIP, the thumb's CMC follows its MCP.
 fn coupled(a: &mut HandAngles, measured: &[[bool; 3]; 5]) {
     let fist = HandAngles::fist();
-    for f in 0..5 {
+    for (f, sensed) in measured.iter().enumerate() {
         for s in 0..3 {
-            if measured[f][s] {
+            if sensed[s] {
                 continue;
             }
             // Follow the nearest measured joint of the same finger, in the fist's proportions.
             let near = [s.wrapping_sub(1), s + 1, s.wrapping_sub(2), s + 2]
                 .into_iter()
-                .find(|&k| k < 3 && measured[f][k]);
+                .find(|&k| k < 3 && sensed[k]);
             if let Some(k) = near {
                 let ratio = fist.flex[f][s] / fist.flex[f][k];
                 a.flex[f][s] = a.flex[f][k] * ratio;
@@ -410,9 +429,9 @@ pub fn solve(model: GloveModel, cal: &GloveCalibration, raw: &[u16], out: &mut H
     coupled(&mut a, &measured);
     // Abduction: absolute where the glove measures it, otherwise chained from the spreads, anchored on the
     // middle finger (whose own abduction no glove senses).
-    for f in 0..5 {
-        if !abd[f].is_nan() {
-            a.abd[f] = abd[f];
+    for (out, v) in a.abd.iter_mut().zip(abd) {
+        if !v.is_nan() {
+            *out = v;
         }
     }
     if spreads.iter().any(|s| !s.is_nan()) {
@@ -426,6 +445,52 @@ pub fn solve(model: GloveModel, cal: &GloveCalibration, raw: &[u16], out: &mut H
     a.clamp();
     *out = a;
 }
+
+/// Which sensors a pose check looks at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sensors {
+    Flexion,
+    Spread,
+}
+
+/// Mean distance of `raw` from the open-hand values over the flexion (or spread) sensors, as a fraction of the
+/// wire's range: how far a pose is from the open, flat hand.
+pub fn deviation(
+    model: GloveModel,
+    full_scale: u16,
+    open: &[f32],
+    raw: &[u16],
+    which: Sensors,
+) -> f32 {
+    let q = quantities(model);
+    let sc = scale(model, full_scale);
+    let span = (sc.max - sc.min).max(1) as f32;
+    let (mut s, mut c) = (0.0f32, 0usize);
+    for i in 0..q.len().min(open.len()).min(raw.len()) {
+        let pick = match which {
+            Sensors::Flexion => q[i].is_flexion(),
+            Sensors::Spread => q[i].is_spread(),
+        };
+        if pick {
+            s += (raw[i] as f32 - open[i]).abs();
+            c += 1;
+        }
+    }
+    if c == 0 {
+        0.0
+    } else {
+        s / c as f32 / span
+    }
+}
+
+/// A steady pose counts as a fist when its flexion sensors are this far from open (fraction of the range).
+pub const FIST_DEVIATION: f32 = 0.06;
+/// A steady pose counts as the spread hand when its spread sensors are this far from open, while its flexion
+/// stays under [`SPREAD_MAX_FLEXION`] of the fist's.
+pub const SPREAD_DEVIATION: f32 = 0.03;
+pub const SPREAD_MAX_FLEXION: f32 = 0.3;
+/// A pose is steady when no sensor moves more than this fraction of the range over [`STEADY_S`].
+pub const STEADY_TOLERANCE: f32 = 0.03;
 
 /// How a take's opening calibrates a glove: the first `hold_s` of samples are the open, flat hand (the suit's
 /// T-pose hold); the next steady pose far from open is the fist; a steady pose after it with the fingers
@@ -516,23 +581,11 @@ impl SelfCalibrator {
             return None;
         }
         let open = self.mean(hold_start..hold_end, n);
-        let dev = |v: &[u16; MAX_SENSORS], pick: &dyn Fn(&Quantity) -> bool| -> f32 {
-            let (mut s, mut c) = (0.0f32, 0usize);
-            for i in 0..n {
-                if pick(&q[i]) {
-                    s += (v[i] as f32 - open[i]).abs();
-                    c += 1;
-                }
-            }
-            if c == 0 {
-                0.0
-            } else {
-                s / c as f32 / span
-            }
+        let dev = |v: &[u16; MAX_SENSORS], which: Sensors| {
+            deviation(self.model, self.full_scale, &open, &v[..n], which)
         };
-        let flexion = |x: &Quantity| x.is_flexion();
-        let spreading = |x: &Quantity| x.is_spread();
-        let tol = 0.03 * span;
+        let (flexion, spreading) = (Sensors::Flexion, Sensors::Spread);
+        let tol = STEADY_TOLERANCE * span;
         // Plateaus: maximal runs after the hold where a trailing STEADY_S window stays within `tol`.
         let mut plateaus: Vec<(usize, usize)> = Vec::new();
         let mut lo = hold_end;
@@ -570,7 +623,9 @@ impl SelfCalibrator {
         }
         let mid = |(a, b): (usize, usize)| &self.samples[(a + b) / 2].1;
         // The fist: the first closed plateau whose flexion sensors are far from open.
-        let fist_idx = plateaus.iter().position(|&p| dev(mid(p), &flexion) > 0.06);
+        let fist_idx = plateaus
+            .iter()
+            .position(|&p| dev(mid(p), flexion) > FIST_DEVIATION);
         let Some(fi) = fist_idx else {
             return give_up.then(|| {
                 let mut c = GloveCalibration::from_poses(
@@ -596,14 +651,16 @@ impl SelfCalibrator {
             (a + edge)..(b - edge).max(a + edge + 1)
         };
         let fist = self.mean(trim(fist_p), n);
-        let fist_dev = dev(mid(fist_p), &flexion);
+        let fist_dev = dev(mid(fist_p), flexion);
         // The spread hand: the next plateau with straight fingers and spread sensors far from open.
         let has_spread_sensors = q.iter().any(Quantity::is_spread);
         let mut spread = None;
         if has_spread_sensors {
             for &p in &plateaus[fi + 1..] {
                 let v = mid(p);
-                if dev(v, &flexion) < 0.3 * fist_dev && dev(v, &spreading) > 0.03 {
+                if dev(v, flexion) < SPREAD_MAX_FLEXION * fist_dev
+                    && dev(v, spreading) > SPREAD_DEVIATION
+                {
                     if p.1 == self.samples.len() && !give_up {
                         return None;
                     }
@@ -672,18 +729,14 @@ impl SensorPhysics {
             },
             scale: sc,
         };
-        let (flat, fist) = (HandAngles::flat(), HandAngles::fist());
         for qi in q {
-            let mag = if model == GloveModel::OpenGloves && qi.is_flexion() {
-                // The firmware maps its own running min/max onto the full scale: a fist reads 80-92 % of it.
-                let x_fist = (qi.measure(&fist) - qi.measure(&flat)).abs().max(0.3);
-                span * (0.80 + 0.12 * rng.uniform() as f32) / x_fist
-            } else if model == GloveModel::OpenGloves {
-                // Splay: ±45° over about ±40 % of the scale around its middle.
-                span * (0.45 + 0.1 * rng.uniform() as f32) / std::f32::consts::FRAC_PI_2
+            let spread_of = if model == GloveModel::OpenGloves {
+                0.1
             } else {
-                sc.counts_per_rad * (0.75 + 0.5 * rng.uniform() as f32)
+                0.25
             };
+            let mag = nominal_gain(model, full_scale, qi)
+                * (1.0 - spread_of + 2.0 * spread_of * rng.uniform() as f32);
             let inverted = rng.uniform() < 0.25 && model != GloveModel::OpenGloves;
             let gain = if inverted { -mag } else { mag };
             // Leave room for the whole range of motion on the side the sensor moves to.

@@ -131,9 +131,10 @@ impl HandAngles {
 
     /// The reference spread hand: flat, fingers and thumb spread as wide as they go.
     pub fn spread() -> Self {
-        let mut a = HandAngles::default();
-        a.abd = [deg(45.0), deg(15.0), deg(0.0), deg(-12.0), deg(-28.0)];
-        a
+        HandAngles {
+            abd: [deg(45.0), deg(15.0), deg(0.0), deg(-12.0), deg(-28.0)],
+            ..HandAngles::default()
+        }
     }
 
     /// Clamps every angle to [`limits`].

@@ -315,8 +315,8 @@ fn angles_of(h: &LeapHand) -> HandAngles {
         let rest = rest_dir(f);
         let mut frame = Quat::from_axis_angle(crate::hand::ABDUCTION_AXIS, abd)
             * Quat::from_axis_angle(ax, flex0);
-        for s in 1..3 {
-            let dir = frame.inverse() * seg[s];
+        for (s, sg) in seg.iter().enumerate().skip(1) {
+            let dir = frame.inverse() * *sg;
             let ang = hinge_angle(ax, rest, dir);
             a.flex[f][s] = ang;
             frame *= Quat::from_axis_angle(ax, ang);

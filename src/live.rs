@@ -9,11 +9,13 @@
 //! **Invariant:** the capture thread never blocks on the recorder and does not allocate per sample (queue
 //! messages are fixed-size; JSON only on the rare paths: descriptor, calibration, events, status lines).
 
+mod calibrate;
 mod devices;
 mod gloves;
 mod recorder;
 mod status;
 
+pub use calibrate::{calibrate, HOLD};
 pub use devices::{driver_for, sysfs_usb, UsbIdent};
 pub use gloves::{hardware_opener, GloveSpec, Opener, GLOVE_QUEUE, HAND_HISTORY};
 pub use recorder::{Recorder, FLUSH_EVERY, QUEUE_CAPACITY, RAW_CHUNK};
@@ -525,12 +527,7 @@ fn capture_inner<T: Transport>(
         .seconds
         .filter(|s| s.is_finite() && *s >= 0.0)
         .map(|s| start + Duration::from_secs_f32(s));
-    let stored_gloves = opts
-        .solver
-        .calibration
-        .as_ref()
-        .map(|c| c.gloves.clone())
-        .unwrap_or_default();
+    let stored_gloves = opts.solver.gloves.clone();
     let live_gloves: Vec<LiveGlove> = glove_openers
         .iter()
         .enumerate()
@@ -754,7 +751,7 @@ fn print_report(r: &CaptureReport) {
 /// `mocapd run`: live capture from the suit on `--exo`, reopening it when it is unplugged, until `--seconds` or
 /// Ctrl-C.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
-    let calibration = crate::cli::load_calibration(args.calibration.as_deref())?;
+    let stored = crate::cli::load_calibration(args.calibration.as_deref())?;
     let transport = SerialTransport::open(&args.exo, BAUD)?;
     let mut gloves = args.glove.clone();
     for g in &mut gloves {
@@ -772,7 +769,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         record: args.record.clone(),
         seconds: args.seconds,
         solver: SolverConfig {
-            calibration,
+            calibration: stored.body,
+            gloves: stored.gloves,
             ..SolverConfig::default()
         },
         quiet: args.quiet,
@@ -793,6 +791,66 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     )?;
     print_report(&report);
     Ok(())
+}
+
+/// `mocapd calibrate`: the guided glove calibration, written to `out` as `{"gloves": [...]}`.
+pub fn calibrate_cmd(
+    specs: &[GloveSpec],
+    full_scale: u16,
+    step_timeout_s: f32,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let mut specs = specs.to_vec();
+    for g in &mut specs {
+        if g.model == mocap_drivers::GloveModel::OpenGloves {
+            g.full_scale = full_scale;
+        }
+    }
+    let hands = glove_hands(&specs)?;
+    let openers = specs
+        .iter()
+        .zip(&hands)
+        .map(|(g, h)| hardware_opener(g, *h))
+        .collect();
+    let cals = calibrate(
+        &specs,
+        &hands,
+        openers,
+        Duration::from_secs_f32(step_timeout_s.max(1.0)),
+        interrupt_flag(),
+        &mut |s| eprintln!("{s}"),
+    )?;
+    write_glove_calibration(&cals, out)?;
+    for c in &cals {
+        eprintln!(
+            "{} {}: gains from {}{}",
+            c.hand,
+            c.model,
+            c.gain_source.join(","),
+            if c.warnings.is_empty() {
+                String::new()
+            } else {
+                format!("; {}", c.warnings.join("; "))
+            }
+        );
+    }
+    eprintln!(
+        "wrote {}; use it with --calibration {}",
+        out.display(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// Writes glove calibrations as `--calibration` reads them.
+pub fn write_glove_calibration(
+    cals: &[crate::gloves::GloveCalibration],
+    out: &Path,
+) -> anyhow::Result<()> {
+    let doc =
+        json!({ "gloves": cals, "created_ns": wall_ns(), "mocapd": env!("CARGO_PKG_VERSION") });
+    std::fs::write(out, serde_json::to_string_pretty(&doc)? + "\n")
+        .with_context(|| format!("writing {}", out.display()))
 }
 
 /// The suit's side of a recorded session: the descriptor its IDENT and CHANNELs announce and its samples, decoded

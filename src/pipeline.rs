@@ -193,11 +193,7 @@ pub fn replay_take(
     progress: impl FnMut(usize, usize),
 ) -> anyhow::Result<Replayed> {
     let hold_s = cfg.hold_s;
-    let stored: Vec<crate::gloves::GloveCalibration> = cfg
-        .calibration
-        .as_ref()
-        .map(|c| c.gloves.clone())
-        .unwrap_or_default();
+    let stored: Vec<crate::gloves::GloveCalibration> = cfg.gloves.clone();
     let mut r = replay(take, "exo", cfg, progress)?;
     for dev in glove_devices(take) {
         let cal = stored

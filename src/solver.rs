@@ -62,6 +62,9 @@ pub struct SolverConfig {
     pub proportions: Option<Proportions>,
     /// Longest run of lost samples to fill by interpolation (longer gaps are left to the timeline).
     pub max_fill: u64,
+    /// Stored glove calibrations (from `mocapd calibrate` or an earlier take); gloves without one calibrate
+    /// from the take's opening poses.
+    pub gloves: Vec<crate::gloves::GloveCalibration>,
 }
 
 impl Default for SolverConfig {
@@ -71,6 +74,7 @@ impl Default for SolverConfig {
             hold_s: 1.0,
             proportions: None,
             max_fill: 1000,
+            gloves: Vec::new(),
         }
     }
 }

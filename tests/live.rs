@@ -265,8 +265,8 @@ fn devices_lists_without_hardware() {
         "{stdout}"
     );
     assert_eq!(live::driver_for(0x1209, 0x0001), "exo1");
-    assert!(live::driver_for(0x5D70, 0x0100).starts_with("5dt"));
-    assert_eq!(live::driver_for(0x0403, 0x6001), "-");
+    assert!(live::driver_for(0x5D70, 0x0011).starts_with("5dt5 (left hand"));
+    assert_eq!(live::driver_for(0x046d, 0xc52b), "-");
 }
 
 /// Runs a virtual suit playing `samples` on the slave end of a new pty pair, keeping it open until `release`

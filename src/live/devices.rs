@@ -15,11 +15,22 @@ pub struct UsbIdent {
 }
 
 /// The driver that would claim a USB device, or `-`.
-pub fn driver_for(vid: u16, pid: u16) -> &'static str {
+pub fn driver_for(vid: u16, pid: u16) -> String {
     match (vid, pid) {
-        (0x1209, 0x0001) => "exo1",
-        (0x5D70, _) => "5dt (glove, driver not yet available)",
-        _ => "-",
+        (0x1209, 0x0001) => "exo1".into(),
+        (mocap_drivers::fivedt::VENDOR_ID, _) => {
+            let (model, hand, link) = mocap_drivers::fivedt::identify(pid);
+            format!("{model} ({hand} hand, {link}; --glove {model}:auto:{hand})")
+        }
+        // USB-serial bridges: LucidGloves boards (CP2102, CH340) and CyberGlove cables (FTDI) use these, but so do
+        // many other devices, so only a hint.
+        (0x10C4, 0xEA60) | (0x1A86, 0x7523) => {
+            "serial bridge: opengloves? (--glove opengloves:PORT)".into()
+        }
+        (0x0403, 0x6001) | (0x0403, 0x6015) => {
+            "serial bridge: cyberglove? (--glove cyberglove22:PORT)".into()
+        }
+        _ => "-".into(),
     }
 }
 

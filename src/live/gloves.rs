@@ -58,12 +58,9 @@ impl FromStr for GloveSpec {
             model,
             path: path.to_owned(),
             hand,
-            full_scale: if model.is_hid() {
-                4095
-            } else if matches!(model, GloveModel::OpenGloves) {
-                4095
-            } else {
-                254
+            full_scale: match model {
+                GloveModel::CyberGlove22 | GloveModel::CyberGlove18 => 254,
+                _ => 4095,
             },
         })
     }
@@ -241,7 +238,7 @@ fn glove_main(
         last_error.clear();
         send(&tx, &drops, GloveMsg::Connected { glove });
         let mut driver = glove_driver(spec.model, transport, spec.full_scale, Some(hand), true);
-        let mut info_sent = false;
+        let mut last_info: Option<GloveInfo> = None;
         while !stopped() {
             let r = driver.poll(POLL_TIMEOUT, &mut |ev| match ev {
                 GloveEvent::Raw { bytes, rx_time_ns } => {
@@ -271,18 +268,17 @@ fn glove_main(
                         sample: *sample,
                     },
                 ),
-                GloveEvent::Info(info) => {
-                    if !info_sent || info.serial.is_some() {
-                        send(
-                            &tx,
-                            &drops,
-                            GloveMsg::Info {
-                                glove,
-                                info: info.clone(),
-                            },
-                        );
-                        info_sent = true;
-                    }
+                // Only when it changes: a driver may repeat it.
+                GloveEvent::Info(info) if last_info.as_ref() != Some(info) => {
+                    last_info = Some(info.clone());
+                    send(
+                        &tx,
+                        &drops,
+                        GloveMsg::Info {
+                            glove,
+                            info: info.clone(),
+                        },
+                    );
                 }
                 _ => {}
             });
@@ -377,8 +373,10 @@ mod tests {
     fn hand_history_picks_the_sample_of_the_pose_time() {
         let mut h = HandHistory::new();
         for k in 0..100u64 {
-            let mut a = crate::hand::HandAngles::default();
-            a.arch = k as f32;
+            let a = crate::hand::HandAngles {
+                arch: k as f32,
+                ..Default::default()
+            };
             h.push(HandSolved {
                 seq: k,
                 rx_ns: 1000 + k * 10,

@@ -1,0 +1,274 @@
+//! Live gloves without hardware: `mocapd demo` with two virtual CyberGloves on pseudo-terminals, and the guided `calibrate` walking virtual gloves (CyberGlove and OpenGloves emulators) through the poses.
+//!
+//! Real-time tests: they assert on content, with generous timeouts, never on timing.
+
+use mocap_drivers::{GloveModel, Hand, SerialTransport, Transport};
+use mocapd::gloves::{solve, GloveCalibration, SensorPhysics};
+use mocapd::hand::{finger_bone, HandAngles};
+use mocapd::live::{self, GloveSpec, Opener};
+use mocapd::recording::Take;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+fn temp_dir(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mocapd-gloves-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn demo_captures_two_gloves_that_calibrate_and_move_the_fingers() {
+    let dir = temp_dir("demo");
+    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE);
+    assert!(
+        bundled.is_file(),
+        "the bundled demo recording {} is missing",
+        bundled.display()
+    );
+    let record = dir.join("d.mcap");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["demo", "--seconds", "9", "--record"])
+        .arg(&record)
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "demo failed: {stderr}");
+    for hand in ["left", "right"] {
+        assert!(
+            stderr.contains(&format!("glove-{hand} calibrated")),
+            "glove-{hand} never calibrated:\n{stderr}"
+        );
+    }
+    let take = Take::open(&record).unwrap();
+    assert_eq!(take.devices.len(), 3, "suit and two gloves");
+    for name in ["glove-left", "glove-right"] {
+        let d = take.devices.iter().find(|d| d.name == name).expect(name);
+        assert_eq!(d.driver, "cyberglove22");
+        assert!(d.raw.len() > 300, "{name}: {} reads", d.raw.len());
+        let desc = d.descriptors.last().expect("a descriptor");
+        assert_eq!(desc["hand"], name.trim_start_matches("glove-"));
+        assert_eq!(desc["full_scale"], 254);
+    }
+    let cal = take.calibration.as_ref().expect("/calibration");
+    assert_eq!(cal["gloves"].as_array().map(Vec::len), Some(2), "{cal}");
+    // The live poses carry the hands: after the gloves calibrated, the fingers bend.
+    let bends = |h: Hand| {
+        take.solved
+            .iter()
+            .map(|p| p.rotations[finger_bone(h, 1, 0)].angle_between(glam::Quat::IDENTITY))
+            .fold(0.0f32, f32::max)
+    };
+    assert!(
+        bends(Hand::Left) > 0.5,
+        "left index never bends: {}",
+        bends(Hand::Left)
+    );
+    assert!(
+        bends(Hand::Right) > 0.2,
+        "right index never bends: {}",
+        bends(Hand::Right)
+    );
+    // The take replays with its gloves: the same drivers, over the replay transport, calibrate again.
+    let r = mocapd::cli::resolve(&take, None).unwrap();
+    assert_eq!(r.gloves.len(), 2);
+    assert!(r
+        .gloves
+        .iter()
+        .all(|g| g.calibration.is_some() && g.garbage == 0));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A virtual glove that holds each pose of `script` for its duration (seconds), then the last one.
+fn scripted_glove(
+    model: GloveModel,
+    script: Vec<(HandAngles, f64)>,
+    seed: u64,
+    stop: Arc<AtomicBool>,
+) -> (
+    SensorPhysics,
+    GloveSpec,
+    Opener,
+    std::thread::JoinHandle<()>,
+) {
+    let full_scale = if model == GloveModel::OpenGloves {
+        4095
+    } else {
+        254
+    };
+    let mut rng = mocapd::synth::Rng::new(seed);
+    let physics = SensorPhysics::random(model, full_scale, &mut rng);
+    let ph = physics.clone();
+    let (host, dev) = serialport::TTYPort::pair().unwrap();
+    let path = serialport::SerialPort::name(&dev).unwrap_or_default();
+    let thread = std::thread::spawn(move || {
+        let start = Instant::now();
+        let n = model.sensors();
+        let pose_now = move || {
+            let t = start.elapsed().as_secs_f64();
+            let mut acc = 0.0;
+            for (a, d) in &script {
+                acc += d;
+                if t < acc {
+                    return *a;
+                }
+            }
+            script.last().unwrap().0
+        };
+        let t = SerialTransport::from_tty(dev);
+        match model {
+            GloveModel::OpenGloves => {
+                use mocap_drivers::opengloves::{EmuFrame, EmulatorConfig, GloveEmulator};
+                let mut raw = [0u16; 24];
+                let src = move |f: &mut EmuFrame| {
+                    ph.raw(model, &pose_now(), &mut rng, &mut raw[..n]);
+                    f.curl.copy_from_slice(&raw[..5]);
+                    f.splay.copy_from_slice(&raw[5..10]);
+                    true
+                };
+                let cfg = EmulatorConfig {
+                    full_scale,
+                    rate_hz: 100.0,
+                    realtime: true,
+                    send_splay: true,
+                    ..EmulatorConfig::default()
+                };
+                let _ = GloveEmulator::new(t, src, cfg).run(&stop);
+            }
+            _ => {
+                use mocap_drivers::cyberglove::{EmulatorConfig, GloveEmulator};
+                let src = move |out: &mut [u16]| {
+                    ph.raw(model, &pose_now(), &mut rng, out);
+                    true
+                };
+                let cfg = EmulatorConfig {
+                    model,
+                    realtime: true,
+                    rate_hz: 100.0,
+                    ..EmulatorConfig::default()
+                };
+                let _ = GloveEmulator::new(t, src, cfg).run(&stop);
+            }
+        }
+    });
+    let mut once = Some(host);
+    let opener: Opener = Box::new(move || {
+        once.take()
+            .map(|h| Box::new(SerialTransport::from_tty(h)) as Box<dyn Transport>)
+            .ok_or_else(|| anyhow::anyhow!("gone"))
+    });
+    let spec = GloveSpec {
+        model,
+        path,
+        hand: None,
+        full_scale,
+    };
+    (physics, spec, opener, thread)
+}
+
+#[test]
+fn guided_calibration_walks_two_gloves_through_open_fist_and_spread() {
+    static STOP: AtomicBool = AtomicBool::new(false);
+    let emu_stop = Arc::new(AtomicBool::new(false));
+    let (flat, fist, spread) = (HandAngles::flat(), HandAngles::fist(), HandAngles::spread());
+    // The performer takes a while to settle into each pose, then holds it; the glove moves in between.
+    let script = vec![
+        (flat.lerp(&fist, 0.3), 0.6),
+        (flat, 2.5),
+        (flat.lerp(&fist, 0.5), 0.5),
+        (fist, 2.5),
+        (fist.lerp(&spread, 0.5), 0.5),
+        (spread, 60.0),
+    ];
+    let mut specs = Vec::new();
+    let mut openers = Vec::new();
+    let mut physics = Vec::new();
+    let mut threads = Vec::new();
+    for (i, model) in [GloveModel::CyberGlove22, GloveModel::OpenGloves]
+        .into_iter()
+        .enumerate()
+    {
+        let (ph, spec, op, th) =
+            scripted_glove(model, script.clone(), 40 + i as u64, emu_stop.clone());
+        physics.push(ph);
+        specs.push(spec);
+        openers.push(op);
+        threads.push(th);
+    }
+    let hands = live::glove_hands(&specs).unwrap();
+    assert_eq!(hands, vec![Hand::Left, Hand::Right]);
+    let mut said = Vec::new();
+    let cals = live::calibrate(
+        &specs,
+        &hands,
+        openers,
+        Duration::from_secs(30),
+        &STOP,
+        &mut |s| said.push(s.to_string()),
+    );
+    emu_stop.store(true, Ordering::Relaxed);
+    for t in threads {
+        let _ = t.join();
+    }
+    let cals = cals.unwrap_or_else(|e| panic!("{e:#}\n{}", said.join("\n")));
+    assert!(said.iter().any(|s| s.contains("fists")), "{said:?}");
+    assert_eq!(cals.len(), 2);
+    for ((c, ph), spec) in cals.iter().zip(&physics).zip(&specs) {
+        assert_eq!(c.source, "guided");
+        assert!(
+            c.fist.is_some() && c.spread.is_some(),
+            "{}: {:?}",
+            c.model,
+            c.warnings
+        );
+        // Every gain a pose determined within 10 % of the glove's true one, signs included (inverted sensors).
+        // (The middle finger's splay does not move between the poses: its gain stays nominal.)
+        let measured = c.gain_source.iter().filter(|s| *s != "nominal").count();
+        assert!(
+            measured >= spec.model.sensors() / 2,
+            "{}: {:?}",
+            c.model,
+            c.gain_source
+        );
+        for (i, q) in mocapd::gloves::quantities(spec.model).iter().enumerate() {
+            if c.gain_source[i] != "nominal" {
+                let rel = (c.gain[i] - ph.gain[i]).abs() / ph.gain[i].abs();
+                assert!(
+                    rel < 0.1,
+                    "{} {}: gain {} vs {}",
+                    c.model,
+                    q.label(),
+                    c.gain[i],
+                    ph.gain[i]
+                );
+            }
+        }
+        // And the calibration reads a half-closed hand back to within a few degrees.
+        let mut rng = mocapd::synth::Rng::new(9);
+        let half = flat.lerp(&fist, 0.5);
+        let mut raw = [0u16; 24];
+        let n = spec.model.sensors();
+        ph.raw(spec.model, &half, &mut rng, &mut raw[..n]);
+        let mut out = HandAngles::default();
+        solve(spec.model, c, &raw[..n], &mut out);
+        for q in mocapd::gloves::quantities(spec.model)
+            .iter()
+            .filter(|q| q.is_flexion())
+        {
+            let e = (q.measure(&out) - q.measure(&half)).to_degrees().abs();
+            assert!(e < 5.0, "{} {}: {e}°", c.model, q.label());
+        }
+    }
+    // The file `--calibration` reads.
+    let dir = temp_dir("cal");
+    let path = dir.join("gloves.json");
+    live::write_glove_calibration(&cals, &path).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let back: Vec<GloveCalibration> = serde_json::from_value(v["gloves"].clone()).unwrap();
+    assert_eq!(back, cals);
+    let _ = std::fs::remove_dir_all(&dir);
+}
