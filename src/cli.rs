@@ -1,4 +1,4 @@
-//! The command line: `synth`, `run`, `replay`, `export`, `eval`, `devices`, `demo` (a contract: tools and checks
+//! The command line: `synth`, `run`, `replay`, `export`, `eval`, `retarget`, `devices`, `demo` (a contract: tools and checks
 //! call these exactly as documented in the README).
 
 use crate::bvh::Bvh;
@@ -32,9 +32,15 @@ pub enum Command {
     /// Re-solve a take from its recorded raw bytes (same decoder and solver as live).
     Replay {
         take: PathBuf,
-        /// Write the re-solved poses as BVH.
+        /// Write the re-solved poses as BVH (with --character: on the character, as .glb, .gltf or .bvh).
         #[arg(long)]
         export: Option<PathBuf>,
+        /// Retarget the exported poses onto this character (glTF/GLB or BVH).
+        #[arg(long, requires = "export")]
+        character: Option<PathBuf>,
+        /// Bone mapping overrides for --character (TOML).
+        #[arg(long, requires = "character")]
+        map: Option<PathBuf>,
         /// Write a copy of the take with the re-solved poses and calibration added.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -53,6 +59,19 @@ pub enum Command {
         take: PathBuf,
         #[arg(long)]
         json: bool,
+    },
+    /// Retarget a motion clip onto a character and export it on the character's own skeleton.
+    Retarget {
+        motion: PathBuf,
+        /// The target character: glTF/GLB (skinned) or BVH.
+        #[arg(long)]
+        character: PathBuf,
+        /// Output: .glb or .gltf (the character with the animation added) or .bvh (its skeleton).
+        #[arg(long)]
+        out: PathBuf,
+        /// Bone mapping overrides (TOML: [bones] LeftUpperArm = "joint", [pose] ...).
+        #[arg(long)]
+        map: Option<PathBuf>,
     },
     /// Write the byte stream a suit would send if its wearer performed MOTION.
     Synth {
@@ -113,14 +132,23 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
         Command::Replay {
             take,
             export,
+            character,
+            map,
             out,
             calibration,
         } => replay_cmd(
             &take,
             export.as_deref(),
+            character.as_deref().map(|c| (c, map.as_deref())),
             out.as_deref(),
             calibration.as_deref(),
         ),
+        Command::Retarget {
+            motion,
+            character,
+            out,
+            map,
+        } => retarget_cmd(&motion, &character, &out, map.as_deref()),
         Command::Export { take, out } => export_cmd(&take, &out),
         Command::Eval { take, json } => eval_cmd(&take, json),
         Command::Run(args) => crate::live::run(&args),
@@ -234,6 +262,7 @@ fn progress_bar(len: u64, msg: &'static str) -> indicatif::ProgressBar {
 fn replay_cmd(
     path: &Path,
     export: Option<&Path>,
+    character: Option<(&Path, Option<&Path>)>,
     out: Option<&Path>,
     calibration: Option<&Path>,
 ) -> anyhow::Result<()> {
@@ -265,6 +294,23 @@ fn replay_cmd(
             .as_ref()
             .map(|d| d.ident.rate_hz as f64)
             .unwrap_or(240.0);
+        if let Some((char_path, map)) = character {
+            let timed: Vec<TimedPose<'_>> = r
+                .poses
+                .iter()
+                .map(|p| TimedPose {
+                    t_us: p.t_us,
+                    root: p.root,
+                    local: &p.local[..],
+                })
+                .collect();
+            let frames = export::uniform_frames(&timed, rate)?;
+            let name = path
+                .file_stem()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            return retarget_and_write(skel, &frames, 1.0 / rate, char_path, map, e, &name);
+        }
         write_bvh(
             skel,
             r.poses.iter().map(|p| (p.t_us, p.root, &p.local[..])),
@@ -432,5 +478,110 @@ fn eval_cmd(path: &Path, json: bool) -> anyhow::Result<()> {
     } else {
         print!("{}", report.to_text());
     }
+    Ok(())
+}
+
+fn retarget_cmd(
+    motion: &Path,
+    character: &Path,
+    out: &Path,
+    map: Option<&Path>,
+) -> anyhow::Result<()> {
+    let bvh = Bvh::from_path(motion)?;
+    let name = motion
+        .file_stem()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let m = crate::motion::from_bvh(&bvh, &name, crate::motion::Hinges::default())
+        .with_context(|| format!("reading {} as humanoid motion", motion.display()))?;
+    let mut local = [Quat::IDENTITY; BONES];
+    let frames: Vec<(Vec3, Vec<Quat>)> = (0..m.frames())
+        .map(|f| {
+            m.local(f, &mut local);
+            (m.root[f], local.to_vec())
+        })
+        .collect();
+    retarget_and_write(
+        &m.skeleton,
+        &frames,
+        m.frame_time,
+        character,
+        map,
+        out,
+        &name,
+    )
+}
+
+/// Loads a character and a mapping, prints the mapping report, retargets `frames` (root, humanoid local
+/// rotations) and writes them on the character (.glb, .gltf or .bvh by the extension of `out`).
+fn retarget_and_write(
+    source: &crate::skeleton::Skeleton,
+    frames: &[(Vec3, Vec<Quat>)],
+    frame_time: f64,
+    character: &Path,
+    map: Option<&Path>,
+    out: &Path,
+    name: &str,
+) -> anyhow::Result<()> {
+    use crate::retarget::{CharacterPose, RetargetInput, Retargeter};
+    let ext = out
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if !matches!(ext.as_str(), "glb" | "gltf" | "bvh") {
+        bail!("{}: the output must be .glb, .gltf or .bvh", out.display());
+    }
+    let c = crate::character::Character::load(character)?;
+    let file = map.map(crate::bonemap::MappingFile::load).transpose()?;
+    let bm = crate::bonemap::BoneMap::new(&c, file.as_ref())
+        .with_context(|| format!("mapping the humanoid onto {}", character.display()))?;
+    print!("{}", bm.report(&c).to_text());
+    let mut r = Retargeter::new(source, &c, &bm)
+        .with_context(|| format!("preparing the retarget onto {}", character.display()))?;
+    let mut poses = Vec::with_capacity(frames.len());
+    let mut local = [Quat::IDENTITY; BONES];
+    for (root, l) in frames {
+        for (d, s) in local.iter_mut().zip(l) {
+            *d = *s;
+        }
+        let mut p = CharacterPose {
+            local: Vec::new(),
+            translated_joint: 0,
+            translation: Vec3::ZERO,
+        };
+        r.step(
+            &RetargetInput {
+                root: *root,
+                local: &local,
+                feet: None,
+                dt: frame_time as f32,
+            },
+            &mut p,
+            None,
+        );
+        poses.push(p);
+    }
+    if ext == "bvh" {
+        let (bvh, info) = export::character_bvh(&c, &poses, frame_time)?;
+        std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
+        if !info.dropped.is_empty() {
+            eprintln!(
+                "{}: joints above the hips left out of the BVH: {}",
+                out.display(),
+                info.dropped.join(", ")
+            );
+        }
+    } else {
+        crate::gltf_export::write(&c, &poses, frame_time, name, out)?;
+    }
+    eprintln!(
+        "{}: {} frames at {:.1} Hz on {} ({} joints, {:.3} character units per metre)",
+        out.display(),
+        poses.len(),
+        1.0 / frame_time,
+        c.name,
+        c.len(),
+        r.scale()
+    );
     Ok(())
 }

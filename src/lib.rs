@@ -4,12 +4,16 @@
 //! the recording format, evaluation against ground truth, and the command-line entry points. Device protocols
 //! and transports live in the `mocap-drivers` crate.
 
+pub mod bonemap;
 pub mod bvh;
+pub mod character;
+pub mod gltf_export;
 pub mod humanoid;
 pub mod layout;
 pub mod motion;
 pub mod pipeline;
 pub mod recording;
+pub mod retarget;
 pub mod skeleton;
 pub mod solver;
 pub mod stages;

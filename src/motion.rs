@@ -10,171 +10,18 @@
 use crate::bvh::Bvh;
 use crate::humanoid::{self, idx, Proportions, BONES};
 use crate::skeleton::{Skeleton, WorldTransform};
-use anyhow::{bail, Context};
+use anyhow::bail;
 use glam::{Mat3, Quat, Vec3};
 
 /// Humanoid bone → clip joint.
-pub type JointMap = [Option<usize>; 55];
+pub type JointMap = crate::bonemap::JointMap;
 
-/// Which side a joint name says it is on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Side {
-    Left,
-    Right,
-    None,
-}
-
-fn side_of(name: &str) -> Side {
-    let base = name.rsplit(':').next().unwrap_or(name);
-    let lower = base.to_ascii_lowercase();
-    if lower.starts_with("left") || lower.contains("_left") || lower.contains(".left") {
-        return Side::Left;
-    }
-    if lower.starts_with("right") || lower.contains("_right") || lower.contains(".right") {
-        return Side::Right;
-    }
-    for (suffix, side) in [
-        ("_l", Side::Left),
-        (".l", Side::Left),
-        ("-l", Side::Left),
-        ("_r", Side::Right),
-        (".r", Side::Right),
-        ("-r", Side::Right),
-    ] {
-        if lower.ends_with(suffix) {
-            return side;
-        }
-    }
-    for (prefix, side) in [
-        ("l_", Side::Left),
-        ("l.", Side::Left),
-        ("r_", Side::Right),
-        ("r.", Side::Right),
-    ] {
-        if lower.starts_with(prefix) {
-            return side;
-        }
-    }
-    // CamelCase single-letter prefix: LHipJoint, RThumb; lowercase lhand/rhand.
-    let b = base.as_bytes();
-    if b.len() > 1 && (b[0] == b'L' || b[0] == b'R') && b[1].is_ascii_uppercase() {
-        return if b[0] == b'L' {
-            Side::Left
-        } else {
-            Side::Right
-        };
-    }
-    for (prefix, side) in [
-        ("lhand", Side::Left),
-        ("rhand", Side::Right),
-        ("lfoot", Side::Left),
-        ("rfoot", Side::Right),
-    ] {
-        if lower.starts_with(prefix) {
-            return side;
-        }
-    }
-    Side::None
-}
-
-fn has(name: &str, words: &[&str]) -> bool {
-    let lower = name.rsplit(':').next().unwrap_or(name).to_ascii_lowercase();
-    words.iter().any(|w| lower.contains(w))
-}
-
-/// Finds the clip joint behind each humanoid body bone (fingers, eyes and jaw are not mapped from BVH clips).
+/// Finds the clip joint behind each humanoid body bone (fingers, eyes and jaw are not mapped from BVH clips):
+/// the structural mapper of [`crate::bonemap::map_body`], on the clip's names and tree.
 pub fn map_joints(bvh: &Bvh) -> anyhow::Result<JointMap> {
-    let joints = &bvh.joints;
-    let parent = |j: usize| joints[j].parent;
-    let ancestors = |mut j: usize| {
-        let mut v = vec![j];
-        while let Some(p) = parent(j) {
-            v.push(p);
-            j = p;
-        }
-        v
-    };
-    let find = |words: &[&str], side: Side, not: &[&str]| {
-        joints
-            .iter()
-            .position(|j| has(&j.name, words) && !has(&j.name, not) && side_of(&j.name) == side)
-    };
-    let mut map: JointMap = [None; 55];
-    let wrist = |s| {
-        find(&["wrist"], s, &[])
-            .or_else(|| find(&["hand"], s, &["end", "thumb", "finger", "index"]))
-    };
-    let ankle = |s| find(&["ankle"], s, &[]).or_else(|| find(&["foot"], s, &["end", "toe"]));
-    let (Some(lw), Some(rw), Some(la), Some(ra)) = (
-        wrist(Side::Left),
-        wrist(Side::Right),
-        ankle(Side::Left),
-        ankle(Side::Right),
-    ) else {
-        bail!("cannot find both hands and both feet among the clip's joints");
-    };
-    let head = find(&["head"], Side::None, &["end", "top", "site"])
-        .context("no Head joint in the clip")?;
-    // Legs: foot, knee, hip upwards; arms: hand, elbow, shoulder, clavicle upwards.
-    for (foot, base) in [(la, idx::L_UPPER_LEG), (ra, idx::R_UPPER_LEG)] {
-        let knee = parent(foot).context("foot has no parent")?;
-        let hip = parent(knee).context("knee has no parent")?;
-        map[base] = Some(hip);
-        map[base + 1] = Some(knee);
-        map[base + 2] = Some(foot);
-        map[base + 3] = joints
-            .iter()
-            .position(|j| j.parent == Some(foot) && has(&j.name, &["toe"]));
-    }
-    // The chest branch: where the two arms and the head part.
-    let (al, ar, ah) = (ancestors(lw), ancestors(rw), ancestors(head));
-    let branch = *al
-        .iter()
-        .find(|j| ar.contains(j) && ah.contains(j))
-        .context("arms and head share no ancestor")?;
-    for (hand, base) in [(lw, idx::L_SHOULDER), (rw, idx::R_SHOULDER)] {
-        let elbow = parent(hand).context("hand has no parent")?;
-        let shoulder = parent(elbow).context("elbow has no parent")?;
-        map[base + 3] = Some(hand);
-        map[base + 2] = Some(elbow);
-        map[base + 1] = Some(shoulder);
-        if let Some(clav) = parent(shoulder).filter(|&c| c != branch) {
-            map[base] = Some(clav);
-        }
-    }
-    // Hips: the lowest joint above both legs and the chest.
-    let (ll, lr) = (ancestors(la), ancestors(ra));
-    let hips = *ancestors(branch)
-        .iter()
-        .find(|j| ll.contains(j) && lr.contains(j))
-        .context("legs and spine share no ancestor")?;
-    map[idx::HIPS] = Some(hips);
-    // Spine chain: hips (exclusive) to branch (inclusive), spread over Spine, Chest, UpperChest.
-    let mut chain: Vec<usize> = ancestors(branch)
-        .into_iter()
-        .take_while(|&j| j != hips)
-        .collect();
-    chain.reverse();
-    match chain.len() {
-        0 => bail!("no spine joints between the hips and the chest"),
-        1 => map[idx::SPINE] = Some(chain[0]),
-        2 => {
-            map[idx::SPINE] = Some(chain[0]);
-            map[idx::CHEST] = Some(chain[1]);
-        }
-        n => {
-            map[idx::SPINE] = Some(chain[0]);
-            map[idx::CHEST] = Some(chain[1]);
-            map[idx::UPPER_CHEST] = Some(chain[n - 1]);
-        }
-    }
-    let mut neck: Vec<usize> = ah.into_iter().take_while(|&j| j != branch).collect();
-    neck.reverse();
-    map[idx::HEAD] = Some(head);
-    if neck.len() >= 2 {
-        map[idx::NECK] = Some(neck[0]);
-    }
-    Ok(map)
+    let names: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
+    let parents: Vec<Option<usize>> = bvh.joints.iter().map(|j| j.parent).collect();
+    crate::bonemap::map_body(&names, &parents, None)
 }
 
 /// A clip as humanoid motion, in metres, Y up, starting at the origin facing +Z, floor at y = 0.

@@ -1,0 +1,693 @@
+//! Bone mapping: which joint of a skeleton plays each humanoid (HumanBodyBones) bone, found from names and
+//! structure, overridable by a TOML file, with a report of what mapped and what did not.
+//!
+//! The body is found by structure, as for motion clips ([`map_body`], shared with [`crate::motion`]): the
+//! hands and feet from a few keywords (wrist/hand, ankle/foot; or the third joint of an `arm`/`leg` chain when
+//! names are numeric, as in COLLADA2GLTF's `arm_joint_L_1..3`), the limbs upwards from them, the chest where
+//! the arms and the head part, the hips where the legs and the spine meet. Sides come from the names (`Left`,
+//! `L`, `_L`, `.L`, `LHipJoint`, `mixamorig:Left…`) or, for characters, from the bind pose's X sign. Fingers,
+//! eyes and jaw come from keywords under the hand or head, then exact HumanBodyBones names fill what is left.
+//! Spines and necks whose joint count differs from the humanoid's are kept as chains (the retargeter spreads
+//! the motion along them). Nothing is guessed silently: [`MappingReport`] lists every mapped bone and how,
+//! every character joint that no bone drives, and every humanoid bone left unfilled.
+//!
+//! Mapping file (TOML), all sections optional:
+//! ```toml
+//! [bones]                         # humanoid bone = character joint; "" unmaps the bone
+//! LeftUpperArm = "arm_joint_L_1"
+//! LeftToes = ""
+//! [pose]
+//! rest = "auto"                   # "auto": align bind-pose bones to the T-pose; "bind": the bind pose is the T-pose
+//! [pose.rotations]                # the character's T-pose: local rotations [x, y, z, w] replacing the bind pose's
+//! "arm_joint_L_1" = [0.0, 0.0, 0.0, 1.0]
+//! ```
+//! A file that names any spine (Spine, Chest, UpperChest) or neck bone maps that chain one to one, as written.
+
+use crate::character::Character;
+use crate::humanoid::{bone_index, idx, BONES};
+use anyhow::{bail, Context};
+use glam::{Quat, Vec3};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Humanoid bone → skeleton joint.
+pub type JointMap = [Option<usize>; 55];
+
+/// Which side a joint name says it is on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    Left,
+    Right,
+    None,
+}
+
+/// The side a joint name says, across conventions.
+pub fn side_of(name: &str) -> Side {
+    let base = name.rsplit(':').next().unwrap_or(name);
+    let lower = base.to_ascii_lowercase();
+    if lower.starts_with("left") || lower.contains("_left") || lower.contains(".left") {
+        return Side::Left;
+    }
+    if lower.starts_with("right") || lower.contains("_right") || lower.contains(".right") {
+        return Side::Right;
+    }
+    for (suffix, side) in [
+        ("_l", Side::Left),
+        (".l", Side::Left),
+        ("-l", Side::Left),
+        ("_r", Side::Right),
+        (".r", Side::Right),
+        ("-r", Side::Right),
+    ] {
+        if lower.ends_with(suffix) {
+            return side;
+        }
+    }
+    for (prefix, side) in [
+        ("l_", Side::Left),
+        ("l.", Side::Left),
+        ("r_", Side::Right),
+        ("r.", Side::Right),
+    ] {
+        if lower.starts_with(prefix) {
+            return side;
+        }
+    }
+    // CamelCase single-letter prefix: LHipJoint, RThumb; lowercase lhand/rhand.
+    let b = base.as_bytes();
+    if b.len() > 1 && (b[0] == b'L' || b[0] == b'R') && b[1].is_ascii_uppercase() {
+        return if b[0] == b'L' {
+            Side::Left
+        } else {
+            Side::Right
+        };
+    }
+    for (prefix, side) in [
+        ("lhand", Side::Left),
+        ("rhand", Side::Right),
+        ("lfoot", Side::Left),
+        ("rfoot", Side::Right),
+    ] {
+        if lower.starts_with(prefix) {
+            return side;
+        }
+    }
+    // A separate token: arm_joint_L_1, Skeleton_arm_joint_R__2_, b_Left_Arm.
+    for t in lower.split(|c: char| !c.is_ascii_alphanumeric()) {
+        match t {
+            "l" | "left" => return Side::Left,
+            "r" | "right" => return Side::Right,
+            _ => {}
+        }
+    }
+    Side::None
+}
+
+/// The name without a namespace (`mixamorig:`), lower case.
+fn base_lower(name: &str) -> String {
+    name.rsplit(':').next().unwrap_or(name).to_ascii_lowercase()
+}
+
+fn has(name: &str, words: &[&str]) -> bool {
+    let lower = base_lower(name);
+    words.iter().any(|w| lower.contains(w))
+}
+
+/// Finds the joint behind each humanoid body bone by structure (see the module doc). `positions` (bind-pose
+/// world positions, +X the character's left) enable the fallbacks for characters: sides from the X sign and
+/// a foot's single child as its toes; motion clips pass `None`. Fingers, eyes and jaw are not mapped here.
+pub fn map_body(
+    names: &[&str],
+    parents: &[Option<usize>],
+    positions: Option<&[Vec3]>,
+) -> anyhow::Result<JointMap> {
+    let n = names.len();
+    let parent = |j: usize| parents[j];
+    let ancestors = |mut j: usize| {
+        let mut v = vec![j];
+        while let Some(p) = parent(j) {
+            v.push(p);
+            j = p;
+        }
+        v
+    };
+    let root_x = positions.map(|p| p[0].x).unwrap_or(0.0);
+    let side = |j: usize| match (side_of(names[j]), positions) {
+        (Side::None, Some(p)) if (p[j].x - root_x).abs() > 1e-4 * (1.0 + root_x.abs()) => {
+            if p[j].x > root_x {
+                Side::Left
+            } else {
+                Side::Right
+            }
+        }
+        (s, _) => s,
+    };
+    let named_side = |j: usize| side_of(names[j]);
+    let find = |words: &[&str], s: Side, not: &[&str]| {
+        (0..n).find(|&j| has(names[j], words) && !has(names[j], not) && named_side(j) == s)
+    };
+    // Numeric conventions: the k-th joint (from the body) of the chain whose names say `word` and side.
+    let chain_nth = |word: &str, s: Side, k: usize| {
+        let chain: Vec<usize> = (0..n)
+            .filter(|&j| has(names[j], &[word]) && side(j) == s)
+            .collect();
+        chain.get(k).copied()
+    };
+    let mut map: JointMap = [None; 55];
+    let wrist = |s| {
+        find(&["wrist"], s, &[])
+            .or_else(|| find(&["hand"], s, &["end", "thumb", "finger", "index"]))
+            .or_else(|| positions.and_then(|_| chain_nth("arm", s, 2)))
+    };
+    let ankle = |s| {
+        find(&["ankle"], s, &[])
+            .or_else(|| find(&["foot"], s, &["end", "toe"]))
+            .or_else(|| positions.and_then(|_| chain_nth("leg", s, 2)))
+    };
+    let (Some(lw), Some(rw), Some(la), Some(ra)) = (
+        wrist(Side::Left),
+        wrist(Side::Right),
+        ankle(Side::Left),
+        ankle(Side::Right),
+    ) else {
+        bail!("cannot find both hands and both feet among the joints");
+    };
+    let head = find(&["head"], Side::None, &["end", "top", "site"])
+        .or_else(|| {
+            positions.and_then(|_| {
+                let necks: Vec<usize> = (0..n)
+                    .filter(|&j| has(names[j], &["neck"]) && side_of(names[j]) == Side::None)
+                    .collect();
+                (necks.len() >= 2).then(|| necks[necks.len() - 1])
+            })
+        })
+        .context("no head joint")?;
+    // Legs: foot, knee, hip upwards; arms: hand, elbow, shoulder, clavicle upwards.
+    for (foot, base) in [(la, idx::L_UPPER_LEG), (ra, idx::R_UPPER_LEG)] {
+        let knee = parent(foot).context("foot has no parent")?;
+        let hip = parent(knee).context("knee has no parent")?;
+        map[base] = Some(hip);
+        map[base + 1] = Some(knee);
+        map[base + 2] = Some(foot);
+        let kids: Vec<usize> = (0..n).filter(|&j| parent(j) == Some(foot)).collect();
+        map[base + 3] = kids
+            .iter()
+            .copied()
+            .find(|&j| has(names[j], &["toe"]))
+            .or_else(|| positions.and_then(|_| (kids.len() == 1).then(|| kids[0])));
+    }
+    // The chest branch: where the two arms and the head part.
+    let (al, ar, ah) = (ancestors(lw), ancestors(rw), ancestors(head));
+    let branch = *al
+        .iter()
+        .find(|j| ar.contains(j) && ah.contains(j))
+        .context("arms and head share no ancestor")?;
+    for (hand, base) in [(lw, idx::L_SHOULDER), (rw, idx::R_SHOULDER)] {
+        let elbow = parent(hand).context("hand has no parent")?;
+        let shoulder = parent(elbow).context("elbow has no parent")?;
+        map[base + 3] = Some(hand);
+        map[base + 2] = Some(elbow);
+        map[base + 1] = Some(shoulder);
+        if let Some(clav) = parent(shoulder).filter(|&c| c != branch) {
+            map[base] = Some(clav);
+        }
+    }
+    // Hips: the lowest joint above both legs and the chest.
+    let (ll, lr) = (ancestors(la), ancestors(ra));
+    let hips = *ancestors(branch)
+        .iter()
+        .find(|j| ll.contains(j) && lr.contains(j))
+        .context("legs and spine share no ancestor")?;
+    // A character may hang its legs from a root below a named pelvis (Quaternius: Root → Hips, Root → legs):
+    // the named one is the humanoid's Hips, the common ancestor carries the root motion (see [`BoneMap`]).
+    let hips = match positions {
+        Some(_) => ancestors(branch)
+            .into_iter()
+            .take_while(|&j| j != parent(hips).unwrap_or(usize::MAX))
+            .find(|&j| {
+                let b = base_lower(names[j]);
+                ["hips", "pelvis", "hip"].contains(&b.as_str())
+                    || b.ends_with("_hips")
+                    || b.ends_with("_pelvis")
+            })
+            .unwrap_or(hips),
+        None => hips,
+    };
+    map[idx::HIPS] = Some(hips);
+    // Spine chain: hips (exclusive) to branch (inclusive), spread over Spine, Chest, UpperChest.
+    let chain = spine_chain(parents, hips, branch);
+    match chain.len() {
+        0 => bail!("no spine joints between the hips and the chest"),
+        1 => map[idx::SPINE] = Some(chain[0]),
+        2 => {
+            map[idx::SPINE] = Some(chain[0]);
+            map[idx::CHEST] = Some(chain[1]);
+        }
+        n => {
+            map[idx::SPINE] = Some(chain[0]);
+            map[idx::CHEST] = Some(chain[1]);
+            map[idx::UPPER_CHEST] = Some(chain[n - 1]);
+        }
+    }
+    let neck = spine_chain(parents, branch, head);
+    map[idx::HEAD] = Some(head);
+    if neck.len() >= 2 {
+        map[idx::NECK] = Some(neck[0]);
+    }
+    Ok(map)
+}
+
+/// The joints strictly below `from` down to `to` inclusive, top first (empty if `to` is not below `from`).
+fn spine_chain(parents: &[Option<usize>], from: usize, to: usize) -> Vec<usize> {
+    let mut v = Vec::new();
+    let mut j = to;
+    while j != from {
+        v.push(j);
+        match parents[j] {
+            Some(p) => j = p,
+            None => return Vec::new(),
+        }
+    }
+    v.reverse();
+    v
+}
+
+/// How a humanoid bone got its joint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MappedBy {
+    /// The body's structure plus keywords.
+    Structure,
+    /// A finger, eye or jaw keyword under the hand or head.
+    Keyword,
+    /// The joint has the bone's HumanBodyBones name.
+    Name,
+    /// The mapping file.
+    File,
+}
+
+impl MappedBy {
+    fn as_str(self) -> &'static str {
+        match self {
+            MappedBy::Structure => "structure",
+            MappedBy::Keyword => "keyword",
+            MappedBy::Name => "name",
+            MappedBy::File => "file",
+        }
+    }
+}
+
+/// A run of character joints that plays a run of humanoid bones with another count (spines, necks).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Chain {
+    /// Humanoid bones, top of the body last (e.g. Spine, Chest, UpperChest).
+    pub bones: Vec<usize>,
+    /// Character joints, parents first.
+    pub joints: Vec<usize>,
+}
+
+/// The mapping file's `[pose]` section: how to find the character's T-pose.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PoseSpec {
+    /// The bind pose already is the T-pose (no per-bone alignment).
+    pub bind_is_t_pose: bool,
+    /// Local rotations replacing the bind pose's for these joints (by character joint index).
+    pub rotations: Vec<(usize, Quat)>,
+}
+
+/// A bone mapping from the humanoid onto a character.
+#[derive(Debug, Clone)]
+pub struct BoneMap {
+    /// Humanoid bone → character joint.
+    pub bones: JointMap,
+    pub how: [Option<MappedBy>; 55],
+    /// Spine / neck chains whose counts differ from the humanoid's.
+    pub chains: Vec<Chain>,
+    pub pose: PoseSpec,
+    /// The joint whose translation carries the root motion: the hips, or the lowest joint above the hips and
+    /// both legs when the legs do not hang from the hips.
+    pub root_motion: usize,
+}
+
+/// The mapping file (see the module doc).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MappingFile {
+    #[serde(default)]
+    pub bones: BTreeMap<String, String>,
+    #[serde(default)]
+    pub pose: Option<PoseFile>,
+}
+
+/// `[pose]` of a mapping file.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseFile {
+    #[serde(default)]
+    pub rest: Option<String>,
+    #[serde(default)]
+    pub rotations: BTreeMap<String, [f32; 4]>,
+}
+
+impl MappingFile {
+    pub fn load(path: &Path) -> anyhow::Result<MappingFile> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        Self::parse(&text).with_context(|| format!("mapping file {}", path.display()))
+    }
+
+    pub fn parse(text: &str) -> anyhow::Result<MappingFile> {
+        let f: MappingFile = toml::from_str(text)?;
+        for b in f.bones.keys() {
+            if bone_index(b).is_none() {
+                bail!("[bones]: {b:?} is not a HumanBodyBones name");
+            }
+        }
+        Ok(f)
+    }
+}
+
+impl BoneMap {
+    /// Maps the humanoid onto a character automatically, then applies the mapping file if given.
+    pub fn new(c: &Character, file: Option<&MappingFile>) -> anyhow::Result<BoneMap> {
+        let names: Vec<&str> = c.joints.iter().map(|j| j.name.as_str()).collect();
+        let parents: Vec<Option<usize>> = c.joints.iter().map(|j| j.parent).collect();
+        // Bind positions in the character's facing frame (+X its left), for side fallbacks.
+        let facing = crate::retarget::facing_from_bind(c);
+        let positions: Vec<Vec3> = c
+            .joints
+            .iter()
+            .map(|j| facing.inverse() * j.bind_position())
+            .collect();
+        let mut bones: JointMap = [None; 55];
+        let mut how: [Option<MappedBy>; 55] = [None; 55];
+        let mut chains = Vec::new();
+        if let Ok(m) = map_body(&names, &parents, Some(&positions)) {
+            for b in 0..55 {
+                if m[b].is_some() {
+                    bones[b] = m[b];
+                    how[b] = Some(MappedBy::Structure);
+                }
+            }
+            // Chains with another count than the humanoid's.
+            if let (Some(h), Some(branch)) = (m[idx::HIPS], branch_of(&m)) {
+                let spine = spine_chain(&parents, h, branch);
+                if !spine.is_empty() && spine.len() != 3 {
+                    chains.push(Chain {
+                        bones: vec![idx::SPINE, idx::CHEST, idx::UPPER_CHEST],
+                        joints: spine,
+                    });
+                }
+                if let Some(head) = m[idx::HEAD] {
+                    let mut neck = spine_chain(&parents, branch, head);
+                    neck.pop();
+                    if neck.len() > 1 {
+                        chains.push(Chain {
+                            bones: vec![idx::NECK],
+                            joints: neck,
+                        });
+                    }
+                }
+            }
+        }
+        let used = |bones: &JointMap, j: usize| bones.contains(&Some(j));
+        // Fingers, eyes, jaw by keyword.
+        let descendants = |root: usize| -> Vec<usize> {
+            (0..c.len())
+                .filter(|&j| {
+                    let mut a = c.joints[j].parent;
+                    while let Some(p) = a {
+                        if p == root {
+                            return true;
+                        }
+                        a = c.joints[p].parent;
+                    }
+                    false
+                })
+                .collect()
+        };
+        let fingers: [(&str, &[&str]); 5] = [
+            ("Thumb", &["thumb"]),
+            ("Index", &["index", "point"]),
+            ("Middle", &["middle"]),
+            ("Ring", &["ring"]),
+            ("Little", &["pinky", "little", "pinkie"]),
+        ];
+        for (side, hand) in [("Left", idx::L_HAND), ("Right", idx::R_HAND)] {
+            let Some(h) = bones[hand] else { continue };
+            let below = descendants(h);
+            for (finger, words) in fingers {
+                let Some(first) = below
+                    .iter()
+                    .copied()
+                    .find(|&j| has(&c.joints[j].name, words) && !used(&bones, j))
+                else {
+                    continue;
+                };
+                let mut j = first;
+                for seg in ["Proximal", "Intermediate", "Distal"] {
+                    let b = bone_index(&format!("{side}{finger}{seg}")).expect("finger bone");
+                    bones[b] = Some(j);
+                    how[b] = Some(MappedBy::Keyword);
+                    match c.children(j).find(|&k| {
+                        has(&c.joints[k].name, words) && !has(&c.joints[k].name, &["end", "tip"])
+                    }) {
+                        Some(k) => j = k,
+                        None => break,
+                    }
+                }
+            }
+        }
+        if let Some(head) = bones[idx::HEAD] {
+            let below = descendants(head);
+            for (b, words, side) in [
+                ("LeftEye", &["eye"][..], Side::Left),
+                ("RightEye", &["eye"], Side::Right),
+                ("Jaw", &["jaw"], Side::None),
+            ] {
+                let b = bone_index(b).expect("bone");
+                if bones[b].is_some() {
+                    continue;
+                }
+                if let Some(j) = below.iter().copied().find(|&j| {
+                    has(&c.joints[j].name, words)
+                        && side_of(&c.joints[j].name) == side
+                        && !used(&bones, j)
+                }) {
+                    bones[b] = Some(j);
+                    how[b] = Some(MappedBy::Keyword);
+                }
+            }
+        }
+        // Exact HumanBodyBones names fill what is left.
+        for (b, name) in BONES.iter().enumerate() {
+            if bones[b].is_some() {
+                continue;
+            }
+            if let Some(j) = (0..c.len())
+                .find(|&j| c.joints[j].name.rsplit(':').next() == Some(*name) && !used(&bones, j))
+            {
+                bones[b] = Some(j);
+                how[b] = Some(MappedBy::Name);
+            }
+        }
+        let mut pose = PoseSpec::default();
+        if let Some(f) = file {
+            for (b, j) in &f.bones {
+                let bi = bone_index(b).expect("checked at parse");
+                if j.is_empty() {
+                    bones[bi] = None;
+                    how[bi] = None;
+                    continue;
+                }
+                let ji = c
+                    .index_of(j)
+                    .with_context(|| format!("[bones] {b} = {j:?}: no such joint in {}", c.name))?;
+                // The joint now plays only this bone.
+                for k in 0..55 {
+                    if bones[k] == Some(ji) {
+                        bones[k] = None;
+                        how[k] = None;
+                    }
+                }
+                bones[bi] = Some(ji);
+                how[bi] = Some(MappedBy::File);
+                let spine = [idx::SPINE, idx::CHEST, idx::UPPER_CHEST];
+                chains.retain(|ch| {
+                    !(ch.bones.contains(&bi)
+                        || (spine.contains(&bi) && ch.bones.contains(&idx::SPINE)))
+                });
+            }
+            if let Some(p) = &f.pose {
+                pose.bind_is_t_pose = match p.rest.as_deref() {
+                    None | Some("auto") => false,
+                    Some("bind") => true,
+                    Some(o) => bail!("[pose] rest = {o:?}: expected \"auto\" or \"bind\""),
+                };
+                for (j, q) in &p.rotations {
+                    let ji = c
+                        .index_of(j)
+                        .with_context(|| format!("[pose.rotations] {j:?}: no such joint"))?;
+                    let q = Quat::from_array(*q);
+                    if !(q.length() > 0.5) {
+                        bail!("[pose.rotations] {j:?}: not a rotation [x, y, z, w]");
+                    }
+                    pose.rotations.push((ji, q.normalize()));
+                }
+            }
+        }
+        let Some(hips) = bones[idx::HIPS] else {
+            bail!(
+                "{}: no hips joint found (map one in a mapping file: [bones] Hips = \"...\")",
+                c.name
+            );
+        };
+        let ancestors = |mut j: usize| {
+            let mut v = vec![j];
+            while let Some(p) = c.joints[j].parent {
+                v.push(p);
+                j = p;
+            }
+            v
+        };
+        let mut root_motion = hips;
+        for leg in [idx::L_UPPER_LEG, idx::R_UPPER_LEG] {
+            if let Some(l) = bones[leg] {
+                let up = ancestors(l);
+                root_motion = *ancestors(root_motion)
+                    .iter()
+                    .find(|a| up.contains(a))
+                    .unwrap_or(&root_motion);
+            }
+        }
+        Ok(BoneMap {
+            bones,
+            how,
+            chains,
+            pose,
+            root_motion,
+        })
+    }
+
+    /// What mapped, what did not.
+    pub fn report(&self, c: &Character) -> MappingReport {
+        let mut mapped = Vec::new();
+        let mut unfilled = Vec::new();
+        for (b, name) in BONES.iter().enumerate() {
+            match (self.bones[b], self.how[b]) {
+                (Some(j), Some(h)) => mapped.push((name.to_string(), c.joints[j].name.clone(), h)),
+                _ => {
+                    let in_chain = self.chains.iter().any(|ch| ch.bones.contains(&b));
+                    if !in_chain {
+                        unfilled.push(name.to_string());
+                    }
+                }
+            }
+        }
+        let driven = |j: usize| {
+            self.bones.contains(&Some(j)) || self.chains.iter().any(|ch| ch.joints.contains(&j))
+        };
+        let unmapped = (0..c.len())
+            .filter(|&j| !driven(j))
+            .map(|j| c.joints[j].name.clone())
+            .collect();
+        let chains = self
+            .chains
+            .iter()
+            .map(|ch| {
+                (
+                    ch.bones.iter().map(|&b| BONES[b].to_string()).collect(),
+                    ch.joints
+                        .iter()
+                        .map(|&j| c.joints[j].name.clone())
+                        .collect(),
+                )
+            })
+            .collect();
+        MappingReport {
+            character: c.name.clone(),
+            mapped,
+            chains,
+            unmapped_joints: unmapped,
+            unfilled_bones: unfilled,
+        }
+    }
+}
+
+/// The chest branch of a body map: the shoulders' (or upper arms') parent.
+fn branch_of(m: &JointMap) -> Option<usize> {
+    m[idx::UPPER_CHEST].or(m[idx::CHEST]).or(m[idx::SPINE])
+}
+
+/// What a mapping found and what it left out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MappingReport {
+    pub character: String,
+    /// (humanoid bone, character joint, how).
+    pub mapped: Vec<(String, String, MappedBy)>,
+    /// (humanoid bones, character joints) spread over each other.
+    pub chains: Vec<(Vec<String>, Vec<String>)>,
+    /// Character joints no humanoid bone drives (they keep their pose relative to their parent).
+    pub unmapped_joints: Vec<String>,
+    /// Humanoid bones with no character joint (their motion is not transferred).
+    pub unfilled_bones: Vec<String>,
+}
+
+impl MappingReport {
+    pub fn to_text(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "mapping onto {}: {} bones mapped, {} chains, {} humanoid bones unfilled, {} character joints unmapped",
+            self.character,
+            self.mapped.len(),
+            self.chains.len(),
+            self.unfilled_bones.len(),
+            self.unmapped_joints.len()
+        );
+        for (b, j, h) in &self.mapped {
+            let _ = writeln!(s, "  {b:<24} <- {j} ({})", h.as_str());
+        }
+        for (b, j) in &self.chains {
+            let _ = writeln!(s, "  {:<24} <- spread over {}", b.join("+"), j.join(", "));
+        }
+        if !self.unfilled_bones.is_empty() {
+            let _ = writeln!(s, "  unfilled: {}", self.unfilled_bones.join(", "));
+        }
+        if !self.unmapped_joints.is_empty() {
+            let _ = writeln!(s, "  unmapped joints: {}", self.unmapped_joints.join(", "));
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sides_across_conventions() {
+        for (n, s) in [
+            ("mixamorig:LeftHand", Side::Left),
+            ("LHipJoint", Side::Left),
+            ("Hand_R", Side::Right),
+            ("UpperArm.L", Side::Left),
+            ("arm_joint_L_1", Side::Left),
+            ("Skeleton_arm_joint_R__2_", Side::Right),
+            ("b_RightForeArm_07", Side::Right),
+            ("Head", Side::None),
+            ("torso_joint_2", Side::None),
+        ] {
+            assert_eq!(side_of(n), s, "{n}");
+        }
+    }
+
+    #[test]
+    fn mapping_file_rejects_unknown_bones() {
+        assert!(MappingFile::parse("[bones]\nLeftUpperArm = \"a\"\n").is_ok());
+        let e = MappingFile::parse("[bones]\nLeftArm = \"a\"\n").unwrap_err();
+        assert!(format!("{e:#}").contains("LeftArm"), "{e:#}");
+        assert!(MappingFile::parse("[bonez]\n").is_err());
+    }
+}
