@@ -530,7 +530,7 @@ impl BoneMap {
                         .index_of(j)
                         .with_context(|| format!("[pose.rotations] {j:?}: no such joint"))?;
                     let q = Quat::from_array(*q);
-                    if !(q.length() > 0.5) {
+                    if q.length().is_nan() || q.length() <= 0.5 {
                         bail!("[pose.rotations] {j:?}: not a rotation [x, y, z, w]");
                     }
                     pose.rotations.push((ji, q.normalize()));

@@ -274,9 +274,7 @@ impl Character {
         let first = ancestors(joint_nodes[0]);
         let root = *first
             .iter()
-            .rev()
-            .filter(|a| joint_nodes.iter().all(|&j| ancestors(j).contains(a)))
-            .last()
+            .find(|a| joint_nodes.iter().all(|&j| ancestors(j).contains(a)))
             .context("the skin's joints share no common root node")?;
         let mut included = vec![false; n_nodes];
         for &j in &joint_nodes {

@@ -380,12 +380,10 @@ impl Retargeter {
                 (p.conjugate() * t_world[j]).normalize()
             })
             .collect();
-        // Hip height: hips above the lowest foot joint, in the T-pose, along up.
-        let src_low = [idx::L_FOOT, idx::R_FOOT, idx::L_TOES, idx::R_TOES]
-            .iter()
-            .map(|&b| head[b].y)
-            .fold(f32::INFINITY, f32::min);
-        let src_h = -src_low;
+        // Root scale: the leg height (hips above the ankles, T-pose) ratio. Heights map so that an ankle at
+        // standing height on the performer's floor is at standing height on the character's: the source's
+        // ankle height comes from its toes offset (the template puts the ball 0.75 ankle heights below the
+        // ankle); the character stands on y = 0 when no foot joint is below it, else it is scaled alike.
         let mut tpose = Vec::with_capacity(n);
         for (i, j) in c.joints.iter().enumerate() {
             let p = j.parent.map(|p| tpose[p]).unwrap_or(c.root_transform);
@@ -394,28 +392,45 @@ impl Retargeter {
             tpose.push(p * t.matrix());
         }
         let tpos = |j: usize| facing.inverse() * tpose[j].w_axis.truncate();
-        let feet_j: Vec<usize> = [idx::L_FOOT, idx::R_FOOT, idx::L_TOES, idx::R_TOES]
-            .iter()
-            .filter_map(|&b| map.bones[b])
-            .collect();
-        let chr_low = feet_j
-            .iter()
-            .map(|&j| tpos(j).y)
-            .fold(f32::INFINITY, f32::min);
-        let chr_h = tpos(hips).y - chr_low;
-        let scale = if chr_low.is_finite() && chr_h > 1e-6 && src_h > 1e-6 {
-            chr_h / src_h
+        let src_leg = -(head[idx::L_FOOT].y + head[idx::R_FOOT].y) / 2.0;
+        let toes_drop =
+            -(source.joints()[idx::L_TOES].offset.y + source.joints()[idx::R_TOES].offset.y) / 2.0;
+        let src_ankle = if toes_drop > 1e-4 {
+            toes_drop / 0.75
         } else {
-            // No legs: scale by overall size (hips to head) when possible, else 1.
-            match map.bones[idx::HEAD] {
-                Some(hj) if head[idx::HEAD].y > 1e-6 => {
-                    (tpos(hj) - tpos(hips)).length() / head[idx::HEAD].y
-                }
-                _ => 1.0,
+            0.075 * src_leg / 0.85
+        };
+        let feet = (map.bones[idx::L_FOOT], map.bones[idx::R_FOOT]);
+        let (scale, chr_ankle) = match feet {
+            (Some(l), Some(r)) if src_leg > 1e-6 => {
+                let ankle = (tpos(l).y + tpos(r).y) / 2.0;
+                let leg = tpos(hips).y - ankle;
+                let lowest = [idx::L_FOOT, idx::R_FOOT, idx::L_TOES, idx::R_TOES]
+                    .iter()
+                    .filter_map(|&b| map.bones[b])
+                    .map(|j| tpos(j).y)
+                    .fold(f32::INFINITY, f32::min);
+                let s = if leg > 1e-6 { leg / src_leg } else { 1.0 };
+                let a = if lowest > -0.02 * leg {
+                    ankle
+                } else {
+                    src_ankle * s
+                };
+                (s, a)
+            }
+            _ => {
+                // No legs: scale by overall size (hips to head) when possible, else 1.
+                let s = match map.bones[idx::HEAD] {
+                    Some(hj) if head[idx::HEAD].y > 1e-6 => {
+                        (tpos(hj) - tpos(hips)).length() / head[idx::HEAD].y
+                    }
+                    _ => 1.0,
+                };
+                (s, src_ankle * s)
             }
         };
         let hp = tpos(hips);
-        let ground = facing * Vec3::new(hp.x, 0.0, hp.z);
+        let ground = facing * Vec3::new(hp.x, chr_ankle - scale * src_ankle, hp.z);
         // Arm lengths (shoulder joint to wrist, T-pose).
         let mut arm_ratio = [scale; 2];
         for (k, (u, h)) in [
@@ -433,8 +448,14 @@ impl Retargeter {
                 }
             }
         }
-        let source_rest_y =
-            [idx::L_FOOT, idx::L_TOES, idx::R_FOOT, idx::R_TOES].map(|b| head[b].y + src_h);
+        // Standing heights of the performer's ankles and toes above its floor (contact detection).
+        let source_rest_y = [
+            (idx::L_FOOT, idx::L_FOOT),
+            (idx::L_TOES, idx::L_FOOT),
+            (idx::R_FOOT, idx::R_FOOT),
+            (idx::R_TOES, idx::R_FOOT),
+        ]
+        .map(|(b, ankle)| src_ankle + head[b].y - head[ankle].y);
         Ok(Retargeter {
             character: c.clone(),
             map: map.clone(),

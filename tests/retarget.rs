@@ -604,3 +604,138 @@ fn exports_pass_the_gltf_validator_bvhloader_and_bvhio() {
     }
     let _ = std::fs::remove_dir_all(d);
 }
+
+#[test]
+fn transfer_keeps_the_performers_bone_directions_and_floor() {
+    let m = walk();
+    for file in HUMANOIDS {
+        let c = character(file);
+        let map = BoneMap::new(&c, None).unwrap();
+        let range = 0..m.frames();
+        let (r, poses, _) = retarget(m, &c, &map, range.clone());
+        let f = r.facing().inverse();
+        let j = |b: &str| map.bones[bone_index(b).unwrap()].unwrap();
+        let mut src = [mocapd::skeleton::WorldTransform::default(); 55];
+        let mut fk = Vec::new();
+        let mut worst = 0.0f32;
+        let mut lowest = f32::INFINITY;
+        for (k, fr) in range.clone().step_by(7).enumerate() {
+            let _ = k;
+            motion::frame_fk(&m.skeleton, &m.world[fr], m.root[fr], &mut src);
+            let p = &poses[fr];
+            c.forward(&p.local, Some((p.translated_joint, p.translation)), &mut fk);
+            let cp = |b: &str| f * fk[j(b)].w_axis.truncate();
+            let sp = |b: &str| src[bone_index(b).unwrap()].position;
+            for (a, b) in [
+                ("LeftUpperArm", "LeftLowerArm"),
+                ("RightLowerArm", "RightHand"),
+                ("LeftUpperLeg", "LeftLowerLeg"),
+                ("RightLowerLeg", "RightFoot"),
+                ("LeftLowerLeg", "LeftFoot"),
+            ] {
+                let got = (cp(b) - cp(a)).normalize();
+                let want = (sp(b) - sp(a)).normalize();
+                worst = worst.max(got.angle_between(want).to_degrees());
+            }
+            lowest = lowest.min(cp("LeftFoot").y.min(cp("RightFoot").y));
+        }
+        eprintln!(
+            "{file}: worst limb {worst:.3}°, lowest foot {lowest:.4}, scale {:.3}",
+            r.scale()
+        );
+        assert!(
+            worst < 1.0,
+            "{file}: a limb is {worst:.2}° off the performer's"
+        );
+        // The feet come down to where they stand in the T-pose (the floor), scaled to the character.
+        let t = r.t_pose();
+        c.forward(&t.local, None, &mut fk);
+        let stand = (f * fk[j("LeftFoot")].w_axis.truncate()).y;
+        eprintln!("{file}: standing foot {stand:.4}");
+        assert!(
+            (lowest - stand).abs() < 0.03 * r.scale(),
+            "{file}: lowest foot {lowest} vs standing {stand}"
+        );
+    }
+}
+
+#[test]
+fn retarget_command_writes_glb_and_bvh_and_prints_the_report() {
+    let d = tmp("cli");
+    let clip = format!("{MOTION}/cmu_max_jumping_jacks.bvh");
+    let figure = format!("{CHARACTERS}/RiggedFigure.glb");
+    let map = d.join("map.toml");
+    std::fs::write(&map, "[bones]\nLeftToes = \"\"\n").unwrap();
+    for out in [d.join("jj.glb"), d.join("jj.bvh")] {
+        let o = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+            .args(["retarget", &clip, "--character", &figure, "--out"])
+            .arg(&out)
+            .arg("--map")
+            .arg(&map)
+            .output()
+            .unwrap();
+        let (stdout, stderr) = (
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr),
+        );
+        assert!(o.status.success(), "{stderr}");
+        assert!(stdout.contains("mapping onto RiggedFigure"), "{stdout}");
+        assert!(
+            stdout.contains("LeftUpperArm") && stdout.contains("arm_joint_L_1"),
+            "{stdout}"
+        );
+        assert!(
+            stdout.contains("unfilled:") && stdout.contains("LeftToes"),
+            "{stdout}"
+        );
+        assert!(stderr.contains("125 frames"), "{stderr}");
+    }
+    let bvh = Bvh::from_path(&d.join("jj.bvh")).unwrap();
+    assert_eq!(bvh.num_frames(), 125);
+    assert_eq!(bvh.joints[0].name, "torso_joint_1");
+    let back = Character::load(&d.join("jj.glb")).unwrap();
+    assert_eq!(back.len(), 19);
+    // A wrong output extension is refused before anything is written.
+    let o = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["retarget", &clip, "--character", &figure, "--out"])
+        .arg(d.join("jj.fbx"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains(".glb, .gltf or .bvh"));
+    let _ = std::fs::remove_dir_all(d);
+}
+
+#[test]
+fn replay_exports_a_take_on_a_character() {
+    let d = tmp("replay");
+    let take = concat!(env!("CARGO_MANIFEST_DIR"), "/recordings/exo1-walk.mcap");
+    let out = d.join("walk.glb");
+    let o = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["replay", take, "--character"])
+        .arg(format!("{CHARACTERS}/CesiumMan.glb"))
+        .arg("--export")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("mapping onto CesiumMan"));
+    let c = Character::load(&out).unwrap();
+    let mocapd::character::CharacterSource::Gltf { document, .. } = &c.source else {
+        panic!("not glTF")
+    };
+    let anims = document["animations"].as_array().unwrap();
+    assert_eq!(anims.len(), 2, "CesiumMan's own animation plus ours");
+    let ours = &anims[1];
+    let t = &document["accessors"][ours["samplers"][0]["input"].as_u64().unwrap() as usize];
+    let frames = t["count"].as_u64().unwrap();
+    assert!(stderr.contains(&format!("{frames} frames")), "{stderr}");
+    assert!(frames > 240, "{frames} frames");
+    assert_eq!(
+        ours["channels"].as_array().unwrap().len(),
+        c.len() + 1,
+        "a rotation per joint and the root translation"
+    );
+    let _ = std::fs::remove_dir_all(d);
+}
