@@ -305,11 +305,34 @@ fn replay_cmd(
                 })
                 .collect();
             let frames = export::uniform_frames(&timed, rate)?;
+            // The suit's foot switches at each frame time (the latest pose at or before it).
+            let t0 = r.poses[0].t_us as f64;
+            let mut k = 0;
+            let feet: Vec<u8> = (0..frames.len())
+                .map(|f| {
+                    let t = t0 + f as f64 * 1e6 / rate;
+                    while k + 1 < r.poses.len() && r.poses[k + 1].t_us as f64 <= t {
+                        k += 1;
+                    }
+                    r.poses[k].feet
+                })
+                .collect();
+            // A suit that never reported a contact sends no foot byte: detect contact from the motion.
+            let feet = feet.iter().any(|&b| b != 0).then_some(feet);
             let name = path
                 .file_stem()
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default();
-            return retarget_and_write(skel, &frames, 1.0 / rate, char_path, map, e, &name);
+            return retarget_and_write(
+                skel,
+                &frames,
+                feet.as_deref(),
+                1.0 / rate,
+                char_path,
+                map,
+                e,
+                &name,
+            );
         }
         write_bvh(
             skel,
@@ -504,6 +527,7 @@ fn retarget_cmd(
     retarget_and_write(
         &m.skeleton,
         &frames,
+        None,
         m.frame_time,
         character,
         map,
@@ -513,10 +537,13 @@ fn retarget_cmd(
 }
 
 /// Loads a character and a mapping, prints the mapping report, retargets `frames` (root, humanoid local
-/// rotations) and writes them on the character (.glb, .gltf or .bvh by the extension of `out`).
+/// rotations; `feet`: the suit's foot switches per frame, if any) and writes them on the character (.glb,
+/// .gltf or .bvh by the extension of `out`).
+#[allow(clippy::too_many_arguments)]
 fn retarget_and_write(
     source: &crate::skeleton::Skeleton,
     frames: &[(Vec3, Vec<Quat>)],
+    feet: Option<&[u8]>,
     frame_time: f64,
     character: &Path,
     map: Option<&Path>,
@@ -540,7 +567,7 @@ fn retarget_and_write(
         .with_context(|| format!("preparing the retarget onto {}", character.display()))?;
     let mut poses = Vec::with_capacity(frames.len());
     let mut local = [Quat::IDENTITY; BONES];
-    for (root, l) in frames {
+    for (f, (root, l)) in frames.iter().enumerate() {
         for (d, s) in local.iter_mut().zip(l) {
             *d = *s;
         }
@@ -553,7 +580,7 @@ fn retarget_and_write(
             &RetargetInput {
                 root: *root,
                 local: &local,
-                feet: None,
+                feet: feet.and_then(|v| v.get(f).copied()),
                 dt: frame_time as f32,
             },
             &mut p,
