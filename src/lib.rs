@@ -4,8 +4,11 @@
 //! the recording format, evaluation against ground truth, and the command-line entry points. Device protocols
 //! and transports live in the `mocap-drivers` crate.
 
+pub mod bonemap;
 pub mod bvh;
+pub mod character;
 pub mod gloves;
+pub mod gltf_export;
 pub mod hand;
 pub mod humanoid;
 pub mod layout;
@@ -13,6 +16,7 @@ pub mod leap;
 pub mod motion;
 pub mod pipeline;
 pub mod recording;
+pub mod retarget;
 pub mod skeleton;
 pub mod solver;
 pub mod stages;
