@@ -6,6 +6,7 @@
 
 pub mod bvh;
 pub mod humanoid;
+pub mod ik;
 pub mod layout;
 pub mod motion;
 pub mod pipeline;
