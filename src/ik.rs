@@ -1,13 +1,30 @@
-//! Inverse kinematics for retargeting: analytic two-bone IK for limbs.
+//! Inverse kinematics for retargeting: analytic two-bone IK for limbs, and damped least squares with joint
+//! limits for longer chains.
 //!
 //! * [`two_bone`]: knee/elbow limbs in closed form (law of cosines, pole plane, soft reach), world space, f32.
+//! * [`Chain`]: a serial chain of revolute and prismatic joints (URDF-shaped), solved by [`Chain::solve`] in
+//!   f64 with an adaptive damping and limits as an active set, into a reusable [`IkWorkspace`].
+//! * [`SkeletonIk`]: a root-to-end path of our [`crate::skeleton::Skeleton`] as such a chain (ball joints as
+//!   X-Y-Z Euler stages), solved in place on a [`crate::skeleton::Pose`].
 //!
-//! Goals (planted feet, hands with reach scaled to the character) are positions in the skeleton's world
-//! frame: right-handed, metres, Y up.
+//! Goals (planted feet, hands with reach scaled to the character) are positions, optionally with the end
+//! joint's rotation, in the skeleton's world frame: right-handed, metres, Y up.
 
+mod chain;
+mod skeleton_ik;
 mod two_bone;
 
+pub use chain::{
+    rotation_vector, Chain, ChainJoint, Goal, IkParams, IkResult, IkWorkspace, Motion,
+};
+pub use skeleton_ik::{euler_xyz, IkError, SkeletonGoal, SkeletonIk};
 pub use two_bone::{soft_reach, two_bone, Pole, TwoBone, TwoBoneSolution};
+
+/// `‖log₆(a⁻¹ · b)‖` for two rigid transforms: Pinocchio's CLIK error norm (metres and radians together).
+pub fn log6_distance(a: &glam::DAffine3, b: &glam::DAffine3) -> f64 {
+    let w = rotation_vector(&(b.matrix3 * a.matrix3.transpose()));
+    chain::log6_norm(b.translation - a.translation, w)
+}
 
 #[cfg(test)]
 mod tests;

@@ -1,9 +1,40 @@
-//! Unit tests of the IK module: two-bone reach, pole plane, clamping, soft reach, degenerate inputs.
+//! Unit tests of the IK module: two-bone reach, pole plane, clamping, soft reach, degenerate inputs; DLS
+//! convergence, limits and allocation-free solves.
 
 use super::*;
 use crate::humanoid::{self, idx, Proportions};
 use crate::skeleton::{Pose, Skeleton};
-use glam::Vec3;
+use glam::{DAffine3, DMat3, DQuat, DVec3, Quat, Vec3};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+/// Counts allocations per thread, so tests running in parallel do not see each other's.
+struct Counting;
+
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.with(|c| c.set(c.get() + 1));
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> usize {
+    ALLOCS.with(|c| c.get())
+}
 
 /// xorshift64*, deterministic.
 struct Rng(u64);
@@ -300,4 +331,301 @@ fn two_bone_applied_to_a_humanoid_leg_plants_the_foot() {
             .abs()
             > 1.0 - 1e-6
     );
+}
+
+/// A made-up 7-DoF arm with offsets and twisted axes, all joints limited.
+fn arm7() -> Chain {
+    let j = |rpy: [f64; 3], xyz: [f64; 3], axis: DVec3, lower: f64, upper: f64| ChainJoint {
+        origin: DAffine3::from_rotation_translation(
+            DQuat::from_euler(glam::EulerRot::ZYX, rpy[2], rpy[1], rpy[0]),
+            DVec3::from(xyz),
+        ),
+        axis,
+        motion: Motion::Revolute,
+        lower,
+        upper,
+    };
+    let h = std::f64::consts::FRAC_PI_2;
+    Chain::new(
+        DAffine3::IDENTITY,
+        vec![
+            j([0.0, 0.0, 0.0], [0.0, 0.0, 0.3], DVec3::Z, -2.9, 2.9),
+            j([-h, 0.0, 0.0], [0.0, 0.0, 0.0], DVec3::Z, -1.7, 1.7),
+            j([h, 0.0, 0.0], [0.0, -0.3, 0.0], DVec3::Z, -2.9, 2.9),
+            j([h, 0.0, 0.0], [0.08, 0.0, 0.0], DVec3::Z, -3.0, -0.07),
+            j([-h, 0.0, 0.0], [-0.08, 0.38, 0.0], DVec3::Z, -2.9, 2.9),
+            j([h, 0.0, 0.0], [0.0, 0.0, 0.0], DVec3::Z, -0.02, 3.7),
+            j([h, 0.0, 0.0], [0.09, 0.0, 0.0], DVec3::Z, -2.9, 2.9),
+        ],
+        DAffine3::from_translation(DVec3::new(0.0, 0.0, 0.2)),
+    )
+}
+
+fn random_q(chain: &Chain, rng: &mut Rng) -> Vec<f64> {
+    chain
+        .joints()
+        .iter()
+        .map(|j| rng.range(j.lower, j.upper))
+        .collect()
+}
+
+fn pose_goal(chain: &Chain, q: &[f64]) -> Goal {
+    let t = chain.forward(q);
+    Goal {
+        position: t.translation,
+        rotation: Some(t.matrix3),
+    }
+}
+
+#[test]
+fn dls_converges_on_tracking_targets_within_limits() {
+    let chain = arm7();
+    let mut rng = Rng(5);
+    let mut ws = IkWorkspace::default();
+    let params = IkParams::default();
+    let (mut ok, n) = (0, 500);
+    for _ in 0..n {
+        let seed = random_q(&chain, &mut rng);
+        let mut target_q: Vec<f64> = seed.iter().map(|v| v + rng.range(-0.1, 0.1)).collect();
+        chain.clamp(&mut target_q);
+        let goal = pose_goal(&chain, &target_q);
+        let mut q = seed.clone();
+        let r = chain.solve(&goal, &mut q, &params, &mut ws);
+        for (v, j) in q.iter().zip(chain.joints()) {
+            assert!(
+                *v >= j.lower && *v <= j.upper,
+                "{v} outside [{}, {}]",
+                j.lower,
+                j.upper
+            );
+        }
+        if r.success {
+            ok += 1;
+            let tip = chain.forward(&q);
+            let e = log6_distance(
+                &tip,
+                &DAffine3::from_mat3_translation(goal.rotation.unwrap(), goal.position),
+            );
+            assert!(e < params.tolerance, "reported success with error {e}");
+            assert!((e - r.error).abs() < 1e-9);
+        }
+    }
+    assert!(ok as f64 >= 0.98 * n as f64, "{ok}/{n}");
+}
+
+#[test]
+fn dls_position_goals_converge_and_unreachable_goals_fail_cleanly() {
+    let chain = arm7();
+    let mut rng = Rng(9);
+    let mut ws = IkWorkspace::default();
+    let params = IkParams {
+        tolerance: 1e-5,
+        ..IkParams::default()
+    };
+    let mut ok = 0;
+    for _ in 0..300 {
+        let target_q = random_q(&chain, &mut rng);
+        let goal = Goal {
+            position: chain.forward(&target_q).translation,
+            rotation: None,
+        };
+        let mut q = random_q(&chain, &mut rng);
+        let r = chain.solve(&goal, &mut q, &params, &mut ws);
+        if r.success {
+            ok += 1;
+            assert!((chain.forward(&q).translation - goal.position).length() < 1e-5);
+        }
+    }
+    assert!(ok >= 270, "{ok}/300");
+    let far = Goal {
+        position: DVec3::new(5.0, 0.0, 0.0),
+        rotation: None,
+    };
+    let mut q = vec![0.0; 7];
+    let r = chain.solve(&far, &mut q, &params, &mut ws);
+    assert!(!r.success && r.error.is_finite() && r.error > 3.0);
+    assert!(q.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn log6_distance_is_translation_or_angle_alone() {
+    let a =
+        DAffine3::from_rotation_translation(DQuat::from_rotation_y(0.3), DVec3::new(1.0, 2.0, 3.0));
+    let b = a * DAffine3::from_translation(DVec3::new(0.0, 0.5, 0.0));
+    assert!((log6_distance(&a, &b) - 0.5).abs() < 1e-12);
+    let c = a * DAffine3::from_rotation_x(0.25);
+    assert!((log6_distance(&a, &c) - 0.25).abs() < 1e-12);
+    assert!(log6_distance(&a, &a) < 1e-12);
+    let m = DMat3::from_rotation_z(3.0);
+    assert!((rotation_vector(&m) - DVec3::new(0.0, 0.0, 3.0)).length() < 1e-9);
+}
+
+#[test]
+fn euler_xyz_round_trips() {
+    let mut rng = Rng(13);
+    let free = [(f64::NEG_INFINITY, f64::INFINITY); 3];
+    for _ in 0..1000 {
+        let q = DQuat::from_rotation_x(rng.range(-3.0, 3.0))
+            * DQuat::from_rotation_y(rng.range(-1.5, 1.5))
+            * DQuat::from_rotation_z(rng.range(-3.0, 3.0));
+        let [a, b, c] = euler_xyz(q, free);
+        let r = DQuat::from_rotation_x(a) * DQuat::from_rotation_y(b) * DQuat::from_rotation_z(c);
+        assert!(r.dot(q).abs() > 1.0 - 1e-12);
+    }
+    // The branch inside the limits wins: (π−b) form chosen when b is bounded away from the principal one.
+    let q = DQuat::from_rotation_x(0.2) * DQuat::from_rotation_y(2.0) * DQuat::from_rotation_z(0.1);
+    let lim = [(-0.5, 0.5), (1.6, 2.5), (-0.5, 0.5)];
+    let [a, b, c] = euler_xyz(q, lim);
+    assert!((a - 0.2).abs() < 1e-9 && (b - 2.0).abs() < 1e-9 && (c - 0.1).abs() < 1e-9);
+}
+
+/// Rest-pose humanoid, standing, with world transforms.
+fn standing() -> (Skeleton, Pose) {
+    let s = humanoid();
+    let mut pose = Pose::rest(s.len());
+    pose.translations[idx::HIPS] = Vec3::new(0.0, 0.95, 0.0);
+    (s, pose)
+}
+
+#[test]
+fn skeleton_ik_reaches_hand_goals_within_joint_limits() {
+    let (s, rest) = standing();
+    let mut ik = SkeletonIk::new(&s, idx::R_SHOULDER, idx::R_HAND, Vec3::ZERO).unwrap();
+    assert_eq!(ik.dof(), 12);
+    let mut ws = IkWorkspace::with_dof(ik.dof());
+    let params = IkParams::default();
+    let mut rng = Rng(21);
+    let mut world = Vec::new();
+    let euler = |e: [f64; 3]| {
+        (DQuat::from_rotation_x(e[0]) * DQuat::from_rotation_y(e[1]) * DQuat::from_rotation_z(e[2]))
+            .as_quat()
+    };
+    let (mut ok, mut ok_rest, n) = (0, 0, 200);
+    for case in 0..2 * n {
+        // A reachable goal: the hand where a random in-limit arm pose puts it. Seeded (tracking) from that
+        // pose disturbed by up to 0.1 rad per angle, or (global) from the T-pose.
+        let mut truth = rest.clone();
+        let mut seed = rest.clone();
+        for &j in ik.path() {
+            let l = s.joints()[j].limits.unwrap();
+            let e = [0, 1, 2].map(|k| rng.range(l.min[k] as f64, l.max[k] as f64));
+            truth.rotations[j] = euler(e);
+            let d = [0, 1, 2]
+                .map(|k| (e[k] + rng.range(-0.1, 0.1)).clamp(l.min[k] as f64, l.max[k] as f64));
+            seed.rotations[j] = euler(d);
+        }
+        s.forward(&truth, &mut world);
+        let goal = SkeletonGoal {
+            position: world[idx::R_HAND].position,
+            rotation: Some(world[idx::R_HAND].rotation),
+        };
+        let tracking = case < n;
+        let mut pose = if tracking { seed } else { rest.clone() };
+        let r = ik.solve(&s, &mut pose, &goal, &params, &mut ws);
+        s.forward(&pose, &mut world);
+        for &j in ik.path() {
+            let l = s.joints()[j].limits.unwrap();
+            let e = euler_xyz(
+                pose.rotations[j].as_dquat(),
+                [0, 1, 2].map(|k| (l.min[k] as f64, l.max[k] as f64)),
+            );
+            for (k, v) in e.iter().enumerate() {
+                assert!(
+                    *v >= l.min[k] as f64 - 1e-5 && *v <= l.max[k] as f64 + 1e-5,
+                    "{} stage {k}: {v}",
+                    s.joints()[j].name,
+                );
+            }
+        }
+        if r.success {
+            if tracking {
+                ok += 1;
+            } else {
+                ok_rest += 1;
+            }
+            assert!((world[idx::R_HAND].position - goal.position).length() < 2e-4);
+        }
+        // Joints off the path are untouched.
+        assert_eq!(pose.rotations[idx::L_HAND], rest.rotations[idx::L_HAND]);
+    }
+    assert!(ok as f64 >= 0.99 * n as f64, "tracking {ok}/{n}");
+    assert!(
+        ok_rest as f64 >= 0.8 * n as f64,
+        "from the T-pose {ok_rest}/{n}"
+    );
+}
+
+#[test]
+fn skeleton_ik_plants_a_foot_with_its_sole_point() {
+    let (s, mut pose) = standing();
+    // A slightly bent knee, as the previous frame of a take leaves it: a Jacobian method cannot bend a knee
+    // that is straight and on its limit (the first-order change of reach is zero; two-bone IK handles that).
+    pose.rotations[idx::L_UPPER_LEG] = Quat::from_rotation_x(-0.1);
+    pose.rotations[idx::L_LOWER_LEG] = Quat::from_rotation_x(0.2);
+    pose.rotations[idx::L_FOOT] = Quat::from_rotation_x(-0.1);
+    let sole = Vec3::new(0.0, -0.07, 0.05);
+    let mut ik = SkeletonIk::new(&s, idx::L_UPPER_LEG, idx::L_FOOT, sole).unwrap();
+    let mut ws = IkWorkspace::default();
+    let mut world = Vec::new();
+    s.forward(&pose, &mut world);
+    let planted = world[idx::L_FOOT].position + world[idx::L_FOOT].rotation * sole;
+    // The hips drop and shift: the foot must stay where it was, flat.
+    pose.translations[idx::HIPS] += Vec3::new(0.05, -0.12, 0.03);
+    let goal = SkeletonGoal {
+        position: planted,
+        rotation: Some(Quat::IDENTITY),
+    };
+    let r = ik.solve(&s, &mut pose, &goal, &IkParams::default(), &mut ws);
+    assert!(r.success, "{r:?}");
+    s.forward(&pose, &mut world);
+    let p = world[idx::L_FOOT].position + world[idx::L_FOOT].rotation * sole;
+    assert!((p - planted).length() < 2e-4);
+    assert!(world[idx::L_FOOT].rotation.angle_between(Quat::IDENTITY) < 1e-3);
+}
+
+#[test]
+fn solves_allocate_nothing_after_warm_up() {
+    let chain = arm7();
+    let mut rng = Rng(17);
+    let mut ws = IkWorkspace::default();
+    let params = IkParams::default();
+    let cases: Vec<(Goal, Vec<f64>)> = (0..50)
+        .map(|_| {
+            let t = random_q(&chain, &mut rng);
+            (pose_goal(&chain, &t), random_q(&chain, &mut rng))
+        })
+        .collect();
+    let mut q = vec![0.0; 7];
+    q.copy_from_slice(&cases[0].1);
+    chain.solve(&cases[0].0, &mut q, &params, &mut ws);
+    let (s, mut pose) = standing();
+    let mut ik = SkeletonIk::new(&s, idx::L_SHOULDER, idx::L_HAND, Vec3::ZERO).unwrap();
+    let mut sk_ws = IkWorkspace::default();
+    let goal = SkeletonGoal {
+        position: Vec3::new(0.5, 1.2, 0.3),
+        rotation: None,
+    };
+    ik.solve(&s, &mut pose, &goal, &params, &mut sk_ws);
+    let before = allocations();
+    for (goal, seed) in &cases {
+        q.copy_from_slice(seed);
+        chain.solve(goal, &mut q, &params, &mut ws);
+    }
+    for i in 0..20 {
+        let g = SkeletonGoal {
+            position: goal.position + Vec3::new(0.0, 0.01 * i as f32, 0.0),
+            rotation: None,
+        };
+        ik.solve(&s, &mut pose, &g, &params, &mut sk_ws);
+        let p = Pole::Direction(Vec3::Z);
+        std::hint::black_box(two_bone(&TwoBone {
+            root: Vec3::ZERO,
+            mid: Vec3::X,
+            end: Vec3::new(1.0, 1.0, 0.0),
+            target: Vec3::new(0.5, 0.5, 0.0),
+            pole: p,
+            soft: 0.1,
+        }));
+    }
+    assert_eq!(allocations() - before, 0);
 }
