@@ -223,7 +223,9 @@ impl SkeletonIk {
 
     /// Moves the path's end effector toward `goal` by changing the local rotations (and prismatic
     /// translations) of the path's joints in `pose`, seeded from `pose` itself, within the joints' limits.
-    /// Other joints are untouched.
+    /// Other joints are untouched. Like any Jacobian method it cannot bend a straight limb whose hinge sits on
+    /// its limit (the reach does not change to first order): use [`crate::ik::two_bone`] for knees and
+    /// elbows, or seed from the previous frame.
     pub fn solve(
         &mut self,
         skeleton: &Skeleton,

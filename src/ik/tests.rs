@@ -629,3 +629,115 @@ fn solves_allocate_nothing_after_warm_up() {
     }
     assert_eq!(allocations() - before, 0);
 }
+
+#[test]
+fn skeleton_ik_maps_revolute_prismatic_and_fixed_joints_like_forward_kinematics() {
+    use crate::skeleton::{Joint, JointKind, Limits};
+    let lim = |lo: f32, hi: f32| {
+        Some(Limits {
+            min: Vec3::splat(lo),
+            max: Vec3::splat(hi),
+        })
+    };
+    let joint = |name: &str, parent, kind, offset, rest_rotation, limits| Joint {
+        name: name.into(),
+        parent,
+        kind,
+        offset,
+        rest_rotation,
+        limits,
+        tail: Vec3::X * 0.1,
+    };
+    let s = Skeleton::new(vec![
+        joint(
+            "root",
+            None,
+            JointKind::Free,
+            Vec3::ZERO,
+            Quat::IDENTITY,
+            None,
+        ),
+        joint(
+            "hinge",
+            Some(0),
+            JointKind::Revolute { axis: Vec3::Z },
+            Vec3::new(0.0, 0.1, 0.0),
+            Quat::from_rotation_x(0.2),
+            lim(-2.0, 2.0),
+        ),
+        joint(
+            "slide",
+            Some(1),
+            JointKind::Prismatic {
+                axis: Vec3::new(1.0, 0.2, 0.0),
+            },
+            Vec3::new(0.5, 0.0, 0.0),
+            Quat::from_rotation_z(0.3),
+            lim(0.0, 0.3),
+        ),
+        joint(
+            "bracket",
+            Some(2),
+            JointKind::Fixed,
+            Vec3::new(0.2, 0.0, 0.05),
+            Quat::from_rotation_y(0.2),
+            None,
+        ),
+        joint(
+            "wrist",
+            Some(3),
+            JointKind::Revolute { axis: Vec3::Y },
+            Vec3::new(0.3, 0.0, 0.0),
+            Quat::IDENTITY,
+            lim(-1.5, 1.5),
+        ),
+    ])
+    .unwrap();
+    let effector = Vec3::new(0.2, 0.0, 0.0);
+    let mut ik = SkeletonIk::new(&s, 1, 4, effector).unwrap();
+    assert_eq!(ik.dof(), 3);
+    let mut ws = IkWorkspace::default();
+    let mut rng = Rng(31);
+    let mut world = Vec::new();
+    let mut root = Pose::rest(s.len());
+    root.translations[0] = Vec3::new(0.1, 0.2, 0.3);
+    root.rotations[0] = Quat::from_rotation_y(0.4);
+    let set = |p: &mut Pose, v: [f64; 3]| {
+        p.rotations[1] = Quat::from_axis_angle(Vec3::Z, v[0] as f32);
+        p.translations[2] = Vec3::new(1.0, 0.2, 0.0).normalize() * v[1] as f32;
+        p.rotations[4] = Quat::from_axis_angle(Vec3::Y, v[2] as f32);
+    };
+    for _ in 0..200 {
+        let truth = [
+            rng.range(-2.0, 2.0),
+            rng.range(0.0, 0.3),
+            rng.range(-1.5, 1.5),
+        ];
+        let mut target_pose = root.clone();
+        set(&mut target_pose, truth);
+        s.forward(&target_pose, &mut world);
+        let goal = SkeletonGoal {
+            position: world[4].position + world[4].rotation * effector,
+            rotation: None,
+        };
+        let mut pose = root.clone();
+        let seed = [
+            (truth[0] + rng.range(-0.1, 0.1)).clamp(-2.0, 2.0),
+            (truth[1] + rng.range(-0.05, 0.05)).clamp(0.0, 0.3),
+            (truth[2] + rng.range(-0.1, 0.1)).clamp(-1.5, 1.5),
+        ];
+        set(&mut pose, seed);
+        let r = ik.solve(&s, &mut pose, &goal, &IkParams::default(), &mut ws);
+        assert!(r.success, "{r:?}");
+        s.forward(&pose, &mut world);
+        let p = world[4].position + world[4].rotation * effector;
+        assert!(
+            (p - goal.position).length() < 2e-4,
+            "{}",
+            (p - goal.position).length()
+        );
+        let d = pose.translations[2].length();
+        assert!((-1e-6..=0.3 + 1e-6).contains(&d));
+        assert_eq!(pose.rotations[2], Quat::IDENTITY);
+    }
+}
