@@ -11,6 +11,7 @@ pub mod gloves;
 pub mod gltf_export;
 pub mod hand;
 pub mod humanoid;
+pub mod ik;
 pub mod layout;
 pub mod leap;
 pub mod motion;
