@@ -74,7 +74,25 @@ pub fn to_bvh(skel: &Skeleton, poses: &[TimedPose<'_>], rate_hz: f64) -> anyhow:
     let leaves: Vec<bool> = (0..skel.len())
         .map(|i| skel.children(i).next().is_none())
         .collect();
-    for (i, j) in skel.joints().iter().enumerate() {
+    // BVH nests each joint inside its parent, so the file lists joints depth-first; the skeleton is only
+    // topological (the humanoid's fingers come after its legs). `order[k]` is the skeleton joint written k-th.
+    let mut order = Vec::with_capacity(skel.len());
+    let mut stack: Vec<usize> = (0..skel.len())
+        .filter(|&i| skel.parent(i).is_none())
+        .rev()
+        .collect();
+    while let Some(i) = stack.pop() {
+        order.push(i);
+        let kids: Vec<usize> = skel.children(i).collect();
+        stack.extend(kids.into_iter().rev());
+    }
+    anyhow::ensure!(order.len() == skel.len(), "skeleton is not a tree");
+    let mut position = vec![0usize; skel.len()];
+    for (k, &i) in order.iter().enumerate() {
+        position[i] = k;
+    }
+    for &i in &order {
+        let j = &skel.joints()[i];
         let channels: Vec<Channel> = if j.parent.is_none() {
             vec![
                 Channel::Xposition,
@@ -90,7 +108,7 @@ pub fn to_bvh(skel: &Skeleton, poses: &[TimedPose<'_>], rate_hz: f64) -> anyhow:
         let n = channels.len();
         joints.push(BvhJoint {
             name: j.name.clone(),
-            parent: j.parent,
+            parent: j.parent.map(|p| position[p]),
             offset: if j.parent.is_none() {
                 Vec3::ZERO
             } else {
@@ -122,7 +140,7 @@ pub fn to_bvh(skel: &Skeleton, poses: &[TimedPose<'_>], rate_hz: f64) -> anyhow:
         bvh.frames[base + 2] = root.z;
         for (ji, q) in local.iter().enumerate().take(skel.len()) {
             let prev = (f > 0).then_some(prev_row.as_slice());
-            bvh.set_local_rotation(f, ji, *q, prev);
+            bvh.set_local_rotation(f, position[ji], *q, prev);
         }
         prev_row.copy_from_slice(&bvh.frames[base..base + ch]);
     }
@@ -245,4 +263,54 @@ pub fn character_bvh(
         prev_row.copy_from_slice(&bvh.frames[base..base + ch]);
     }
     Ok((bvh, CharacterBvhInfo { dropped }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::humanoid::{self, Proportions};
+
+    #[test]
+    fn humanoid_bvh_keeps_every_parent_and_rotation() {
+        let skel = humanoid::skeleton(&Proportions::for_height(1.75));
+        let mut local = [Quat::IDENTITY; 55];
+        for (i, q) in local.iter_mut().enumerate() {
+            *q = Quat::from_euler(
+                glam::EulerRot::XYZ,
+                0.01 * i as f32,
+                -0.02 * i as f32,
+                0.015 * i as f32,
+            );
+        }
+        let poses = [TimedPose {
+            t_us: 0,
+            root: Vec3::new(0.1, 0.9, 0.2),
+            local: &local,
+        }];
+        let bvh = to_bvh(&skel, &poses, 60.0).unwrap();
+        let back = Bvh::parse(&bvh.write()).unwrap();
+        assert_eq!(back.joints.len(), skel.len());
+        for (i, j) in skel.joints().iter().enumerate() {
+            let k = back
+                .joints
+                .iter()
+                .position(|b| b.name == j.name)
+                .expect(&j.name);
+            let parent = back.joints[k].parent.map(|p| back.joints[p].name.clone());
+            assert_eq!(
+                parent,
+                j.parent.map(|p| skel.joints()[p].name.clone()),
+                "{}",
+                j.name
+            );
+            let q = back.local_rotation(0, k);
+            // Printed to 4 decimals of a degree: equal to float precision.
+            assert!(
+                1.0 - q.dot(local[i]).abs() < 1e-6,
+                "{}: {q} vs {}",
+                j.name,
+                local[i]
+            );
+        }
+    }
 }
