@@ -183,3 +183,70 @@ fn bad_input_gives_one_line_errors() {
         assert!(e.contains("junk.mcap"), "{args:?}: names the file: {e}");
     }
 }
+
+#[test]
+fn synth_with_gloves_then_eval_reports_every_finger() {
+    let d = tmp("gloves");
+    let take = d.join("g.mcap");
+    let hand = format!("{MOTION}/hand");
+    mocapd(&[
+        "synth",
+        &format!("{MOTION}/cmu_max_131_01_mj_walk.bvh"),
+        "--seconds",
+        "4",
+        "--left-hand",
+        &format!("{hand}/leap_grab.json"),
+        "--right-hand",
+        &format!("{hand}/leap_HandSplay-110fps.json"),
+        "--glove",
+        "opengloves",
+        "--out",
+        p(&take),
+    ]);
+    let t = Take::open(&take).unwrap();
+    let names: Vec<&str> = t.devices.iter().map(|d| d.name.as_str()).collect();
+    assert_eq!(names, ["exo", "glove-left", "glove-right"]);
+    assert!(!t.hand_truth.is_empty());
+    let r = eval_json(&take);
+    let hands = r["hands"].as_array().expect("hands in eval --json");
+    assert_eq!(hands.len(), 2);
+    for h in hands {
+        assert_eq!(h["model"], "opengloves");
+        let fingers: Vec<&str> = h["fingers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["finger"].as_str().unwrap())
+            .collect();
+        assert_eq!(fingers, ["Thumb", "Index", "Middle", "Ring", "Little"]);
+        let mean = h["measured_flexion_deg"]["mean"].as_f64().unwrap();
+        let p95 = h["measured_flexion_deg"]["p95"].as_f64().unwrap();
+        assert!(mean <= 3.0 && p95 <= 8.0, "{h}");
+    }
+    let (text, _) = mocapd(&["eval", p(&take)]);
+    assert!(
+        text.contains("glove-left (left, opengloves)") && text.contains("Little"),
+        "{text}"
+    );
+    // Gloves without hand clips, or hands without a model: one-line errors.
+    for args in [
+        vec!["synth", "x.bvh", "--glove", "5dt14", "--out", "/dev/null"],
+        vec![
+            "synth",
+            "x.bvh",
+            "--left-hand",
+            "l.json",
+            "--out",
+            "/dev/null",
+        ],
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+            .args(&args)
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(e.trim().lines().count(), 1, "{args:?}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
