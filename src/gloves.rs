@@ -503,7 +503,12 @@ pub struct SelfCalibrator {
     t0: Option<f64>,
     samples: Vec<(f64, [u16; MAX_SENSORS])>,
     done: Option<GloveCalibration>,
+    /// Stream time of the last analysis (the search runs every [`ANALYSE_EVERY_S`], not per sample).
+    analysed_at: f64,
 }
+
+/// How often the calibrator looks for the opening poses, seconds of stream time.
+pub const ANALYSE_EVERY_S: f64 = 0.1;
 
 /// How long a pose must stay steady to count, seconds.
 pub const STEADY_S: f64 = 0.5;
@@ -522,6 +527,7 @@ impl SelfCalibrator {
             t0: None,
             samples: Vec::with_capacity(cap),
             done: None,
+            analysed_at: f64::NEG_INFINITY,
         }
     }
 
@@ -548,6 +554,10 @@ impl SelfCalibrator {
         }
         let full = self.samples.len() == self.samples.capacity();
         let give_up = elapsed > self.hold_s + GIVE_UP_S || full;
+        if elapsed - self.analysed_at < ANALYSE_EVERY_S && !give_up {
+            return None;
+        }
+        self.analysed_at = elapsed;
         if let Some(c) = self.analyse(give_up) {
             self.done = Some(c);
         }
@@ -691,8 +701,9 @@ impl SelfCalibrator {
     }
 }
 
-/// The device side of the sensor model, for the synthesizer: per sensor an open value, a signed gain, a small
-/// curvature and crosstalk from the neighbouring joint, so a two-point calibration is good but not exact.
+/// The device side of the sensor model, for the synthesizer: per sensor an open value, a signed gain, a
+/// curvature (up to ±10 % of the fist's reading for 5DT fibres, ±6 % CyberGlove, ±8 % OpenGloves) and crosstalk
+/// from the next joint (up to 8 % for 5DT, 5 % CyberGlove), so a two-point calibration is good but not exact.
 #[derive(Debug, Clone)]
 pub struct SensorPhysics {
     pub open: Vec<f32>,
@@ -766,9 +777,17 @@ impl SensorPhysics {
             };
             p.open.push(open);
             p.gain.push(gain);
-            p.curvature.push((rng.uniform() as f32 - 0.5) * 0.08);
+            // Fibre-optic bend sensors (5DT) are the least linear and pick up most from the next joint; resistive
+            // bend sensors (CyberGlove) sit on one joint; a tendon on a potentiometer (OpenGloves) is curved but
+            // sees only its own finger.
+            let (curv, xtalk) = match model {
+                GloveModel::FiveDt14 | GloveModel::FiveDt5 => (0.20, 0.08),
+                GloveModel::CyberGlove22 | GloveModel::CyberGlove18 => (0.12, 0.05),
+                GloveModel::OpenGloves => (0.16, 0.0),
+            };
+            p.curvature.push((rng.uniform() as f32 - 0.5) * curv);
             p.crosstalk.push(if qi.is_flexion() {
-                0.04 * rng.uniform() as f32
+                xtalk * rng.uniform() as f32
             } else {
                 0.0
             });

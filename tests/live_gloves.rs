@@ -224,7 +224,8 @@ fn guided_calibration_walks_two_gloves_through_open_fist_and_spread() {
             c.model,
             c.warnings
         );
-        // Every gain a pose determined within 10 % of the glove's true one, signs included (inverted sensors).
+        // Every gain a pose determined within 5 % of the glove's response between the poses, signs included
+        // (inverted sensors).
         // (The middle finger's splay does not move between the poses: its gain stays nominal.)
         let measured = c.gain_source.iter().filter(|s| *s != "nominal").count();
         assert!(
@@ -233,18 +234,40 @@ fn guided_calibration_walks_two_gloves_through_open_fist_and_spread() {
             c.model,
             c.gain_source
         );
+        // The glove's own response between the poses, noise-free (curvature and crosstalk included).
+        let mut quiet = ph.clone();
+        quiet.noise = 0.0;
+        let mut qrng = mocapd::synth::Rng::new(1);
+        let nq = spec.model.sensors();
+        let mut read = |a: &HandAngles| {
+            let mut r = [0u16; 24];
+            quiet.raw(spec.model, a, &mut qrng, &mut r[..nq]);
+            r
+        };
+        let (r_flat, r_fist, r_spread) = (read(&flat), read(&fist), read(&spread));
         for (i, q) in mocapd::gloves::quantities(spec.model).iter().enumerate() {
-            if c.gain_source[i] != "nominal" {
-                let rel = (c.gain[i] - ph.gain[i]).abs() / ph.gain[i].abs();
-                assert!(
-                    rel < 0.1,
-                    "{} {}: gain {} vs {}",
-                    c.model,
-                    q.label(),
-                    c.gain[i],
-                    ph.gain[i]
-                );
-            }
+            let (pose, r_pose) = match c.gain_source[i].as_str() {
+                "fist" => (&fist, &r_fist),
+                "spread" => (&spread, &r_spread),
+                _ => continue,
+            };
+            let want = (r_pose[i] as f32 - r_flat[i] as f32) / (q.measure(pose) - q.measure(&flat));
+            let rel = (c.gain[i] - want).abs() / want.abs();
+            assert!(
+                rel < 0.05,
+                "{} {}: gain {} vs {want} (true {})",
+                c.model,
+                q.label(),
+                c.gain[i],
+                ph.gain[i]
+            );
+            assert_eq!(
+                c.gain[i].signum(),
+                ph.gain[i].signum(),
+                "{} {}: inversion",
+                c.model,
+                q.label()
+            );
         }
         // And the calibration reads a half-closed hand back to within a few degrees.
         let mut rng = mocapd::synth::Rng::new(9);
