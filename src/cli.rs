@@ -54,11 +54,19 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Solved poses against the ground truth: per-bone direction error and root trajectory error.
+    /// Solved poses against the ground truth: per-bone direction error and root trajectory error. With
+    /// --character: the retarget quality on that character (foot skate, contact height, end-effector error,
+    /// joint-limit violations), the performer's own figures beside it.
     Eval {
         take: PathBuf,
         #[arg(long)]
         json: bool,
+        /// Retarget the take's re-solved poses onto this character (glTF/GLB or BVH) and report the quality.
+        #[arg(long)]
+        character: Option<PathBuf>,
+        /// Bone mapping overrides for --character (TOML).
+        #[arg(long, requires = "character")]
+        map: Option<PathBuf>,
     },
     /// Retarget a motion clip onto a character and export it on the character's own skeleton.
     Retarget {
@@ -125,7 +133,47 @@ pub enum Command {
         /// The recording the virtual suit plays (default: the bundled walk).
         #[arg(long)]
         take: Option<PathBuf>,
+        #[command(flatten)]
+        retarget: LiveCharacterArgs,
     },
+}
+
+/// Live retargeting options of `run` and `demo`.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct LiveCharacterArgs {
+    /// Retarget every pose live onto this character (glTF/GLB or BVH), through IK; prints the bone mapping at
+    /// the start and the retarget quality at the end.
+    #[arg(long)]
+    pub character: Option<PathBuf>,
+    /// Bone mapping overrides for --character (TOML).
+    #[arg(long, requires = "character")]
+    pub map: Option<PathBuf>,
+    /// At the end, write the live-retargeted take on the character (.glb, .gltf or .bvh).
+    #[arg(long, requires = "character")]
+    pub export: Option<PathBuf>,
+}
+
+impl LiveCharacterArgs {
+    /// The live retarget these options ask for (loads and maps the character now), if any.
+    pub fn live(
+        &self,
+        performer: Option<crate::humanoid::Proportions>,
+        expected_poses: usize,
+        quiet: bool,
+    ) -> anyhow::Result<Option<crate::retarget::LiveRetarget>> {
+        let Some(character) = &self.character else {
+            return Ok(None);
+        };
+        crate::retarget::LiveRetarget::new(crate::retarget::LiveRetargetOptions {
+            character: character.clone(),
+            map: self.map.clone(),
+            export: self.export.clone(),
+            performer,
+            expected_poses,
+            quiet,
+        })
+        .map(Some)
+    }
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -153,6 +201,8 @@ pub struct RunArgs {
     /// Full scale of OpenGloves boards: 4095 (ESP32) or 1023 (AVR).
     #[arg(long, default_value_t = 4095)]
     pub glove_full_scale: u16,
+    #[command(flatten)]
+    pub retarget: LiveCharacterArgs,
 }
 
 pub fn main(cli: Cli) -> anyhow::Result<()> {
@@ -197,7 +247,18 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
             map,
         } => retarget_cmd(&motion, &character, &out, map.as_deref()),
         Command::Export { take, out } => export_cmd(&take, &out),
-        Command::Eval { take, json } => eval_cmd(&take, json),
+        Command::Eval {
+            take,
+            json,
+            character: None,
+            ..
+        } => eval_cmd(&take, json),
+        Command::Eval {
+            take,
+            json,
+            character: Some(character),
+            map,
+        } => eval_character_cmd(&take, &character, map.as_deref(), json),
         Command::Run(args) => crate::live::run(&args),
         Command::Devices => crate::live::devices(),
         Command::Calibrate {
@@ -210,7 +271,8 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
             seconds,
             record,
             take,
-        } => crate::live::demo(seconds, record, take),
+            retarget,
+        } => crate::live::demo(seconds, record, take, &retarget),
     }
 }
 
@@ -428,30 +490,7 @@ fn replay_cmd(
             .map(|d| d.ident.rate_hz as f64)
             .unwrap_or(240.0);
         if let Some((char_path, map)) = character {
-            let timed: Vec<TimedPose<'_>> = r
-                .poses
-                .iter()
-                .map(|p| TimedPose {
-                    t_us: p.t_us,
-                    root: p.root,
-                    local: &p.local[..],
-                })
-                .collect();
-            let frames = export::uniform_frames(&timed, rate)?;
-            // The suit's foot switches at each frame time (the latest pose at or before it).
-            let t0 = r.poses[0].t_us as f64;
-            let mut k = 0;
-            let feet: Vec<u8> = (0..frames.len())
-                .map(|f| {
-                    let t = t0 + f as f64 * 1e6 / rate;
-                    while k + 1 < r.poses.len() && r.poses[k + 1].t_us as f64 <= t {
-                        k += 1;
-                    }
-                    r.poses[k].feet
-                })
-                .collect();
-            // A suit that never reported a contact sends no foot byte: detect contact from the motion.
-            let feet = feet.iter().any(|&b| b != 0).then_some(feet);
+            let (frames, feet) = take_frames(&r, rate)?;
             let name = path
                 .file_stem()
                 .map(|n| n.to_string_lossy().into_owned())
@@ -547,6 +586,38 @@ fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::R
     Ok(())
 }
 
+/// One frame on a uniform timeline: root, humanoid local rotations.
+type Frame = (Vec3, Vec<Quat>);
+
+/// The re-solved poses of a take on a uniform timeline at `rate` (root, local rotations), with the suit's
+/// foot switches at each frame time (the latest pose at or before it), or `None` when the suit never reported
+/// a contact (it sends no foot byte: contact is then detected from the motion).
+fn take_frames(r: &pipeline::Replayed, rate: f64) -> anyhow::Result<(Vec<Frame>, Option<Vec<u8>>)> {
+    let timed: Vec<TimedPose<'_>> = r
+        .poses
+        .iter()
+        .map(|p| TimedPose {
+            t_us: p.t_us,
+            root: p.root,
+            local: &p.local[..],
+        })
+        .collect();
+    let frames = export::uniform_frames(&timed, rate)?;
+    let t0 = r.poses[0].t_us as f64;
+    let mut k = 0;
+    let feet: Vec<u8> = (0..frames.len())
+        .map(|f| {
+            let t = t0 + f as f64 * 1e6 / rate;
+            while k + 1 < r.poses.len() && r.poses[k + 1].t_us as f64 <= t {
+                k += 1;
+            }
+            r.poses[k].feet
+        })
+        .collect();
+    let feet = feet.iter().any(|&b| b != 0).then_some(feet);
+    Ok((frames, feet))
+}
+
 /// A pose as (seq, suit µs, root, local rotations).
 type PoseRow = (u64, u64, Vec3, [Quat; BONES]);
 
@@ -638,6 +709,97 @@ fn eval_cmd(path: &Path, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `eval --character`: the take re-solved from its raw bytes, retargeted through IK, and the quality of the
+/// character's motion beside the performer's.
+fn eval_character_cmd(
+    path: &Path,
+    character: &Path,
+    map: Option<&Path>,
+    json: bool,
+) -> anyhow::Result<()> {
+    let take = Take::open(path)?;
+    let r = resolve(&take, None)?;
+    if r.poses.is_empty() {
+        bail!("{}: no poses to retarget", path.display());
+    }
+    let skel = r.skeleton.as_ref().context("no skeleton")?;
+    let rate = r
+        .descriptor
+        .as_ref()
+        .map(|d| d.ident.rate_hz as f64)
+        .unwrap_or(240.0);
+    let (frames, feet) = take_frames(&r, rate)?;
+    let (c, bm) = load_character(character, map)?;
+    let report = bm.report(&c).to_text();
+    if json {
+        eprint!("{report}");
+    } else {
+        print!("{report}");
+    }
+    let (_, quality, _) = retarget_frames(skel, &frames, feet.as_deref(), 1.0 / rate, &c, &bm)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&quality)?);
+    } else {
+        print!("{}", quality.to_text());
+    }
+    Ok(())
+}
+
+/// Loads a character and maps the humanoid onto it (with the mapping file, if any).
+fn load_character(
+    character: &Path,
+    map: Option<&Path>,
+) -> anyhow::Result<(crate::character::Character, crate::bonemap::BoneMap)> {
+    let c = crate::character::Character::load(character)?;
+    let file = map.map(crate::bonemap::MappingFile::load).transpose()?;
+    let bm = crate::bonemap::BoneMap::new(&c, file.as_ref())
+        .with_context(|| format!("mapping the humanoid onto {}", character.display()))?;
+    Ok((c, bm))
+}
+
+/// Retargets `frames` (root, humanoid local rotations; `feet`: the suit's switches per frame) onto a mapped
+/// character through the IK stage, measuring the quality. Returns the poses, the figures and the root scale.
+fn retarget_frames(
+    source: &crate::skeleton::Skeleton,
+    frames: &[(Vec3, Vec<Quat>)],
+    feet: Option<&[u8]>,
+    frame_time: f64,
+    c: &crate::character::Character,
+    bm: &crate::bonemap::BoneMap,
+) -> anyhow::Result<(
+    Vec<crate::retarget::CharacterPose>,
+    crate::retarget::QualityReport,
+    f32,
+)> {
+    use crate::retarget::{CharacterIk, CharacterPose, QualityMeter, RetargetInput, Retargeter};
+    let mut r = Retargeter::new(source, c, bm)
+        .with_context(|| format!("preparing the retarget onto {}", c.name))?;
+    let mut ik = CharacterIk::new(&r);
+    let mut meter = QualityMeter::new(&r, frames.len());
+    let mut poses = Vec::with_capacity(frames.len());
+    let mut local = [Quat::IDENTITY; BONES];
+    for (f, (root, l)) in frames.iter().enumerate() {
+        for (d, s) in local.iter_mut().zip(l) {
+            *d = *s;
+        }
+        let mut p = CharacterPose {
+            local: Vec::new(),
+            translated_joint: 0,
+            translation: Vec3::ZERO,
+        };
+        let input = RetargetInput {
+            root: *root,
+            local: &local,
+            feet: feet.and_then(|v| v.get(f).copied()),
+            dt: frame_time as f32,
+        };
+        r.step(&input, &mut p, Some(&mut ik));
+        meter.push(&r, &input, &p);
+        poses.push(p);
+    }
+    Ok((poses, meter.report(Some(ik.stats())), r.scale()))
+}
+
 fn retarget_cmd(
     motion: &Path,
     character: &Path,
@@ -684,57 +846,12 @@ fn retarget_and_write(
     out: &Path,
     name: &str,
 ) -> anyhow::Result<()> {
-    use crate::retarget::{CharacterPose, RetargetInput, Retargeter};
-    let ext = out
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase())
-        .unwrap_or_default();
-    if !matches!(ext.as_str(), "glb" | "gltf" | "bvh") {
-        bail!("{}: the output must be .glb, .gltf or .bvh", out.display());
-    }
-    let c = crate::character::Character::load(character)?;
-    let file = map.map(crate::bonemap::MappingFile::load).transpose()?;
-    let bm = crate::bonemap::BoneMap::new(&c, file.as_ref())
-        .with_context(|| format!("mapping the humanoid onto {}", character.display()))?;
+    crate::retarget::check_output(out)?;
+    let (c, bm) = load_character(character, map)?;
     print!("{}", bm.report(&c).to_text());
-    let mut r = Retargeter::new(source, &c, &bm)
-        .with_context(|| format!("preparing the retarget onto {}", character.display()))?;
-    let mut poses = Vec::with_capacity(frames.len());
-    let mut local = [Quat::IDENTITY; BONES];
-    for (f, (root, l)) in frames.iter().enumerate() {
-        for (d, s) in local.iter_mut().zip(l) {
-            *d = *s;
-        }
-        let mut p = CharacterPose {
-            local: Vec::new(),
-            translated_joint: 0,
-            translation: Vec3::ZERO,
-        };
-        r.step(
-            &RetargetInput {
-                root: *root,
-                local: &local,
-                feet: feet.and_then(|v| v.get(f).copied()),
-                dt: frame_time as f32,
-            },
-            &mut p,
-            None,
-        );
-        poses.push(p);
-    }
-    if ext == "bvh" {
-        let (bvh, info) = export::character_bvh(&c, &poses, frame_time)?;
-        std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
-        if !info.dropped.is_empty() {
-            eprintln!(
-                "{}: joints above the hips left out of the BVH: {}",
-                out.display(),
-                info.dropped.join(", ")
-            );
-        }
-    } else {
-        crate::gltf_export::write(&c, &poses, frame_time, name, out)?;
-    }
+    let (poses, quality, scale) = retarget_frames(source, frames, feet, frame_time, &c, &bm)?;
+    print!("{}", quality.to_text());
+    crate::retarget::write_character_take(&c, &poses, frame_time, name, out)?;
     eprintln!(
         "{}: {} frames at {:.1} Hz on {} ({} joints, {:.3} character units per metre)",
         out.display(),
@@ -742,7 +859,7 @@ fn retarget_and_write(
         1.0 / frame_time,
         c.name,
         c.len(),
-        r.scale()
+        scale
     );
     Ok(())
 }

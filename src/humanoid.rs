@@ -341,7 +341,7 @@ pub fn skeleton(p: &Proportions) -> Skeleton {
             x * p.upper_arm[k],
             x * p.lower_arm[k],
             ball,
-            lim([-90., -10., -5.], [90., 160., 5.]),
+            lim([-90., -160., -5.], [90., 10., 5.]),
             &mut joints,
         );
         add(

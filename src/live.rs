@@ -752,6 +752,11 @@ fn print_report(r: &CaptureReport) {
 /// Ctrl-C.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let stored = crate::cli::load_calibration(args.calibration.as_deref())?;
+    let mut live = args.retarget.live(
+        stored.body.as_ref().map(|c| c.proportions),
+        (args.seconds.unwrap_or(60.0).max(1.0) * 250.0) as usize,
+        args.quiet,
+    )?;
     let transport = SerialTransport::open(&args.exo, BAUD)?;
     let mut gloves = args.glove.clone();
     for g in &mut gloves {
@@ -787,9 +792,16 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         openers,
         &opts,
         stop,
-        &mut |_| {},
+        &mut |p| {
+            if let Some(l) = live.as_mut() {
+                l.push(p)
+            }
+        },
     )?;
     print_report(&report);
+    if let Some(l) = live {
+        l.finish()?;
+    }
     Ok(())
 }
 
@@ -907,6 +919,7 @@ pub fn demo(
     seconds: Option<f32>,
     record: Option<PathBuf>,
     take: Option<PathBuf>,
+    retarget: &crate::cli::LiveCharacterArgs,
 ) -> anyhow::Result<()> {
     let take_path = match take {
         Some(p) => p,
@@ -949,6 +962,11 @@ pub fn demo(
             p
         }
     };
+    let mut live = retarget.live(
+        None,
+        (seconds * f32::from(rate) * 1.05) as usize + 16,
+        false,
+    )?;
     let (host, suit) = serialport::TTYPort::pair().context("opening a pseudo-terminal pair")?;
     let port = serialport::SerialPort::name(&suit).unwrap_or_else(|| "pty".into());
     eprintln!(
@@ -1013,7 +1031,11 @@ pub fn demo(
         openers,
         &opts,
         interrupt_flag(),
-        &mut |_| {},
+        &mut |p| {
+            if let Some(l) = live.as_mut() {
+                l.push(p)
+            }
+        },
     );
     emu_stop.store(true, Ordering::Relaxed);
     let emulated = emulator.join();
@@ -1030,6 +1052,9 @@ pub fn demo(
         Err(_) => eprintln!("demo: the virtual suit panicked"),
     }
     print_report(&report);
+    if let Some(l) = live {
+        l.finish()?;
+    }
     if let Some(p) = report.path() {
         eprintln!(
             "demo: the take is in {0}; try `mocapd replay {0} --export demo.bvh`",

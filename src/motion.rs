@@ -81,7 +81,7 @@ impl Default for Hinges {
 }
 
 /// Candidate length units and the factor to metres.
-const UNITS: [(&str, f32); 5] = [
+pub(crate) const UNITS: [(&str, f32); 5] = [
     ("m", 1.0),
     ("cm", 0.01),
     ("mm", 0.001),

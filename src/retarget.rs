@@ -11,9 +11,32 @@
 //! Output rotations are the character's own local rotations (what its glTF nodes or BVH joints take).
 //!
 //! IK hook: after the transfer, [`Retargeter::goals`] holds, in the character's world frame and units, where
-//! each foot should be (planted where it touched down while the performer's foot is in contact) and where
-//! each hand should reach (the performer's shoulder-to-hand vector scaled by the arm-length ratio). An
-//! [`IkStage`] passed to [`Retargeter::step`] gets them and adjusts the pose.
+//! each foot should be and where each hand should reach (the performer's shoulder-to-hand vector scaled by
+//! the arm-length ratio). While the performer's foot is in contact (the suit's heel/toe switches, or its heel
+//! and ball points low and slow, as the suit decides) one point of the character's foot is planted
+//! ([`Anchor`]): its heel while the performer's heel is down, its ball (the toes joint) while only the ball
+//! is. Each character foot has these two points ([`FootPoints`]: the performer's heel scaled onto the foot,
+//! the toes joint or, without one, the performer's ball scaled). A planted point keeps the horizontal position
+//! it had when it planted (where the last output pose put it when the foot rolls from heel to ball) at the
+//! character's own standing height of that point: the heel on the floor, the ball at its T-pose height. The
+//! ankle's goal is where the transferred foot orientation puts it for that. An [`IkStage`] passed to
+//! [`Retargeter::step`] gets the goals and adjusts the pose: [`CharacterIk`] (two-bone limbs, DLS under the
+//! joint limits of the [`Rig`]).
+//!
+//! Quality: [`QualityMeter`] measures foot skate, contact height, end-effector error and joint-limit
+//! violations of the character and of the performer side by side; [`LiveRetarget`] retargets a live capture.
+
+mod ik_stage;
+mod live;
+mod quality;
+mod rig;
+
+pub use ik_stage::{CharacterIk, IkSettings, IkStats};
+pub use live::{LiveRetarget, LiveRetargetOptions};
+pub use quality::{metres_per_unit, MotionQuality, QualityMeter, QualityReport};
+pub use rig::{
+    clamp_to_limits, limit_excess, LimitOrigin, LimitsInfo, Rig, Violations, LIMIT_TOLERANCE,
+};
 
 use crate::bonemap::{side_of, BoneMap, Side};
 use crate::character::{Character, Trs};
@@ -57,10 +80,66 @@ pub struct LimbGoal {
     pub target: Vec3,
     /// Where the transferred pose puts it.
     pub current: Vec3,
+    /// Where the transferred pose puts the upper joint (hands: the target is this plus the scaled reach).
+    pub upper: Vec3,
     /// The transferred knee or elbow position: the bend direction to keep (pole).
     pub pole: Vec3,
-    /// Feet: the performer's foot is in contact (the target is the planted position). Hands: false.
+    /// Feet: the performer's foot is down (switches or detection). Hands: false.
     pub contact: bool,
+    /// Feet planted (in contact and still, see [`PlantSettings`]): the point of the foot that stays put;
+    /// the target is then the ankle position that puts it there.
+    pub anchor: Option<Anchor>,
+}
+
+/// Which point of a foot in contact is planted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pivot {
+    /// The heel is down (heel strike, flat foot): the heel stays.
+    Heel,
+    /// Only the ball is down (heel off): the ball stays, the heel lifts about it.
+    Ball,
+}
+
+/// A point of a character's foot: a joint and an offset in that joint's node frame (the frame its world
+/// matrix maps from), with its height when the character stands (world y).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FootPoint {
+    pub joint: usize,
+    pub offset: Vec3,
+    pub standing_y: f32,
+}
+
+impl FootPoint {
+    /// Where the point is, given the joint's world matrix.
+    pub fn at(&self, world: &Mat4) -> Vec3 {
+        world.transform_point3(self.offset)
+    }
+}
+
+/// The contact points of a character's foot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FootPoints {
+    /// Below and behind the ankle: the performer's heel point, scaled.
+    pub heel: FootPoint,
+    /// The toes joint (the ball of the foot), or the performer's ball scaled onto the foot without one.
+    pub ball: FootPoint,
+}
+
+impl FootPoints {
+    pub fn get(&self, p: Pivot) -> &FootPoint {
+        match p {
+            Pivot::Heel => &self.heel,
+            Pivot::Ball => &self.ball,
+        }
+    }
+}
+
+/// A planted point of a foot: which one, and where it must be (character world).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Anchor {
+    pub pivot: Pivot,
+    pub point: FootPoint,
+    pub position: Vec3,
 }
 
 /// The goals of one frame: left, right.
@@ -68,6 +147,8 @@ pub struct LimbGoal {
 pub struct IkGoals {
     pub feet: [Option<LimbGoal>; 2],
     pub hands: [Option<LimbGoal>; 2],
+    /// Seconds since the previous frame (for stages that smooth over time).
+    pub dt: f32,
 }
 
 /// Where an IK solver plugs in: called after the transfer with the frame's goals.
@@ -77,7 +158,7 @@ pub trait IkStage {
 
 /// What drives a character joint.
 #[derive(Debug, Clone, Copy, PartialEq)]
-enum Driver {
+pub(crate) enum Driver {
     /// A humanoid bone's world rotation.
     Bone(usize),
     /// A point along a chain (index into `chains`, parameter 0..1).
@@ -94,8 +175,44 @@ struct ChainKnots {
 
 #[derive(Debug, Clone, Copy, Default)]
 struct FootState {
-    planted: Option<Vec3>,
-    prev: Option<Vec3>,
+    /// The pivot planted and its horizontal position (character world).
+    planted: Option<(Pivot, Vec3)>,
+    /// Heel and ball switch states of contact detection (with hysteresis), and the points' last positions.
+    heel: bool,
+    ball: bool,
+    prev_heel: Option<Vec3>,
+    prev_ball: Option<Vec3>,
+    /// Where the foot's heel and ball points and its ankle ended up in the last output pose (after IK).
+    last: [Option<Vec3>; 2],
+    last_ankle: Option<Vec3>,
+    /// The performer's heel and ball points' horizontal speeds, smoothed (m/s).
+    speed: [f32; 2],
+    /// After a release: the ankle's offset from the transfer at the release, and the time since.
+    release: Option<(Vec3, f32)>,
+}
+
+/// When a foot in contact is planted (speed planting, as Unreal's retargeter does it): the performer's
+/// foot is down (switches or detection) and its carrying point (heel or ball) is slower than `plant_speed`;
+/// a planted foot is released when that point moves faster than `release_speed` (the performer slides,
+/// pivots or lifts it), and its goal then eases back onto the transferred foot over `blend_s`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantSettings {
+    /// Performer speeds, m/s, horizontal, smoothed over `smoothing_s`.
+    pub plant_speed: f32,
+    pub release_speed: f32,
+    pub smoothing_s: f32,
+    pub blend_s: f32,
+}
+
+impl Default for PlantSettings {
+    fn default() -> Self {
+        PlantSettings {
+            plant_speed: 0.15,
+            release_speed: 0.3,
+            smoothing_s: 0.04,
+            blend_s: 0.2,
+        }
+    }
 }
 
 /// Retargets performer frames onto one character.
@@ -115,6 +232,13 @@ pub struct Retargeter {
     ground: Vec3,
     arm_ratio: [f32; 2],
     source_rest_y: [f32; 4],
+    /// Each foot's contact points.
+    foot_points: [Option<FootPoints>; 2],
+    /// The performer's heel point (Foot frame) and ball point (Toes frame), for contact detection.
+    heel_point: Vec3,
+    ball_point: Vec3,
+    rig: Rig,
+    plant: PlantSettings,
     feet: [FootState; 2],
     goals: IkGoals,
     // Scratch, sized once.
@@ -431,6 +555,40 @@ impl Retargeter {
         };
         let hp = tpos(hips);
         let ground = facing * Vec3::new(hp.x, chr_ankle - scale * src_ankle, hp.z);
+        // Foot points: the ankles stand at `chr_ankle` on average; the heel is the performer's heel point
+        // scaled (so it stands on the floor), the ball the toes joint at its T-pose height above the ankle.
+        let mut foot_points = [None; 2];
+        if let (Some(l), Some(r)) = feet {
+            let mean = (tpos(l).y + tpos(r).y) / 2.0;
+            let heel_src = Vec3::new(0.0, -src_ankle, -src_ankle * (0.05 / 0.075));
+            for (k, (f, t)) in [(l, idx::L_TOES), (r, idx::R_TOES)].into_iter().enumerate() {
+                let ankle_y = chr_ankle + tpos(f).y - mean;
+                let node = |j: usize, world_offset: Vec3| {
+                    tpose[j].inverse().transform_vector3(facing * world_offset)
+                };
+                let heel = FootPoint {
+                    joint: f,
+                    offset: node(f, heel_src * scale),
+                    standing_y: ankle_y + heel_src.y * scale,
+                };
+                let ball = match map.bones[t] {
+                    Some(tj) => FootPoint {
+                        joint: tj,
+                        offset: Vec3::ZERO,
+                        standing_y: ankle_y + tpos(tj).y - tpos(f).y,
+                    },
+                    None => {
+                        let o = source.joints()[t].offset * scale;
+                        FootPoint {
+                            joint: f,
+                            offset: node(f, o),
+                            standing_y: ankle_y + o.y,
+                        }
+                    }
+                };
+                foot_points[k] = Some(FootPoints { heel, ball });
+            }
+        }
         // Arm lengths (shoulder joint to wrist, T-pose).
         let mut arm_ratio = [scale; 2];
         for (k, (u, h)) in [
@@ -456,6 +614,10 @@ impl Retargeter {
             (idx::R_TOES, idx::R_FOOT),
         ]
         .map(|(b, ankle)| src_ankle + head[b].y - head[ankle].y);
+        // The template's heel and ball points (`humanoid::contact_points`), sized by the ankle height.
+        let heel_point = Vec3::new(0.0, -src_ankle, -src_ankle * (0.05 / 0.075));
+        let ball_point = Vec3::new(0.0, -0.25 * src_ankle, 0.0);
+        let rig = Rig::new(c, map, facing, &t_world, &tpose, &driver, source);
         Ok(Retargeter {
             character: c.clone(),
             map: map.clone(),
@@ -470,6 +632,11 @@ impl Retargeter {
             ground,
             arm_ratio,
             source_rest_y,
+            foot_points,
+            heel_point,
+            ball_point,
+            rig,
+            plant: PlantSettings::default(),
             feet: [FootState::default(); 2],
             goals: IkGoals::default(),
             src_world: [Quat::IDENTITY; 55],
@@ -511,6 +678,36 @@ impl Retargeter {
         &self.goals
     }
 
+    /// The character as a humanoid-axes skeleton with its joint limits.
+    pub fn rig(&self) -> &Rig {
+        &self.rig
+    }
+
+    /// The performer skeleton retargeted from.
+    pub fn source(&self) -> &Skeleton {
+        &self.source
+    }
+
+    /// Foot `k`'s contact points on the character (0 left, 1 right).
+    pub fn foot_points(&self, k: usize) -> Option<&FootPoints> {
+        self.foot_points[k].as_ref()
+    }
+
+    /// The performer's heel point (in its Foot frame) and the standing height of its toes joint (metres
+    /// above the floor, foot `k`); its heel stands on the floor (y = 0).
+    pub fn source_foot(&self, k: usize) -> (Vec3, f32) {
+        (self.heel_point, self.source_rest_y[2 * k + 1])
+    }
+
+    /// When feet plant and release.
+    pub fn plant_settings(&self) -> &PlantSettings {
+        &self.plant
+    }
+
+    pub fn set_plant_settings(&mut self, p: PlantSettings) {
+        self.plant = p;
+    }
+
     /// Forgets contact state (planted feet), e.g. between takes.
     pub fn reset(&mut self) {
         self.feet = [FootState::default(); 2];
@@ -525,9 +722,14 @@ impl Retargeter {
     ) {
         self.transfer(input, out);
         self.compute_goals(input, out);
-        if let Some(ik) = ik {
-            ik.solve(&self.character, &self.goals, out);
-        }
+        let solved = match ik {
+            Some(ik) => {
+                ik.solve(&self.character, &self.goals, out);
+                true
+            }
+            None => false,
+        };
+        self.note_output(out, solved);
     }
 
     fn transfer(&mut self, input: &RetargetInput<'_>, out: &mut CharacterPose) {
@@ -592,7 +794,10 @@ impl Retargeter {
         );
         let m = &self.map.bones;
         let cpos = |fk: &[Mat4], j: usize| fk[j].w_axis.truncate();
-        let mut goals = IkGoals::default();
+        let mut goals = IkGoals {
+            dt: input.dt,
+            ..IkGoals::default()
+        };
         for (k, (u, l, e, t)) in [
             (idx::L_UPPER_LEG, idx::L_LOWER_LEG, idx::L_FOOT, idx::L_TOES),
             (idx::R_UPPER_LEG, idx::R_LOWER_LEG, idx::R_FOOT, idx::R_TOES),
@@ -603,35 +808,133 @@ impl Retargeter {
             let (Some(uj), Some(lj), Some(ej)) = (m[u], m[l], m[e]) else {
                 continue;
             };
-            let ankle = self.src_fk[e].position;
-            let toe = self.src_fk[t].position;
-            let contact = match input.feet {
-                Some(bits) => bits & (0b11 << (2 * k)) != 0,
+            let src = &self.src_fk;
+            let heel_at = src[e].position + src[e].rotation * self.heel_point;
+            let ball_at = src[t].position + src[t].rotation * self.ball_point;
+            let st = &mut self.feet[k];
+            let (heel, ball) = match input.feet {
+                Some(bits) => (bits & (1 << (2 * k)) != 0, bits & (2 << (2 * k)) != 0),
                 None => {
-                    let low = ankle.y - self.source_rest_y[2 * k] < 0.05
-                        || toe.y - self.source_rest_y[2 * k + 1] < 0.03;
-                    let speed = self.feet[k]
-                        .prev
-                        .filter(|_| input.dt > 0.0)
-                        .map(|p| Vec3::new(ankle.x - p.x, 0.0, ankle.z - p.z).length() / input.dt)
-                        .unwrap_or(0.0);
-                    low && speed < 0.5
+                    // As the suit's switches close: a point below 3 cm slower than 0.5 m/s; open above 5 cm
+                    // or faster than 0.9 m/s.
+                    let switch = |on: bool, p: Vec3, prev: Option<Vec3>| {
+                        let speed = prev
+                            .filter(|_| input.dt > 0.0)
+                            .map(|q| Vec3::new(p.x - q.x, 0.0, p.z - q.z).length() / input.dt)
+                            .unwrap_or(0.0);
+                        if on {
+                            p.y < 0.05 && speed < 0.9
+                        } else {
+                            p.y < 0.03 && speed < 0.5
+                        }
+                    };
+                    (
+                        switch(st.heel, heel_at, st.prev_heel),
+                        switch(st.ball, ball_at, st.prev_ball),
+                    )
                 }
             };
-            self.feet[k].prev = Some(ankle);
-            let current = cpos(&self.fk, ej);
-            let target = if contact {
-                *self.feet[k].planted.get_or_insert(current)
+            st.heel = heel;
+            st.ball = ball;
+            let alpha = if self.plant.smoothing_s > 0.0 {
+                (input.dt / self.plant.smoothing_s).clamp(0.0, 1.0)
             } else {
-                self.feet[k].planted = None;
-                current
+                1.0
+            };
+            for (i, (p, prev)) in [(heel_at, st.prev_heel), (ball_at, st.prev_ball)]
+                .into_iter()
+                .enumerate()
+            {
+                let v = match prev {
+                    Some(q) if input.dt > 0.0 => {
+                        Vec3::new(p.x - q.x, 0.0, p.z - q.z).length() / input.dt
+                    }
+                    _ => 0.0,
+                };
+                st.speed[i] += (v - st.speed[i]) * alpha;
+            }
+            st.prev_heel = Some(heel_at);
+            st.prev_ball = Some(ball_at);
+            let current = cpos(&self.fk, ej);
+            let contact = heel || ball;
+            let points = self.foot_points[k];
+            // Both down: the lower of the performer's two points carries the foot (the heel from heel strike
+            // through the flat foot, the ball once the heel rises), switching with 5 mm of hysteresis.
+            let pivot = match (points, heel, ball) {
+                (None, ..) | (_, false, false) => None,
+                (_, true, false) => Some(Pivot::Heel),
+                (_, false, true) => Some(Pivot::Ball),
+                (_, true, true) => {
+                    let rise = heel_at.y - ball_at.y;
+                    Some(match st.planted {
+                        Some((Pivot::Ball, _)) if rise > -0.005 => Pivot::Ball,
+                        Some((Pivot::Heel, _)) if rise < 0.005 => Pivot::Heel,
+                        _ if rise > 0.0 => Pivot::Ball,
+                        _ => Pivot::Heel,
+                    })
+                }
+            };
+            // Speed planting: a carrying point the performer moves does not plant, or releases.
+            let limit = if st.planted.is_some() {
+                self.plant.release_speed
+            } else {
+                self.plant.plant_speed
+            };
+            let pivot = pivot.filter(|&p| st.speed[p as usize] < limit);
+            let (target, anchor) = match (pivot, points) {
+                (Some(pivot), Some(points)) => {
+                    st.release = None;
+                    let point = *points.get(pivot);
+                    let here = point.at(&self.fk[point.joint]);
+                    // A new plant keeps the point where it is: where the last output pose put it (the foot
+                    // touches down slowly, rolls from heel to ball, or comes out of a release blend).
+                    let planted = match st.planted {
+                        Some((p, at)) if p == pivot => at,
+                        _ => {
+                            let at = st.last[pivot as usize].unwrap_or(here);
+                            st.planted = Some((pivot, at));
+                            at
+                        }
+                    };
+                    let position = Vec3::new(planted.x, point.standing_y, planted.z);
+                    (
+                        // The ankle where the planted point needs it, the foot turned as transferred.
+                        position - (here - current),
+                        Some(Anchor {
+                            pivot,
+                            point,
+                            position,
+                        }),
+                    )
+                }
+                _ => {
+                    if st.planted.take().is_some() {
+                        st.release = st.last_ankle.map(|a| (a - current, 0.0));
+                    }
+                    // Just released: ease from where the plant left the ankle onto the transfer.
+                    let target = match st.release.as_mut() {
+                        Some((offset, t)) if *t < self.plant.blend_s => {
+                            *t += input.dt;
+                            let w = (*t / self.plant.blend_s).clamp(0.0, 1.0);
+                            let ease = 1.0 - w * w * (3.0 - 2.0 * w);
+                            current + *offset * ease
+                        }
+                        _ => {
+                            st.release = None;
+                            current
+                        }
+                    };
+                    (target, None)
+                }
             };
             goals.feet[k] = Some(LimbGoal {
                 joints: [uj, lj, ej],
                 target,
                 current,
+                upper: cpos(&self.fk, uj),
                 pole: cpos(&self.fk, lj),
                 contact,
+                anchor,
             });
         }
         for (k, (u, l, h)) in [
@@ -649,19 +952,45 @@ impl Retargeter {
                 joints: [uj, lj, hj],
                 target: cpos(&self.fk, uj) + self.facing * (reach * self.arm_ratio[k]),
                 current: cpos(&self.fk, hj),
+                upper: cpos(&self.fk, uj),
                 pole: cpos(&self.fk, lj),
                 contact: false,
+                anchor: None,
             });
         }
         self.goals = goals;
     }
+
+    /// Remembers where the output pose put the feet (the next plant starts there).
+    fn note_output(&mut self, out: &CharacterPose, solved: bool) {
+        if solved {
+            self.character.forward(
+                &out.local,
+                Some((out.translated_joint, out.translation)),
+                &mut self.fk,
+            );
+        }
+        for k in 0..2 {
+            if let Some(p) = self.foot_points[k] {
+                self.feet[k].last = [
+                    Some(p.heel.at(&self.fk[p.heel.joint])),
+                    Some(p.ball.at(&self.fk[p.ball.joint])),
+                ];
+            }
+            if let Some(g) = self.goals.feet[k] {
+                self.feet[k].last_ankle = Some(self.fk[g.joints[2]].w_axis.truncate());
+            }
+        }
+    }
 }
 
-/// Retargets a whole humanoid clip (local rotations and roots per frame) onto a character.
+/// Retargets a whole humanoid clip (local rotations and roots per frame) onto a character, through `ik` if
+/// given (e.g. a [`CharacterIk`] built for `r`).
 pub fn retarget_clip(
     r: &mut Retargeter,
     frames: impl Iterator<Item = (Vec3, [Quat; 55])>,
     dt: f32,
+    mut ik: Option<&mut dyn IkStage>,
 ) -> Vec<CharacterPose> {
     let mut out = Vec::new();
     for (root, local) in frames {
@@ -678,9 +1007,49 @@ pub fn retarget_clip(
                 dt,
             },
             &mut pose,
-            None,
+            match ik.as_mut() {
+                Some(s) => Some(&mut **s),
+                None => None,
+            },
         );
         out.push(pose);
     }
     out
+}
+
+/// Checks that `out` names a character take format (.glb, .gltf or .bvh); returns the extension.
+pub fn check_output(out: &std::path::Path) -> anyhow::Result<String> {
+    let ext = out
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if !matches!(ext.as_str(), "glb" | "gltf" | "bvh") {
+        anyhow::bail!("{}: the output must be .glb, .gltf or .bvh", out.display());
+    }
+    Ok(ext)
+}
+
+/// Writes character poses (uniform timeline, `frame_time` seconds apart) as the character's glTF with the
+/// animation added (.glb, .gltf) or as BVH on its skeleton (.bvh), by the extension of `out`.
+pub fn write_character_take(
+    c: &Character,
+    poses: &[CharacterPose],
+    frame_time: f64,
+    name: &str,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    if check_output(out)? == "bvh" {
+        let (bvh, info) = crate::export::character_bvh(c, poses, frame_time)?;
+        std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
+        if !info.dropped.is_empty() {
+            eprintln!(
+                "{}: joints above the hips left out of the BVH: {}",
+                out.display(),
+                info.dropped.join(", ")
+            );
+        }
+    } else {
+        crate::gltf_export::write(c, poses, frame_time, name, out)?;
+    }
+    Ok(())
 }

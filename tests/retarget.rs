@@ -8,6 +8,7 @@ use mocapd::bvh::Bvh;
 use mocapd::character::Character;
 use mocapd::humanoid::{bone_index, BONES};
 use mocapd::motion::{self, HumanoidMotion};
+use mocapd::recording::Take;
 use mocapd::retarget::{CharacterPose, RetargetInput, Retargeter};
 use mocapd::skeleton::rotation_angle;
 use serde_json::Value;
@@ -376,15 +377,27 @@ fn feet_plant_while_in_contact_and_hands_reach_scaled() {
             contact > 0.2 && contact < 0.95,
             "side {side}: contact {contact}"
         );
+        let planted = feet.iter().filter(|g| g.anchor.is_some()).count();
+        assert!(
+            planted as f32 > 0.3 * feet.iter().filter(|g| g.contact).count() as f32,
+            "side {side}: {planted} planted frames"
+        );
         for w in feet.windows(2) {
-            if w[0].contact && w[1].contact {
-                assert_eq!(
-                    w[0].target, w[1].target,
-                    "a planted foot's goal never slides"
-                );
+            if let (Some(a), Some(b)) = (w[0].anchor, w[1].anchor) {
+                assert!(w[1].contact, "only a foot that is down plants");
+                if a.pivot == b.pivot {
+                    assert_eq!(a.position, b.position, "a planted point never slides");
+                }
+                // The ankle's goal puts the planted point on its anchor, the foot turned as transferred.
+                assert!((b.position.y - b.point.standing_y).abs() < 1e-6);
             }
-            if !w[1].contact {
-                assert_eq!(w[1].target, w[1].current);
+            if w[1].anchor.is_none() {
+                // Released or swinging: the goal eases onto the transfer, never away from it.
+                let off = |g: &mocapd::retarget::LimbGoal| (g.target - g.current).length();
+                assert!(
+                    off(&w[1]) <= off(&w[0]) + 1e-4 || w[0].anchor.is_some(),
+                    "side {side}: a released goal moves away from the transfer"
+                );
             }
         }
         // Where the transfer alone lets the planted foot slide, the goal holds it.
@@ -737,5 +750,198 @@ fn replay_exports_a_take_on_a_character() {
         c.len() + 1,
         "a rotation per joint and the root translation"
     );
+    let _ = std::fs::remove_dir_all(d);
+}
+
+/// `N frames` in a command's stderr line about `out`.
+fn frames_written(stderr: &str, out: &Path) -> usize {
+    let name = out.display().to_string();
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with(&format!("{name}: ")) && l.contains(" frames"))
+        .unwrap_or_else(|| panic!("no frame count for {name} in:\n{stderr}"));
+    line[name.len() + 2..]
+        .split_whitespace()
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"))
+}
+
+fn mocapd(args: &[&std::ffi::OsStr]) -> (String, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(args)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    );
+    assert!(o.status.success(), "mocapd {args:?}: {stderr}");
+    (stdout, stderr)
+}
+
+#[test]
+fn command_exports_through_ik_pass_the_checkers() {
+    // Every entry point now retargets through the IK stage: `retarget`, `replay --character` and the live
+    // `demo --character --export`; their files must still pass the validator and the BVH readers.
+    let d = tmp("cli-ik");
+    let walk_bvh = format!("{MOTION}/cmu_max_131_01_mj_walk.bvh");
+    let take = concat!(env!("CARGO_MANIFEST_DIR"), "/recordings/exo1-walk.mcap");
+    let ch = |f: &str| std::ffi::OsString::from(format!("{CHARACTERS}/{f}"));
+    let os = |s: &str| std::ffi::OsString::from(s);
+    let mut gltfs = Vec::new();
+    let mut bvhs = Vec::new();
+    let mut run = |args: Vec<std::ffi::OsString>, out: PathBuf| {
+        let refs: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+        let (stdout, stderr) = mocapd(&refs);
+        let n = frames_written(&stderr, &out);
+        let both = format!("{stdout}{stderr}");
+        assert!(both.contains("mapping onto "), "{both}");
+        assert!(both.contains("retarget quality on"), "{both}");
+        assert!(both.contains("two-bone solves"), "{both}");
+        if out.extension().unwrap() == "bvh" {
+            bvhs.push((out, n));
+        } else {
+            gltfs.push((out, n));
+        }
+    };
+    for (character, ext) in [
+        ("quaternius_modular_women_Soldier.glb", "glb"),
+        ("RiggedFigure.glb", "bvh"),
+    ] {
+        let out = d.join(format!("walk-{ext}.{ext}"));
+        run(
+            vec![
+                os("retarget"),
+                os(&walk_bvh),
+                os("--character"),
+                ch(character),
+                os("--out"),
+                out.clone().into(),
+            ],
+            out,
+        );
+    }
+    for (character, ext) in [("CesiumMan.glb", "gltf"), ("RiggedFigure.glb", "bvh")] {
+        let out = d.join(format!("replay-{ext}.{ext}"));
+        run(
+            vec![
+                os("replay"),
+                os(take),
+                os("--character"),
+                ch(character),
+                os("--export"),
+                out.clone().into(),
+            ],
+            out,
+        );
+    }
+    let out = d.join("demo.glb");
+    run(
+        vec![
+            os("demo"),
+            os("--seconds"),
+            os("2.5"),
+            os("--record"),
+            d.join("demo.mcap").into(),
+            os("--character"),
+            ch("CesiumMan.glb"),
+            os("--export"),
+            out.clone().into(),
+        ],
+        out.clone(),
+    );
+    let back = Character::load(&out).unwrap();
+    let mocapd::character::CharacterSource::Gltf { document, .. } = &back.source else {
+        panic!("not glTF")
+    };
+    assert_eq!(document["animations"].as_array().unwrap().len(), 2);
+    let Some(dir) = checkers() else { return };
+    let files: Vec<PathBuf> = gltfs.iter().map(|g| g.0.clone()).collect();
+    for (r, (_, n)) in run_checker(&dir, "gltf_validate.mjs", &files)
+        .iter()
+        .zip(&gltfs)
+    {
+        assert_eq!(r["errors"], 0, "{}: {:#}", r["file"], r["messages"]);
+        assert!(r["animations"].as_u64().unwrap() >= 1);
+        assert!(*n > 100, "{}: {n} frames", r["file"]);
+    }
+    let files: Vec<PathBuf> = bvhs.iter().map(|b| b.0.clone()).collect();
+    for (r, (_, n)) in run_checker(&dir, "bvh_three.mjs", &files).iter().zip(&bvhs) {
+        assert_eq!(
+            r["problems"].as_array().unwrap().len(),
+            0,
+            "{}",
+            r["problems"]
+        );
+        assert_eq!(r["times"], serde_json::json!([n]), "{}", r["file"]);
+    }
+    for (r, (_, n)) in run_checker(&dir, "bvh_check.py", &files).iter().zip(&bvhs) {
+        assert!(r.get("error").is_none(), "{}: {}", r["file"], r["error"]);
+        assert_eq!(r["frames"].as_u64().unwrap() as usize, *n, "{}", r["file"]);
+    }
+    let _ = std::fs::remove_dir_all(d);
+}
+
+#[test]
+fn run_retargets_a_live_suit_onto_a_character() {
+    // A virtual suit (the bundled walk's bytes, in real time) on a pseudo-terminal; `mocapd run` opens the
+    // other end by its path, retargets every pose live and writes the character take at the end.
+    use mocap_drivers::exo1::{EmulatorConfig, SuitEmulator, VecSource};
+    use mocap_drivers::SerialTransport;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let d = tmp("run");
+    let take = Take::open(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/recordings/exo1-walk.mcap"
+    )))
+    .unwrap();
+    let dev = take.devices.iter().find(|d| d.name == "exo").unwrap();
+    let (descriptor, samples) =
+        mocapd::live::suit_session(dev.raw.iter().map(|(_, b)| b.as_slice())).unwrap();
+    let (suit, port) = serialport::TTYPort::pair().unwrap();
+    let path = serialport::SerialPort::name(&port).expect("pty path");
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let emulator = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut emu = SuitEmulator::new(
+                SerialTransport::from_tty(suit),
+                VecSource::new(samples, false),
+                EmulatorConfig {
+                    descriptor,
+                    realtime: true,
+                    ..EmulatorConfig::default()
+                },
+            );
+            let _ = emu.run(&stop);
+        })
+    };
+    let out = d.join("live.bvh");
+    let o = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args([
+            "run",
+            "--exo",
+            &path,
+            "--seconds",
+            "2.5",
+            "--quiet",
+            "--character",
+        ])
+        .arg(format!("{CHARACTERS}/RiggedFigure.glb"))
+        .arg("--export")
+        .arg(&out)
+        .output()
+        .unwrap();
+    stop.store(true, Ordering::Relaxed);
+    emulator.join().unwrap();
+    drop(port);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    // --quiet: no mapping report or figures, only the take.
+    assert!(!stderr.contains("retarget quality"), "{stderr}");
+    let bvh = Bvh::from_path(&out).unwrap();
+    assert!(bvh.num_frames() > 240, "{} frames", bvh.num_frames());
+    assert_eq!(bvh.joints[0].name, "torso_joint_1");
     let _ = std::fs::remove_dir_all(d);
 }

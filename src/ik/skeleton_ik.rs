@@ -206,6 +206,11 @@ impl SkeletonIk {
         })
     }
 
+    /// Moves the effector point (in the end joint's frame) for the next solves.
+    pub fn set_effector(&mut self, effector: Vec3) {
+        self.effector = effector;
+    }
+
     /// Number of degrees of freedom solved.
     pub fn dof(&self) -> usize {
         self.vars.len()
