@@ -1,4 +1,4 @@
-//! The command line: `synth`, `run`, `replay`, `export`, `eval`, `retarget`, `devices`, `demo`, `calibrate` (a contract: tools and checks
+//! The command line: `synth`, `run`, `replay`, `export`, `eval`, `retarget`, `devices`, `demo`, `calibrate`, `udev-rules` (a contract: tools and checks
 //! call these exactly as documented in the README).
 
 use crate::bvh::Bvh;
@@ -125,7 +125,22 @@ pub enum Command {
         /// The recording the virtual suit plays (default: the bundled walk).
         #[arg(long)]
         take: Option<PathBuf>,
+        #[command(flatten)]
+        sinks: SinkArgs,
     },
+    /// Print udev rules giving a non-root user the suit's and gloves' ports.
+    UdevRules,
+}
+
+/// Where live poses are streamed.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct SinkArgs {
+    /// Send poses over the VMC protocol (OSC/UDP) to HOST:PORT (default 127.0.0.1:39539).
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sinks::vmc::DEFAULT_TARGET)]
+    pub vmc: Option<String>,
+    /// VMC frames per second (the newest pose at each tick).
+    #[arg(long, value_name = "HZ", default_value_t = crate::sinks::vmc::DEFAULT_RATE_HZ)]
+    pub vmc_rate: f32,
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -153,6 +168,8 @@ pub struct RunArgs {
     /// Full scale of OpenGloves boards: 4095 (ESP32) or 1023 (AVR).
     #[arg(long, default_value_t = 4095)]
     pub glove_full_scale: u16,
+    #[command(flatten)]
+    pub sinks: SinkArgs,
 }
 
 pub fn main(cli: Cli) -> anyhow::Result<()> {
@@ -210,7 +227,12 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
             seconds,
             record,
             take,
-        } => crate::live::demo(seconds, record, take),
+            sinks,
+        } => crate::live::demo(seconds, record, take, &sinks),
+        Command::UdevRules => {
+            print!("{}", crate::live::UDEV_RULES);
+            Ok(())
+        }
     }
 }
 

@@ -18,6 +18,7 @@ pub mod motion;
 pub mod pipeline;
 pub mod recording;
 pub mod retarget;
+pub mod sinks;
 pub mod skeleton;
 pub mod solver;
 pub mod stages;

@@ -1,4 +1,4 @@
-//! Live capture, the demo and device listing: `mocapd run`, `mocapd demo` and `mocapd devices`.
+//! Live capture, the demo and device listing: `mocapd run`, `mocapd demo`, `mocapd devices` and `mocapd udev-rules`.
 //!
 //! [`capture`] is the live path: the calling thread polls an `ExoDriver`, feeds every event to the
 //! [`SuitPipeline`] shared with replay, hands each pose to a sink and everything worth keeping to the
@@ -71,6 +71,8 @@ pub struct CaptureOptions {
     pub driver: DriverConfig,
     /// The gloves worn with the suit (their transports come with the capture call).
     pub gloves: Vec<GloveSpec>,
+    /// Counters of the sinks fed by the capture's sink closure, for the status line.
+    pub sink_stats: Vec<Arc<crate::sinks::SinkStats>>,
 }
 
 impl Default for CaptureOptions {
@@ -85,6 +87,7 @@ impl Default for CaptureOptions {
             status_interval: Duration::from_secs(1),
             driver: DriverConfig::default(),
             gloves: Vec::new(),
+            sink_stats: Vec::new(),
         }
     }
 }
@@ -616,7 +619,10 @@ fn capture_inner<T: Transport>(
                 lost: t.lost,
                 recorder_drops: s.rec.as_ref().map_or(0, |r| r.dropped()),
             };
-            let state = s.state(driver.is_some());
+            let mut state = s.state(driver.is_some());
+            for st in &opts.sink_stats {
+                state += &format!(" | {}", st.summary());
+            }
             eprintln!("{}", s.status.line(now, &c, &state));
         }
         let Some(d) = driver.as_mut() else {
@@ -778,6 +784,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         gloves,
         ..CaptureOptions::default()
     };
+    let sinks = start_sinks(&args.sinks)?;
+    let opts = CaptureOptions {
+        sink_stats: sinks.stats(),
+        ..opts
+    };
     let stop = interrupt_flag();
     let path = args.exo.clone();
     let mut reopen = move || SerialTransport::open(&path, BAUD);
@@ -787,10 +798,30 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         openers,
         &opts,
         stop,
-        &mut |_| {},
+        &mut |p| sinks.push(p),
     )?;
+    finish_sinks(sinks);
     print_report(&report);
     Ok(())
+}
+
+/// The sinks `--vmc` and friends ask for, running.
+pub fn start_sinks(args: &crate::cli::SinkArgs) -> anyhow::Result<crate::sinks::Sinks> {
+    use crate::sinks::{vmc, Sinks, SINK_QUEUE};
+    let mut sinks = Sinks::new();
+    if let Some(target) = &args.vmc {
+        let cfg = vmc::VmcConfig::new(target, args.vmc_rate)?;
+        eprintln!("vmc: sending to {} at {} Hz", cfg.target, cfg.rate_hz);
+        sinks.spawn(vmc::VmcSender::new(cfg)?, SINK_QUEUE)?;
+    }
+    Ok(sinks)
+}
+
+fn finish_sinks(sinks: crate::sinks::Sinks) {
+    for st in sinks.stats() {
+        eprintln!("{}", st.summary());
+    }
+    sinks.finish();
 }
 
 /// `mocapd calibrate`: the guided glove calibration, written to `out` as `{"gloves": [...]}`.
@@ -907,6 +938,7 @@ pub fn demo(
     seconds: Option<f32>,
     record: Option<PathBuf>,
     take: Option<PathBuf>,
+    sink_args: &crate::cli::SinkArgs,
 ) -> anyhow::Result<()> {
     let take_path = match take {
         Some(p) => p,
@@ -985,6 +1017,7 @@ pub fn demo(
             })
             .context("starting the virtual suit")?
     };
+    let sinks = start_sinks(sink_args)?;
     let mut specs = Vec::new();
     let mut openers: Vec<Opener> = Vec::new();
     let mut glove_emulators = Vec::new();
@@ -1005,6 +1038,7 @@ pub fn demo(
         seconds: Some(seconds),
         port,
         gloves: specs,
+        sink_stats: sinks.stats(),
         ..CaptureOptions::default()
     };
     let report = capture_with_gloves(
@@ -1013,8 +1047,9 @@ pub fn demo(
         openers,
         &opts,
         interrupt_flag(),
-        &mut |_| {},
+        &mut |p| sinks.push(p),
     );
+    finish_sinks(sinks);
     emu_stop.store(true, Ordering::Relaxed);
     let emulated = emulator.join();
     for t in glove_emulators {
@@ -1173,6 +1208,26 @@ fn virtual_glove(
     });
     Ok((spec_for(path), opener, Some(thread)))
 }
+
+/// What `mocapd udev-rules` prints.
+pub const UDEV_RULES: &str = r#"# mocapd: give a non-root user the suit's and gloves' ports.
+# Install as /etc/udev/rules.d/70-mocapd.rules (it must sort before 73-seat-late.rules for uaccess), then:
+#   sudo udevadm control --reload-rules && sudo udevadm trigger
+# and replug the devices. TAG+="uaccess" covers the user at the console; GROUP="plugdev", MODE="0660" covers
+# headless and SSH use (add the user to plugdev).
+
+# EXO-1 suit: USB CDC-ACM (1209:0001); keep ModemManager off it.
+SUBSYSTEM=="tty", ATTRS{idVendor}=="1209", ATTRS{idProduct}=="0001", ENV{ID_MM_DEVICE_IGNORE}="1", TAG+="uaccess", GROUP="plugdev", MODE="0660"
+
+# 5DT Data Glove Ultra: hidraw (vendor 5d70).
+KERNEL=="hidraw*", SUBSYSTEM=="hidraw", ATTRS{idVendor}=="5d70", TAG+="uaccess", GROUP="plugdev", MODE="0660"
+
+# USB-serial bridges of CyberGlove and OpenGloves boards: CP2102, CH340, FTDI FT232R and FT231X.
+SUBSYSTEM=="tty", ATTRS{idVendor}=="10c4", ATTRS{idProduct}=="ea60", ENV{ID_MM_DEVICE_IGNORE}="1", TAG+="uaccess", GROUP="plugdev", MODE="0660"
+SUBSYSTEM=="tty", ATTRS{idVendor}=="1a86", ATTRS{idProduct}=="7523", ENV{ID_MM_DEVICE_IGNORE}="1", TAG+="uaccess", GROUP="plugdev", MODE="0660"
+SUBSYSTEM=="tty", ATTRS{idVendor}=="0403", ATTRS{idProduct}=="6001", ENV{ID_MM_DEVICE_IGNORE}="1", TAG+="uaccess", GROUP="plugdev", MODE="0660"
+SUBSYSTEM=="tty", ATTRS{idVendor}=="0403", ATTRS{idProduct}=="6015", ENV{ID_MM_DEVICE_IGNORE}="1", TAG+="uaccess", GROUP="plugdev", MODE="0660"
+"#;
 
 /// `mocapd devices`: serial ports and HID devices with VID:PID and the driver that would claim each.
 pub fn devices() -> anyhow::Result<()> {

@@ -1,0 +1,156 @@
+//! Pose sinks: each consumer of live poses (the VMC sender, ...) runs on its own thread behind a bounded queue, so
+//! a slow or stuck consumer never slows capture.
+//!
+//! **Overflow policy:** drop-oldest. [`Sinks::push`] never blocks: when a sink's queue is full, the oldest queued
+//! pose is thrown away (counted in [`SinkStats::dropped`]) and the new one goes in, so a sink that catches up
+//! sees the newest poses. Queue messages are `SolvedPose` values (fixed size, `Copy`) in a preallocated
+//! crossbeam ring: the per-pose path allocates nothing, takes no lock and does not log.
+
+pub mod vmc;
+
+use crate::solver::SolvedPose;
+use anyhow::Context;
+use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError, TrySendError};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// Poses queued per sink: 0.25 s at 1000 Hz.
+pub const SINK_QUEUE: usize = 256;
+
+/// A sink's counters, written by the capture thread (`dropped`) and the sink's thread (`sent`, `errors`), read
+/// atomically by anyone (the status line).
+#[derive(Debug, Default)]
+pub struct SinkStats {
+    pub name: String,
+    /// Poses queued for the sink.
+    pub queued: AtomicU64,
+    /// Poses thrown away because the sink's queue was full (drop-oldest).
+    pub dropped: AtomicU64,
+    /// Units the sink delivered (for VMC: frames sent whole).
+    pub sent: AtomicU64,
+    /// Delivery failures the sink counted and survived (for VMC: UDP send errors).
+    pub errors: AtomicU64,
+}
+
+impl SinkStats {
+    /// `name sent N dropped N errors N`, for the status line.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} sent {} dropped {} errors {}",
+            self.name,
+            self.sent.load(Ordering::Relaxed),
+            self.dropped.load(Ordering::Relaxed),
+            self.errors.load(Ordering::Relaxed)
+        )
+    }
+}
+
+/// A consumer of poses, run on its own thread by [`Sinks`].
+pub trait Sink: Send + 'static {
+    fn name(&self) -> String;
+    /// Runs until `rx` disconnects or `stop` is set; counts into `stats` (`sent`, `errors`).
+    fn run(&mut self, rx: &Receiver<SolvedPose>, stop: &AtomicBool, stats: &SinkStats);
+}
+
+struct Lane {
+    tx: Sender<SolvedPose>,
+    /// The producer's handle on the same queue, to drop the oldest pose when it is full.
+    oldest: Receiver<SolvedPose>,
+    stats: Arc<SinkStats>,
+}
+
+/// The running sinks of one capture.
+#[derive(Default)]
+pub struct Sinks {
+    lanes: Vec<Lane>,
+    threads: Vec<JoinHandle<()>>,
+    stop: Arc<AtomicBool>,
+}
+
+impl Sinks {
+    pub fn new() -> Self {
+        Sinks::default()
+    }
+
+    /// Starts `sink` on its own thread behind a queue of `capacity` poses.
+    pub fn spawn(
+        &mut self,
+        mut sink: impl Sink,
+        capacity: usize,
+    ) -> anyhow::Result<Arc<SinkStats>> {
+        let (tx, rx) = bounded(capacity.max(1));
+        let stats = Arc::new(SinkStats {
+            name: sink.name(),
+            ..SinkStats::default()
+        });
+        let (st, stop, oldest) = (stats.clone(), self.stop.clone(), rx.clone());
+        let t = std::thread::Builder::new()
+            .name(format!("mocapd-sink-{}", stats.name))
+            .spawn(move || sink.run(&rx, &stop, &st))
+            .with_context(|| format!("starting the {} sink", stats.name))?;
+        self.threads.push(t);
+        self.lanes.push(Lane {
+            tx,
+            oldest,
+            stats: stats.clone(),
+        });
+        Ok(stats)
+    }
+
+    /// Every sink's counters.
+    pub fn stats(&self) -> Vec<Arc<SinkStats>> {
+        self.lanes.iter().map(|l| l.stats.clone()).collect()
+    }
+
+    /// Queues `pose` for every sink; never blocks (see the module's overflow policy).
+    pub fn push(&self, pose: &SolvedPose) {
+        for l in &self.lanes {
+            let mut p = *pose;
+            loop {
+                match l.tx.try_send(p) {
+                    Ok(()) => {
+                        l.stats.queued.fetch_add(1, Ordering::Relaxed);
+                        break;
+                    }
+                    Err(TrySendError::Full(back)) => {
+                        p = back;
+                        if l.oldest.try_recv().is_ok() {
+                            l.stats.dropped.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                    Err(TrySendError::Disconnected(_)) => break,
+                }
+            }
+        }
+    }
+
+    /// Stops every sink and waits for its thread.
+    pub fn finish(mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        self.lanes.clear();
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Waits up to `wait` for a pose, then drains the queue: the newest pose, if any came; `None` once the queue is
+/// closed and empty.
+pub fn newest(rx: &Receiver<SolvedPose>, wait: Duration) -> Option<Option<SolvedPose>> {
+    let mut last = match rx.recv_timeout(wait) {
+        Ok(p) => p,
+        Err(crossbeam_channel::RecvTimeoutError::Timeout) => return Some(None),
+        Err(crossbeam_channel::RecvTimeoutError::Disconnected) => return None,
+    };
+    loop {
+        match rx.try_recv() {
+            Ok(p) => last = p,
+            Err(TryRecvError::Empty | TryRecvError::Disconnected) => return Some(Some(last)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

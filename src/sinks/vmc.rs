@@ -1,0 +1,251 @@
+//! The VMC protocol sender (OSC over UDP, we are the Performer): `/VMC/Ext/Root/Pos`, a `/VMC/Ext/Bone/Pos` per
+//! HumanBodyBones bone, `/VMC/Ext/OK` and `/VMC/Ext/T` each frame, at a set rate (the newest pose each tick).
+//!
+//! Frames: ours is right-handed, Y up, facing +Z with the performer's left at +X; Unity's is left-handed with +X
+//! right. The conversion mirrors X: position (x,y,z) → (−x,y,z), rotation (x,y,z,w) → (x,−y,−z,w), which keeps
+//! +Z forward and puts the performer's right at +X. Bone rotations are local in world-aligned T-pose frames, as a
+//! VRM-normalized receiver expects. Arguments are `s`, `f` (float32) and `i` only. A frame goes out as bundles of
+//! at most [`MAX_DATAGRAM`] bytes. The socket is non-blocking: a receiver that stops reading (or is not there)
+//! costs counted send errors, never a stall.
+
+use super::{newest, Sink, SinkStats};
+use crate::humanoid::{self, Proportions, BONES};
+use crate::solver::SolvedPose;
+use anyhow::Context;
+use glam::{Quat, Vec3};
+use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
+use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Where a VMC Marionette listens by default.
+pub const DEFAULT_TARGET: &str = "127.0.0.1:39539";
+/// Largest datagram sent (uOSC's UWP receive buffer is 8192 bytes).
+pub const MAX_DATAGRAM: usize = 8192;
+/// Frames per second by default.
+pub const DEFAULT_RATE_HZ: f32 = 60.0;
+
+/// How to send.
+#[derive(Debug, Clone)]
+pub struct VmcConfig {
+    pub target: SocketAddr,
+    pub rate_hz: f32,
+    /// Bundles are split to stay at or under this many bytes.
+    pub max_datagram: usize,
+}
+
+impl VmcConfig {
+    /// `HOST:PORT` resolved, at `rate_hz`.
+    pub fn new(target: &str, rate_hz: f32) -> anyhow::Result<Self> {
+        let target = target
+            .to_socket_addrs()
+            .with_context(|| format!("VMC target {target:?}: not HOST:PORT"))?
+            .next()
+            .with_context(|| format!("VMC target {target:?}: no address"))?;
+        if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
+            anyhow::bail!("--vmc-rate {rate_hz}: give 0 < HZ <= 1000");
+        }
+        Ok(VmcConfig {
+            target,
+            rate_hz,
+            max_datagram: MAX_DATAGRAM,
+        })
+    }
+}
+
+/// Our right-handed position in Unity's frame.
+pub fn to_unity_position(p: Vec3) -> [f32; 3] {
+    [-p.x, p.y, p.z]
+}
+
+/// Our right-handed rotation in Unity's frame, x y z w.
+pub fn to_unity_rotation(q: Quat) -> [f32; 4] {
+    [q.x, -q.y, -q.z, q.w]
+}
+
+fn pos_msg(addr: &str, name: &str, p: [f32; 3], q: [f32; 4]) -> OscMessage {
+    let mut args = Vec::with_capacity(8);
+    args.push(OscType::String(name.to_string()));
+    args.extend(p.iter().chain(&q).map(|v| OscType::Float(*v)));
+    OscMessage {
+        addr: addr.to_string(),
+        args,
+    }
+}
+
+/// Encodes one frame's messages into datagrams: bundles of at most `max` bytes.
+pub struct FrameEncoder {
+    /// Each bone's rest offset from its parent (metres, our frame), in `BONES` order.
+    offsets: [Vec3; BONES.len()],
+    max: usize,
+    t0_us: Option<u64>,
+}
+
+impl FrameEncoder {
+    pub fn new(max_datagram: usize) -> Self {
+        let skel = humanoid::skeleton(&Proportions::for_height(1.75));
+        let mut offsets = [Vec3::ZERO; BONES.len()];
+        for (o, name) in offsets.iter_mut().zip(BONES) {
+            if let Some(j) = skel.joints().iter().find(|j| j.name == name) {
+                *o = j.offset;
+            }
+        }
+        FrameEncoder {
+            offsets,
+            max: max_datagram.max(256),
+            t0_us: None,
+        }
+    }
+
+    /// The messages of one frame, in order: Root, every bone, OK, T.
+    pub fn messages(&mut self, p: &SolvedPose) -> Vec<OscMessage> {
+        let t0 = *self.t0_us.get_or_insert(p.t_us);
+        let mut out = Vec::with_capacity(BONES.len() + 3);
+        out.push(pos_msg(
+            "/VMC/Ext/Root/Pos",
+            "root",
+            [0.0; 3],
+            [0.0, 0.0, 0.0, 1.0],
+        ));
+        for (i, name) in BONES.iter().enumerate() {
+            let pos = if i == 0 { p.root } else { self.offsets[i] };
+            out.push(pos_msg(
+                "/VMC/Ext/Bone/Pos",
+                name,
+                to_unity_position(pos),
+                to_unity_rotation(p.local[i].normalize()),
+            ));
+        }
+        out.push(OscMessage {
+            addr: "/VMC/Ext/OK".into(),
+            args: vec![OscType::Int(1)],
+        });
+        out.push(OscMessage {
+            addr: "/VMC/Ext/T".into(),
+            args: vec![OscType::Float(
+                (p.t_us.saturating_sub(t0) as f64 * 1e-6) as f32,
+            )],
+        });
+        out
+    }
+
+    /// One frame as encoded bundles, each at most the configured size.
+    pub fn datagrams(&mut self, p: &SolvedPose) -> anyhow::Result<Vec<Vec<u8>>> {
+        // A bundle is "#bundle\0", an 8-byte timetag, then each element as a 4-byte size and its bytes.
+        const HEADER: usize = 16;
+        let mut out = Vec::new();
+        let mut content: Vec<OscPacket> = Vec::new();
+        let mut size = HEADER;
+        for m in self.messages(p) {
+            let len = 4 + rosc::encoder::encode(&OscPacket::Message(m.clone()))
+                .context("encoding an OSC message")?
+                .len();
+            if size + len > self.max && !content.is_empty() {
+                out.push(bundle(std::mem::take(&mut content))?);
+                size = HEADER;
+            }
+            size += len;
+            content.push(OscPacket::Message(m));
+        }
+        if !content.is_empty() {
+            out.push(bundle(content)?);
+        }
+        Ok(out)
+    }
+}
+
+fn bundle(content: Vec<OscPacket>) -> anyhow::Result<Vec<u8>> {
+    // Timetag 1: "immediately" (receivers ignore it).
+    let b = OscPacket::Bundle(OscBundle {
+        timetag: OscTime {
+            seconds: 0,
+            fractional: 1,
+        },
+        content,
+    });
+    rosc::encoder::encode(&b).context("encoding an OSC bundle")
+}
+
+/// The VMC sink.
+pub struct VmcSender {
+    cfg: VmcConfig,
+    socket: UdpSocket,
+    enc: FrameEncoder,
+}
+
+impl VmcSender {
+    /// Opens a non-blocking UDP socket for `cfg.target`.
+    pub fn new(cfg: VmcConfig) -> anyhow::Result<Self> {
+        let local: SocketAddr = if cfg.target.is_ipv4() {
+            "0.0.0.0:0".parse()?
+        } else {
+            "[::]:0".parse()?
+        };
+        let socket = UdpSocket::bind(local).context("opening a UDP socket for VMC")?;
+        socket
+            .set_nonblocking(true)
+            .context("making the VMC socket non-blocking")?;
+        Ok(VmcSender {
+            enc: FrameEncoder::new(cfg.max_datagram),
+            cfg,
+            socket,
+        })
+    }
+
+    /// Sends one frame; true if every datagram went.
+    fn send(&mut self, p: &SolvedPose, stats: &SinkStats) -> bool {
+        let grams = match self.enc.datagrams(p) {
+            Ok(g) => g,
+            Err(_) => {
+                stats.errors.fetch_add(1, Ordering::Relaxed);
+                return false;
+            }
+        };
+        let mut ok = true;
+        for g in grams {
+            if self.socket.send_to(&g, self.cfg.target).is_err() {
+                stats.errors.fetch_add(1, Ordering::Relaxed);
+                ok = false;
+            }
+        }
+        ok
+    }
+}
+
+impl Sink for VmcSender {
+    fn name(&self) -> String {
+        "vmc".into()
+    }
+
+    fn run(
+        &mut self,
+        rx: &crossbeam_channel::Receiver<SolvedPose>,
+        stop: &AtomicBool,
+        stats: &SinkStats,
+    ) {
+        let period = Duration::from_secs_f32(1.0 / self.cfg.rate_hz);
+        let mut next = Instant::now();
+        let mut last_seq = None;
+        while !stop.load(Ordering::Relaxed) {
+            let now = Instant::now();
+            if now < next {
+                std::thread::sleep((next - now).min(Duration::from_millis(50)));
+                continue;
+            }
+            next += period;
+            if next < now {
+                next = now + period;
+            }
+            match newest(rx, period.min(Duration::from_millis(50))) {
+                Some(Some(p)) if last_seq != Some(p.seq) => {
+                    last_seq = Some(p.seq);
+                    if self.send(&p, stats) {
+                        stats.sent.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                Some(_) => {}
+                None => break,
+            }
+        }
+    }
+}

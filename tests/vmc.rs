@@ -1,0 +1,264 @@
+//! The VMC sender with real third-party receivers (Python `vmcp`, osc.js), and capture with a VMC receiver that
+//! never reads: the take still has every sample.
+
+use mocap_drivers::exo1::{default_layout, EmulatorConfig, SuitEmulator, VecSource};
+use mocap_drivers::SerialTransport;
+use mocapd::bvh::Bvh;
+use mocapd::humanoid::BONES;
+use mocapd::live::{self, CaptureOptions};
+use mocapd::recording::Take;
+use mocapd::sinks::vmc::{VmcConfig, VmcSender};
+use mocapd::sinks::{Sinks, SINK_QUEUE};
+use mocapd::solver::SolvedPose;
+use mocapd::synth::{self, SynthOptions};
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Where `.ci/install-checkers` put the VMC receivers, or `None` when `MOCAPD_SKIP_CHECKERS=1`.
+fn checkers() -> Option<PathBuf> {
+    if std::env::var("MOCAPD_SKIP_CHECKERS").as_deref() == Ok("1") {
+        eprintln!("third-party VMC receivers skipped (MOCAPD_SKIP_CHECKERS=1)");
+        return None;
+    }
+    let dir = std::env::var_os("MOCAPD_CHECKERS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("target/checkers"));
+    assert!(
+        dir.join("vmc-py/vmcp").is_dir() && dir.join("vmc-node/node_modules/osc").is_dir(),
+        "VMC receivers are not installed in {}: run .ci/install-checkers (or set MOCAPD_SKIP_CHECKERS=1)",
+        dir.display()
+    );
+    Some(dir)
+}
+
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Runs a receiver on a free port, streams moving poses to it through the VMC sink until it exits, returns its
+/// JSON report.
+fn receive_with(mut cmd: Command, what: &str, max_datagram: usize) -> Value {
+    let port = free_udp_port();
+    let mut child = cmd
+        .arg(port.to_string())
+        .arg("5")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot run {what}: {e}"));
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    assert_eq!(line.trim(), "ready", "{what} did not start");
+    let mut cfg = VmcConfig::new(&format!("127.0.0.1:{port}"), 50.0).unwrap();
+    cfg.max_datagram = max_datagram;
+    let mut sinks = Sinks::new();
+    let stats = sinks
+        .spawn(VmcSender::new(cfg).unwrap(), SINK_QUEUE)
+        .unwrap();
+    let done = Arc::new(AtomicBool::new(false));
+    let feeder = {
+        let done = done.clone();
+        std::thread::spawn(move || {
+            let until = Instant::now() + Duration::from_secs(60);
+            let mut seq = 0;
+            while !done.load(Ordering::Relaxed) && Instant::now() < until {
+                let mut p = SolvedPose {
+                    seq,
+                    t_us: seq * 5000,
+                    root: glam::Vec3::new(0.0, 0.95, seq as f32 * 0.001),
+                    ..SolvedPose::default()
+                };
+                p.local[10] = glam::Quat::from_rotation_z(seq as f32 * 0.01);
+                sinks.push(&p);
+                seq += 1;
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            sinks.finish();
+        })
+    };
+    let mut report = String::new();
+    out.read_line(&mut report).unwrap();
+    let status = child.wait().unwrap();
+    done.store(true, Ordering::Relaxed);
+    feeder.join().unwrap();
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(status.success(), "{what} failed: {err}");
+    assert!(
+        stats.sent.load(Ordering::Relaxed) >= 5,
+        "{}",
+        stats.summary()
+    );
+    serde_json::from_str(&report).unwrap_or_else(|e| panic!("{what}: {e}: {report:?} {err}"))
+}
+
+#[test]
+fn vmcp_receives_every_bone_each_frame() {
+    let Some(dir) = checkers() else { return };
+    // 8 KB bundles (one per frame) and 1 KB ones (a frame split over several).
+    for max in [mocapd::sinks::vmc::MAX_DATAGRAM, 1024] {
+        let python = std::env::var("MOCAPD_PYTHON").unwrap_or_else(|_| "python3".into());
+        let mut cmd = Command::new(python);
+        cmd.env("PYTHONPATH", dir.join("vmc-py"))
+            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/checkers/vmc_vmcp.py"));
+        let r = receive_with(cmd, "vmcp", max);
+        let frames = r["frames"].as_array().unwrap();
+        assert!(frames.len() >= 5, "{max}: {r}");
+        // The first frame may have started before the receiver was up; every later one is whole.
+        for f in &frames[1..] {
+            let names: Vec<&str> = f
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|b| b.as_str().unwrap())
+                .collect();
+            assert_eq!(names, BONES.to_vec(), "{max}: a frame's bones");
+        }
+        assert!(
+            r["root"].as_u64().unwrap() >= 5 && r["ok"].as_u64().unwrap() >= 5,
+            "{r}"
+        );
+    }
+}
+
+#[test]
+fn osc_js_sees_only_s_f_i_type_tags() {
+    let Some(dir) = checkers() else { return };
+    let mut cmd = Command::new("node");
+    cmd.env("MOCAPD_CHECKERS", &dir)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/checkers/vmc_oscjs.mjs"));
+    let r = receive_with(cmd, "osc.js", mocapd::sinks::vmc::MAX_DATAGRAM);
+    let tags = r["tags"].as_object().unwrap();
+    let want = [
+        ("/VMC/Ext/Root/Pos", "sfffffff"),
+        ("/VMC/Ext/Bone/Pos", "sfffffff"),
+        ("/VMC/Ext/OK", "i"),
+        ("/VMC/Ext/T", "f"),
+    ];
+    assert_eq!(tags.len(), want.len(), "{r}");
+    for (addr, t) in want {
+        assert_eq!(tags[addr], serde_json::json!([t]), "{addr}: {r}");
+    }
+    assert!(
+        r["bones"].as_u64().unwrap() >= 4 * BONES.len() as u64,
+        "{r}"
+    );
+}
+
+#[test]
+fn a_vmc_receiver_that_never_reads_loses_nothing_from_the_take() {
+    let dir = std::env::temp_dir().join(format!("mocapd-vmc-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let bvh = Bvh::from_path(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared/data/motion/cmu_max_jumping_jacks.bvh"),
+    )
+    .unwrap();
+    let mut descriptor = default_layout();
+    descriptor.ident.rate_hz = 1000;
+    let opts = SynthOptions {
+        rate_hz: 1000,
+        seconds: Some(4.0),
+        descriptor,
+        ..SynthOptions::default()
+    };
+    let s = synth::synthesize(&bvh, "jumping jacks", &opts).unwrap();
+    let (descriptor, samples) =
+        live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
+    let expected = samples.len();
+
+    // One receiver bound and never read (its buffer fills), one port nobody listens on.
+    let deaf = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let closed = free_udp_port();
+    let mut sinks = Sinks::new();
+    for target in [
+        deaf.local_addr().unwrap().to_string(),
+        format!("127.0.0.1:{closed}"),
+    ] {
+        let cfg = VmcConfig::new(&target, 1000.0).unwrap();
+        sinks
+            .spawn(VmcSender::new(cfg).unwrap(), SINK_QUEUE)
+            .unwrap();
+    }
+
+    // The suit at full speed (not paced) over a pty, as tests/live.rs does.
+    let (host, suit) = serialport::TTYPort::pair().unwrap();
+    let emu_stop = Arc::new(AtomicBool::new(false));
+    let cfg = EmulatorConfig {
+        descriptor,
+        realtime: false,
+        boot_log: true,
+        t0_us: s.options.suit_t0_us,
+        status_every_s: 1.0,
+    };
+    let stop = emu_stop.clone();
+    let emulator = std::thread::spawn(move || {
+        let mut emu = SuitEmulator::new(
+            SerialTransport::from_tty(suit),
+            VecSource::new(samples, false),
+            cfg,
+        );
+        let stats = emu.run(&stop).unwrap();
+        while !stop.load(Ordering::Relaxed) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        stats
+    });
+    let take_path = dir.join("deaf.mcap");
+    let opts = CaptureOptions {
+        record: Some(take_path.clone()),
+        seconds: Some(120.0),
+        quiet: true,
+        port: "pty".into(),
+        sink_stats: sinks.stats(),
+        ..CaptureOptions::default()
+    };
+    let done = AtomicBool::new(false);
+    let mut poses = 0usize;
+    let report = live::capture(SerialTransport::from_tty(host), &opts, &done, &mut |p| {
+        sinks.push(p);
+        poses += 1;
+        if poses == expected {
+            done.store(true, Ordering::Relaxed);
+        }
+    })
+    .unwrap();
+    emu_stop.store(true, Ordering::Relaxed);
+    emulator.join().unwrap();
+    let stats = sinks.stats();
+    sinks.finish();
+    assert_eq!(report.samples, expected as u64, "{report:?}");
+    assert_eq!(
+        (report.lost_samples, report.recorder_drops),
+        (0, 0),
+        "{report:?}"
+    );
+    for st in &stats {
+        assert!(
+            st.sent.load(Ordering::Relaxed) + st.errors.load(Ordering::Relaxed) > 0,
+            "{}",
+            st.summary()
+        );
+    }
+    let take = Take::open(&take_path).unwrap();
+    assert_eq!(take.solved.len(), expected);
+    assert!(take.solved.windows(2).all(|w| w[1].seq == w[0].seq + 1));
+    assert!(
+        !take.events.iter().any(|e| e["kind"] == "dropped"),
+        "{:?}",
+        take.events
+    );
+    drop(deaf);
+    let _ = std::fs::remove_dir_all(&dir);
+}
