@@ -262,3 +262,113 @@ fn a_vmc_receiver_that_never_reads_loses_nothing_from_the_take() {
     drop(deaf);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn vmc_flag_defaults_to_the_marionette_port() {
+    use clap::Parser;
+    let cli =
+        mocapd::cli::Cli::try_parse_from(["mocapd", "demo", "--vmc", "--seconds", "1"]).unwrap();
+    let mocapd::cli::Command::Demo { sinks, .. } = cli.command else {
+        panic!("not demo")
+    };
+    assert_eq!(sinks.vmc.as_deref(), Some("127.0.0.1:39539"));
+    let cli = mocapd::cli::Cli::try_parse_from([
+        "mocapd",
+        "run",
+        "--exo",
+        "/dev/null",
+        "--vmc",
+        "10.0.0.2:40000",
+        "--vmc-rate",
+        "90",
+    ])
+    .unwrap();
+    let mocapd::cli::Command::Run(args) = cli.command else {
+        panic!("not run")
+    };
+    assert_eq!(args.sinks.vmc.as_deref(), Some("10.0.0.2:40000"));
+    assert_eq!(args.sinks.vmc_rate, 90.0);
+}
+
+#[test]
+fn demo_streams_vmc_and_shows_the_counters() {
+    let dir = std::env::temp_dir().join(format!("mocapd-vmc-demo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    rx.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    let target = rx.local_addr().unwrap().to_string();
+    let child = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["demo", "--seconds", "3", "--record"])
+        .arg(dir.join("d.mcap"))
+        .args(["--vmc", &target])
+        .current_dir(&dir)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut buf = [0u8; 65536];
+    let mut bones = 0;
+    while bones < BONES.len() {
+        let n = rx.recv(&mut buf).expect("a VMC datagram from the demo");
+        assert!(n <= mocapd::sinks::vmc::MAX_DATAGRAM);
+        if let Ok((_, rosc::OscPacket::Bundle(b))) = rosc::decoder::decode_udp(&buf[..n]) {
+            bones += b
+                .content
+                .iter()
+                .filter(
+                    |p| matches!(p, rosc::OscPacket::Message(m) if m.addr == "/VMC/Ext/Bone/Pos"),
+                )
+                .count();
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr
+            .lines()
+            .any(|l| l.contains(" Hz | poses ") && l.contains("| vmc sent ")),
+        "no VMC counters on the status line:\n{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn udev_rules_cover_the_suit_and_the_gloves() {
+    let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .arg("udev-rules")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("/etc/udev/rules.d/70-mocapd.rules")
+            && text.contains("udevadm control --reload-rules")
+    );
+    let rules: Vec<&str> = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .collect();
+    for id in [
+        "\"1209\", ATTRS{idProduct}==\"0001\"",
+        "\"5d70\"",
+        "\"10c4\", ATTRS{idProduct}==\"ea60\"",
+        "\"1a86\", ATTRS{idProduct}==\"7523\"",
+        "\"0403\", ATTRS{idProduct}==\"6001\"",
+        "\"0403\", ATTRS{idProduct}==\"6015\"",
+    ] {
+        assert!(rules.iter().any(|r| r.contains(id)), "no rule for {id}");
+    }
+    for r in &rules {
+        assert!(
+            r.contains("TAG+=\"uaccess\"") && r.contains("GROUP=\"plugdev\", MODE=\"0660\""),
+            "{r}"
+        );
+        for key in ["ATTRS{idVendor}==\"", "ATTRS{idProduct}==\""] {
+            for hex in r.split(key).skip(1).map(|t| &t[..4]) {
+                assert_eq!(hex, hex.to_lowercase(), "hex in lower case: {r}");
+            }
+        }
+    }
+    assert!(rules[0].contains("ENV{ID_MM_DEVICE_IGNORE}=\"1\""));
+}
