@@ -7,6 +7,10 @@
 //! VRM-normalized receiver expects. Arguments are `s`, `f` (float32) and `i` only. A frame goes out as bundles of
 //! at most [`MAX_DATAGRAM`] bytes. The socket is non-blocking: a receiver that stops reading (or is not there)
 //! costs counted send errors, never a stall.
+//!
+//! Root/Pos is the avatar root at the origin; the performer's place is the Hips bone's position (the solved root).
+//! Other bones' positions are the rest offsets of a 1.75 m humanoid template (receivers apply rotations; EVMC4U
+//! applies positions only with position sync on).
 
 use super::{newest, Sink, SinkStats};
 use crate::humanoid::{self, Proportions, BONES};
