@@ -1,4 +1,4 @@
-//! The command line: `synth`, `run`, `replay`, `export`, `eval`, `retarget`, `devices`, `demo`, `calibrate` (a contract: tools and checks
+//! The command line: `synth`, `run`, `replay`, `export`, `eval`, `retarget`, `devices`, `demo`, `calibrate`, `udev-rules` (a contract: tools and checks
 //! call these exactly as documented in the README).
 
 use crate::bvh::Bvh;
@@ -135,7 +135,22 @@ pub enum Command {
         take: Option<PathBuf>,
         #[command(flatten)]
         retarget: LiveCharacterArgs,
+        #[command(flatten)]
+        sinks: SinkArgs,
     },
+    /// Print udev rules giving a non-root user the suit's and gloves' ports.
+    UdevRules,
+}
+
+/// Where live poses are streamed.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct SinkArgs {
+    /// Send poses over the VMC protocol (OSC/UDP) to HOST:PORT (default 127.0.0.1:39539).
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sinks::vmc::DEFAULT_TARGET)]
+    pub vmc: Option<String>,
+    /// VMC frames per second (the newest pose at each tick).
+    #[arg(long, value_name = "HZ", default_value_t = crate::sinks::vmc::DEFAULT_RATE_HZ)]
+    pub vmc_rate: f32,
 }
 
 /// Live retargeting options of `run` and `demo`.
@@ -203,6 +218,8 @@ pub struct RunArgs {
     pub glove_full_scale: u16,
     #[command(flatten)]
     pub retarget: LiveCharacterArgs,
+    #[command(flatten)]
+    pub sinks: SinkArgs,
 }
 
 pub fn main(cli: Cli) -> anyhow::Result<()> {
@@ -272,7 +289,12 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
             record,
             take,
             retarget,
-        } => crate::live::demo(seconds, record, take, &retarget),
+            sinks,
+        } => crate::live::demo(seconds, record, take, &retarget, &sinks),
+        Command::UdevRules => {
+            print!("{}", crate::live::UDEV_RULES);
+            Ok(())
+        }
     }
 }
 
