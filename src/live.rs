@@ -1106,39 +1106,9 @@ pub fn glove_session(
     take: &Take,
     g: &crate::pipeline::GloveDevice,
 ) -> anyhow::Result<Vec<Vec<u16>>> {
-    let d = take
-        .devices
-        .iter()
-        .find(|d| d.name == g.device)
-        .with_context(|| format!("no device {:?}", g.device))?;
-    let chunks = d
-        .raw
-        .iter()
-        .map(|(t, b)| mocap_drivers::ReplayChunk {
-            rx_time_ns: *t,
-            data: b.clone(),
-        })
-        .collect();
-    let mut driver = crate::pipeline::glove_driver(
-        g.model,
-        mocap_drivers::ReplayTransport::new(chunks),
-        g.full_scale,
-        Some(g.hand),
-        false,
-    );
     let mut out = Vec::new();
-    loop {
-        let r = driver.poll(Duration::from_millis(1), &mut |ev| {
-            if let mocap_drivers::GloveEvent::Sample { sample, .. } = ev {
-                out.push(sample.values().to_vec());
-            }
-        });
-        match r {
-            Ok(()) => {}
-            Err(mocap_drivers::GloveError::Transport(TransportError::Disconnected)) => break,
-            Err(e) => return Err(e).context("decoding the recorded glove"),
-        }
-    }
+    crate::pipeline::replay_glove_samples(take, g, &mut |_, s| out.push(s.values().to_vec()))
+        .context("decoding the recorded glove")?;
     if out.is_empty() {
         bail!("glove {} has no samples", g.device);
     }

@@ -13,8 +13,8 @@ use std::time::Duration;
 
 mod gloves;
 pub use gloves::{
-    apply_hand, glove_devices, glove_driver, join_hands, replay_glove, GloveDevice, GlovePipeline,
-    HandSolved, HostClock, ReplayedGlove,
+    apply_hand, glove_devices, glove_driver, join_hands, replay_glove, replay_glove_samples,
+    GloveDevice, GlovePipeline, HandSolved, HostClock, ReplayedGlove,
 };
 
 /// What the pipeline reports, besides poses.
@@ -124,15 +124,7 @@ pub fn replay(
         .iter()
         .find(|d| d.name == device)
         .with_context(|| format!("the take has no device {device:?}"))?;
-    let chunks: Vec<ReplayChunk> = dev
-        .raw
-        .iter()
-        .map(|(t, b)| ReplayChunk {
-            rx_time_ns: *t,
-            data: b.clone(),
-        })
-        .collect();
-    replay_chunks(chunks, cfg, progress)
+    replay_chunks(dev.replay_chunks(), cfg, progress)
 }
 
 /// Re-solves recorded device reads (see [`replay`]).

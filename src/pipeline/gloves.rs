@@ -10,8 +10,8 @@ use mocap_drivers::fivedt::FiveDtDriver;
 use mocap_drivers::glove::MAX_SENSORS;
 use mocap_drivers::opengloves::OpenGlovesDriver;
 use mocap_drivers::{
-    GloveDriver, GloveError, GloveEvent, GloveModel, GloveSample, Hand, ReplayChunk,
-    ReplayTransport, Transport, TransportError,
+    GloveDriver, GloveError, GloveEvent, GloveModel, GloveSample, Hand, ReplayTransport, Transport,
+    TransportError,
 };
 use std::time::Duration;
 
@@ -215,6 +215,42 @@ pub struct ReplayedGlove {
     pub garbage: u64,
 }
 
+/// Runs one glove's recorded reads through its driver over the replay transport (not live: every sample),
+/// handing each sample and its receive time to `on_sample`. Returns the bytes the driver skipped as garbage.
+pub fn replay_glove_samples(
+    take: &Take,
+    dev: &GloveDevice,
+    on_sample: &mut dyn FnMut(u64, &GloveSample),
+) -> anyhow::Result<u64> {
+    let d = take
+        .devices
+        .iter()
+        .find(|d| d.name == dev.device)
+        .with_context(|| format!("the take has no device {:?}", dev.device))?;
+    let mut driver = glove_driver(
+        dev.model,
+        ReplayTransport::new(d.replay_chunks()),
+        dev.full_scale,
+        Some(dev.hand),
+        false,
+    );
+    let mut garbage = 0u64;
+    loop {
+        let r = driver.poll(Duration::from_millis(1), &mut |ev| match ev {
+            GloveEvent::Sample {
+                sample, rx_time_ns, ..
+            } => on_sample(rx_time_ns, sample),
+            GloveEvent::Garbage(n) => garbage += n as u64,
+            _ => {}
+        });
+        match r {
+            Ok(()) => {}
+            Err(GloveError::Transport(TransportError::Disconnected)) => return Ok(garbage),
+            Err(e) => return Err(e).with_context(|| format!("replaying glove {}", dev.device)),
+        }
+    }
+}
+
 /// Re-solves one glove of a take through the same driver as live capture, over the replay transport.
 pub fn replay_glove(
     take: &Take,
@@ -222,46 +258,13 @@ pub fn replay_glove(
     stored: Option<GloveCalibration>,
     hold_s: f32,
 ) -> anyhow::Result<ReplayedGlove> {
-    let d = take
-        .devices
-        .iter()
-        .find(|d| d.name == dev.device)
-        .with_context(|| format!("the take has no device {:?}", dev.device))?;
-    let chunks: Vec<ReplayChunk> = d
-        .raw
-        .iter()
-        .map(|(t, b)| ReplayChunk {
-            rx_time_ns: *t,
-            data: b.clone(),
-        })
-        .collect();
-    let mut driver = glove_driver(
-        dev.model,
-        ReplayTransport::new(chunks),
-        dev.full_scale,
-        Some(dev.hand),
-        false,
-    );
     let mut pipe = GlovePipeline::new(dev.model, dev.hand, dev.full_scale, stored, hold_s);
     let mut solved = Vec::new();
-    let (mut samples, mut garbage) = (0u64, 0u64);
-    loop {
-        let r = driver.poll(Duration::from_millis(1), &mut |ev| match ev {
-            GloveEvent::Sample {
-                sample, rx_time_ns, ..
-            } => {
-                samples += 1;
-                pipe.on_sample(rx_time_ns, sample, &mut |h| solved.push(*h));
-            }
-            GloveEvent::Garbage(n) => garbage += n as u64,
-            _ => {}
-        });
-        match r {
-            Ok(()) => {}
-            Err(GloveError::Transport(TransportError::Disconnected)) => break,
-            Err(e) => return Err(e).with_context(|| format!("replaying glove {}", dev.device)),
-        }
-    }
+    let mut samples = 0u64;
+    let garbage = replay_glove_samples(take, dev, &mut |rx, s| {
+        samples += 1;
+        pipe.on_sample(rx, s, &mut |h| solved.push(*h));
+    })?;
     let mut calibration = pipe.calibration().cloned();
     if let Some(c) = calibration.as_mut() {
         c.serial = dev.serial.clone();

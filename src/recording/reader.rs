@@ -77,6 +77,19 @@ pub struct DeviceTake {
     pub descriptors: Vec<serde_json::Value>,
 }
 
+impl DeviceTake {
+    /// The recorded reads as the replay transport takes them.
+    pub fn replay_chunks(&self) -> Vec<mocap_drivers::ReplayChunk> {
+        self.raw
+            .iter()
+            .map(|(t, b)| mocap_drivers::ReplayChunk {
+                rx_time_ns: *t,
+                data: b.clone(),
+            })
+            .collect()
+    }
+}
+
 impl Take {
     /// Reads the take at `path` (see the module docs). Errors are one line naming the file.
     pub fn open(path: &Path) -> Result<Take> {

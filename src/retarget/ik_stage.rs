@@ -289,26 +289,7 @@ impl CharacterIk {
             return;
         };
         dls.set_effector(world[base].rotation.conjugate() * (here - world[base].position));
-        let params = IkParams {
-            tolerance: tol as f64,
-            max_iterations: settings.max_iterations,
-            ..IkParams::default()
-        };
-        let r = dls.solve(
-            skel,
-            pose,
-            &SkeletonGoal {
-                position: at,
-                rotation: None,
-            },
-            &params,
-            ws,
-        );
-        stats.dls += 1;
-        if !r.success {
-            stats.dls_short += 1;
-        }
-        skel.forward(pose, world);
+        dls_to(dls, rig, at, tol, settings, pose, world, ws, stats);
     }
 
     /// Two-bone to `target`, limits, DLS refinement of the end if the limits moved it (`refine_end`), and
@@ -368,26 +349,7 @@ impl CharacterIk {
                 } else {
                     target
                 };
-                let params = IkParams {
-                    tolerance: tol as f64,
-                    max_iterations: settings.max_iterations,
-                    ..IkParams::default()
-                };
-                let r = dls.solve(
-                    skel,
-                    pose,
-                    &SkeletonGoal {
-                        position: goal,
-                        rotation: None,
-                    },
-                    &params,
-                    ws,
-                );
-                stats.dls += 1;
-                if !r.success {
-                    stats.dls_short += 1;
-                }
-                skel.forward(pose, world);
+                dls_to(dls, rig, goal, tol, settings, pose, world, ws, stats);
             }
         }
         // The end keeps its world rotation, within its own limits.
@@ -397,6 +359,43 @@ impl CharacterIk {
         }
         skel.forward(pose, world);
     }
+}
+
+/// Damped least squares moving `dls`'s effector to `goal` (position only) within `tol`, counted in `stats`;
+/// `world` is refreshed from the new pose.
+#[allow(clippy::too_many_arguments)]
+fn dls_to(
+    dls: &mut SkeletonIk,
+    rig: &Rig,
+    goal: Vec3,
+    tol: f32,
+    settings: &IkSettings,
+    pose: &mut Pose,
+    world: &mut Vec<WorldTransform>,
+    ws: &mut IkWorkspace,
+    stats: &mut IkStats,
+) {
+    let skel = rig.skeleton();
+    let params = IkParams {
+        tolerance: tol as f64,
+        max_iterations: settings.max_iterations,
+        ..IkParams::default()
+    };
+    let r = dls.solve(
+        skel,
+        pose,
+        &SkeletonGoal {
+            position: goal,
+            rotation: None,
+        },
+        &params,
+        ws,
+    );
+    stats.dls += 1;
+    if !r.success {
+        stats.dls_short += 1;
+    }
+    skel.forward(pose, world);
 }
 
 impl IkStage for CharacterIk {
