@@ -123,13 +123,23 @@ pub enum Command {
         #[arg(long, default_value_t = 30.0)]
         step_timeout: f32,
     },
-    /// A virtual suit on a pseudo-terminal replays a bundled recording; the daemon captures it as `run` would.
+    /// A virtual suit on a pseudo-terminal replays a bundled recording; the daemon captures it as `run` would,
+    /// streaming to every sink at its default target unless sink flags (or --no-sinks) say otherwise.
     Demo {
         #[arg(long)]
         seconds: Option<f32>,
-        /// Where to write the take (default: demo-take.mcap in the current folder).
+        /// Where to write the take (default: demo-take.mcap in the current folder, or a new take in --record-dir).
         #[arg(long)]
         record: Option<PathBuf>,
+        /// Folder for takes started from the page or by [recording] record = true (default: the current folder).
+        #[arg(long, value_name = "DIR")]
+        record_dir: Option<PathBuf>,
+        /// Studio config (TOML): its [character], [sinks] and [recording] apply; flags override it.
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Stream to no sink (by default the demo turns every sink on at its default target).
+        #[arg(long, conflicts_with_all = ["vmc", "web"])]
+        no_sinks: bool,
         /// The recording the virtual suit plays (default: the bundled walk).
         #[arg(long)]
         take: Option<PathBuf>,
@@ -151,6 +161,35 @@ pub struct SinkArgs {
     /// VMC frames per second (the newest pose at each tick).
     #[arg(long, value_name = "HZ", default_value_t = crate::sinks::vmc::DEFAULT_RATE_HZ)]
     pub vmc_rate: f32,
+    /// Serve the live feed (Foxglove WebSocket, foxglove.websocket.v1) and the browser page on HOST:PORT (default 127.0.0.1:8765).
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub web: Option<String>,
+    /// Token clients must present (query `?token=` or header `Authorization: Bearer`); required when --web listens beyond loopback.
+    #[arg(long, value_name = "TOKEN")]
+    pub web_token: Option<String>,
+}
+
+impl SinkArgs {
+    /// Every sink at its default target, VMC at its default rate (what `demo` streams to without sink flags).
+    pub fn all_defaults() -> Self {
+        let mut s = SinkArgs {
+            vmc_rate: crate::sinks::vmc::DEFAULT_RATE_HZ,
+            ..SinkArgs::default()
+        };
+        s.fill_defaults();
+        s
+    }
+
+    /// Turns on every sink that is off, at its default target (one line per sink).
+    pub fn fill_defaults(&mut self) {
+        self.vmc
+            .get_or_insert_with(|| crate::sinks::vmc::DEFAULT_TARGET.into());
+    }
+
+    /// Whether any sink is on.
+    pub fn any(&self) -> bool {
+        self.vmc.is_some() || self.web.is_some()
+    }
 }
 
 /// Live retargeting options of `run` and `demo`.
@@ -193,12 +232,24 @@ impl LiveCharacterArgs {
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct RunArgs {
-    /// Serial port of the suit (e.g. /dev/ttyACM0).
+    /// Studio config (TOML): devices, performer, character, sinks, recording folder; flags override it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Serial port of the suit (e.g. /dev/ttyACM0); required unless the config's [devices] exo gives it.
     #[arg(long)]
-    pub exo: String,
+    pub exo: Option<String>,
     /// Record the take to this MCAP file.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Folder for takes started from the page or by [recording] record = true (default: the current folder).
+    #[arg(long, value_name = "DIR")]
+    pub record_dir: Option<PathBuf>,
+    /// Record from the start into a new take in `record_dir` (the config's `[recording] record = true`).
+    #[arg(skip)]
+    pub record_new: bool,
+    /// The performer's name, for the take's `/meta` (the config's `[performer] name`).
+    #[arg(skip)]
+    pub performer: Option<String>,
     /// Stop after N seconds (default: until Ctrl-C).
     #[arg(long)]
     pub seconds: Option<f32>,
@@ -222,7 +273,50 @@ pub struct RunArgs {
     pub sinks: SinkArgs,
 }
 
+/// The arguments the user actually typed (by clap id), so a config file's value can fill in the rest: the merge
+/// of flags over `--config` needs to tell a flag's default from a flag given with that same value.
+#[derive(Debug, Clone, Default)]
+pub struct Given(std::collections::BTreeSet<String>);
+
+impl Given {
+    /// The subcommand's arguments that came from the command line.
+    pub fn from_matches(m: &clap::ArgMatches) -> Self {
+        let mut set = std::collections::BTreeSet::new();
+        if let Some((_, sub)) = m.subcommand() {
+            for id in sub.ids() {
+                if sub.value_source(id.as_str()) == Some(clap::parser::ValueSource::CommandLine) {
+                    set.insert(id.as_str().to_owned());
+                }
+            }
+        }
+        Given(set)
+    }
+
+    /// Parses a command line (as `Cli::try_parse_from`), keeping what was given.
+    pub fn parse_from<I, T>(args: I) -> Result<(Cli, Given), clap::Error>
+    where
+        I: IntoIterator<Item = T>,
+        T: Into<std::ffi::OsString> + Clone,
+    {
+        use clap::{CommandFactory, FromArgMatches};
+        let m = Cli::command().try_get_matches_from(args)?;
+        Ok((Cli::from_arg_matches(&m)?, Given::from_matches(&m)))
+    }
+
+    /// Whether the argument with this clap id (the field name) was on the command line.
+    pub fn has(&self, id: &str) -> bool {
+        self.0.contains(id)
+    }
+}
+
+/// Runs a parsed command line as if no argument had been typed: a `--config` file's keys then beat every flag
+/// that has a default (see [`main_with`]).
 pub fn main(cli: Cli) -> anyhow::Result<()> {
+    main_with(cli, &Given::default())
+}
+
+/// Runs a parsed command line; `given` says which arguments the user typed (they beat `--config`).
+pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
     match cli.command {
         Command::Synth {
             motion,
@@ -276,7 +370,14 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
             character: Some(character),
             map,
         } => eval_character_cmd(&take, &character, map.as_deref(), json),
-        Command::Run(args) => crate::live::run(&args),
+        Command::Run(mut args) => {
+            if let Some(path) = args.config.clone() {
+                let cfg = crate::config::StudioConfig::load(&path)?;
+                cfg.apply_run(&mut args, given)
+                    .with_context(|| format!("{}", path.display()))?;
+            }
+            crate::live::run(&args)
+        }
         Command::Devices => crate::live::devices(),
         Command::Calibrate {
             glove,
@@ -286,11 +387,32 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
         } => crate::live::calibrate_cmd(&glove, glove_full_scale, step_timeout, &out),
         Command::Demo {
             seconds,
-            record,
+            mut record,
+            mut record_dir,
+            config,
+            no_sinks,
             take,
-            retarget,
-            sinks,
-        } => crate::live::demo(seconds, record, take, &retarget, &sinks),
+            mut retarget,
+            mut sinks,
+        } => {
+            if let Some(path) = &config {
+                let cfg = crate::config::StudioConfig::load(path)?;
+                cfg.apply_character(&mut retarget)
+                    .with_context(|| format!("{}", path.display()))?;
+                cfg.apply_sinks(&mut sinks, given);
+                record_dir = record_dir.or_else(|| cfg.recording.folder.clone());
+            }
+            if no_sinks {
+                sinks.vmc = None;
+                sinks.web = None;
+            } else if !sinks.any() {
+                sinks.fill_defaults();
+            }
+            if let (None, Some(dir)) = (&record, &record_dir) {
+                record = Some(crate::live::new_take_in(dir)?);
+            }
+            crate::live::demo(seconds, record, take, &retarget, &sinks)
+        }
         Command::UdevRules => {
             print!("{}", crate::live::UDEV_RULES);
             Ok(())
@@ -465,6 +587,10 @@ pub fn performer_of(take: &Take) -> Option<crate::humanoid::Proportions> {
     serde_json::from_value(v.clone()).ok()
 }
 
+/// Frames between progress bar updates in per-frame loops (the bar is drawn at most a few times a second anyway).
+const PROGRESS_EVERY: usize = 256;
+
+/// A progress bar on stderr; hidden when stderr is not a terminal (indicatif's default draw target).
 fn progress_bar(len: u64, msg: &'static str) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(len);
     bar.set_style(
@@ -800,7 +926,11 @@ fn retarget_frames(
     let mut meter = QualityMeter::new(&r, frames.len());
     let mut poses = Vec::with_capacity(frames.len());
     let mut local = [Quat::IDENTITY; BONES];
+    let bar = progress_bar(frames.len() as u64, "retargeting");
     for (f, (root, l)) in frames.iter().enumerate() {
+        if f % PROGRESS_EVERY == 0 {
+            bar.set_position(f as u64);
+        }
         for (d, s) in local.iter_mut().zip(l) {
             *d = *s;
         }
@@ -819,6 +949,7 @@ fn retarget_frames(
         meter.push(&r, &input, &p);
         poses.push(p);
     }
+    bar.finish_and_clear();
     Ok((poses, meter.report(Some(ik.stats())), r.scale()))
 }
 

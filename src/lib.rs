@@ -29,6 +29,7 @@ pub fn skeleton_json(s: &skeleton::Skeleton) -> serde_json::Value {
     serde_json::to_value(s).expect("skeleton serialises")
 }
 pub mod cli;
+pub mod config;
 pub mod eval;
 pub mod export;
 pub mod live;

@@ -73,6 +73,8 @@ pub struct CaptureOptions {
     pub gloves: Vec<GloveSpec>,
     /// Counters of the sinks fed by the capture's sink closure, for the status line.
     pub sink_stats: Vec<Arc<crate::sinks::SinkStats>>,
+    /// The performer's name, written into the take's `/meta` as `performer_name`.
+    pub performer: Option<String>,
 }
 
 impl Default for CaptureOptions {
@@ -88,6 +90,7 @@ impl Default for CaptureOptions {
             driver: DriverConfig::default(),
             gloves: Vec::new(),
             sink_stats: Vec::new(),
+            performer: None,
         }
     }
 }
@@ -574,7 +577,7 @@ fn capture_inner<T: Transport>(
             r.json(
                 recording::TOPIC_META,
                 wall_ns(),
-                json!({ "kind": "live", "device": opts.device, "port": opts.port, "mocapd": env!("CARGO_PKG_VERSION") }),
+                json!({ "kind": "live", "device": opts.device, "port": opts.port, "performer_name": opts.performer, "mocapd": env!("CARGO_PKG_VERSION") }),
             );
             Some(r)
         }
@@ -763,7 +766,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         (args.seconds.unwrap_or(60.0).max(1.0) * 250.0) as usize,
         args.quiet,
     )?;
-    let transport = SerialTransport::open(&args.exo, BAUD)?;
+    let exo = crate::config::require_exo(args)?.to_owned();
+    let record = match (&args.record, args.record_new) {
+        (Some(p), _) => Some(p.clone()),
+        (None, true) => Some(new_take_in(
+            args.record_dir.as_deref().unwrap_or(Path::new(".")),
+        )?),
+        (None, false) => None,
+    };
+    let transport = SerialTransport::open(&exo, BAUD)?;
     let mut gloves = args.glove.clone();
     for g in &mut gloves {
         if g.model == mocap_drivers::GloveModel::OpenGloves {
@@ -777,7 +788,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         .map(|(g, h)| hardware_opener(g, *h))
         .collect();
     let opts = CaptureOptions {
-        record: args.record.clone(),
+        record,
         seconds: args.seconds,
         solver: SolverConfig {
             calibration: stored.body,
@@ -785,8 +796,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             ..SolverConfig::default()
         },
         quiet: args.quiet,
-        port: args.exo.clone(),
+        port: exo.clone(),
         gloves,
+        performer: args.performer.clone(),
         ..CaptureOptions::default()
     };
     let sinks = start_sinks(&args.sinks)?;
@@ -795,7 +807,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         ..opts
     };
     let stop = interrupt_flag();
-    let path = args.exo.clone();
+    let path = exo;
     let mut reopen = move || SerialTransport::open(&path, BAUD);
     let report = capture_with_gloves(
         transport,
@@ -824,8 +836,14 @@ pub fn start_sinks(args: &crate::cli::SinkArgs) -> anyhow::Result<crate::sinks::
     let mut sinks = Sinks::new();
     if let Some(target) = &args.vmc {
         let cfg = vmc::VmcConfig::new(target, args.vmc_rate)?;
-        eprintln!("vmc: sending to {} at {} Hz", cfg.target, cfg.rate_hz);
+        eprintln!(
+            "vmc: sending to {} at {} Hz (VSeeFace, VMC-compatible receivers)",
+            cfg.target, cfg.rate_hz
+        );
         sinks.spawn(vmc::VmcSender::new(cfg)?, SINK_QUEUE)?;
+    }
+    if args.web.is_some() {
+        bail!("the web sink is not built in this version");
     }
     Ok(sinks)
 }
@@ -1000,6 +1018,7 @@ pub fn demo(
         (seconds * f32::from(rate) * 1.05) as usize + 16,
         false,
     )?;
+    let sinks = start_sinks(sink_args)?;
     let (host, suit) = serialport::TTYPort::pair().context("opening a pseudo-terminal pair")?;
     let port = serialport::SerialPort::name(&suit).unwrap_or_else(|| "pty".into());
     eprintln!(
@@ -1036,7 +1055,6 @@ pub fn demo(
             })
             .context("starting the virtual suit")?
     };
-    let sinks = start_sinks(sink_args)?;
     let mut specs = Vec::new();
     let mut openers: Vec<Opener> = Vec::new();
     let mut glove_emulators = Vec::new();
@@ -1229,4 +1247,20 @@ SUBSYSTEM=="tty", ATTRS{idVendor}=="0403", ATTRS{idProduct}=="6015", ENV{ID_MM_D
 /// `mocapd devices`: serial ports and HID devices with VID:PID and the driver that would claim each.
 pub fn devices() -> anyhow::Result<()> {
     devices::list()
+}
+
+/// A new take's path in `dir` (created if missing): `take-YYYYMMDD-HHMMSS.mcap` (UTC), with `-2`, `-3`, ... when
+/// a take of that second is already there.
+pub fn new_take_in(dir: &Path) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("creating the recording folder {}", dir.display()))?;
+    let name = recording::take_file_name(SystemTime::now());
+    let mut path = dir.join(&name);
+    let stem = name.trim_end_matches(".mcap");
+    let mut n = 2;
+    while path.exists() {
+        path = dir.join(format!("{stem}-{n}.mcap"));
+        n += 1;
+    }
+    Ok(path)
 }

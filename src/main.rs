@@ -1,6 +1,6 @@
 //! The mocapd binary: parses the command line and runs it; errors print their whole context chain.
 
-use clap::Parser;
+use clap::{CommandFactory, FromArgMatches};
 
 fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
@@ -10,8 +10,10 @@ fn main() -> std::process::ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    let cli = mocapd::cli::Cli::parse();
-    match mocapd::cli::main(cli) {
+    let matches = mocapd::cli::Cli::command().get_matches();
+    let cli = mocapd::cli::Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    let given = mocapd::cli::Given::from_matches(&matches);
+    match mocapd::cli::main_with(cli, &given) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("mocapd: {e:#}");

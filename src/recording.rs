@@ -20,7 +20,7 @@ mod writer;
 
 pub use pose::{decode_pose, encode_pose, PoseRecord, POSE_FLAG_FILLED, POSE_HEADER_LEN};
 pub use reader::{DeviceTake, Take};
-pub use writer::{DeviceChannels, TakeSummary, TakeWriter};
+pub use writer::{civil_utc, take_file_name, DeviceChannels, TakeSummary, TakeWriter};
 
 /// MCAP header profile written into every take.
 pub const PROFILE: &str = "mocapd";

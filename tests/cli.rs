@@ -250,3 +250,19 @@ fn synth_with_gloves_then_eval_reports_every_finger() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn progress_bars_stay_off_pipes() {
+    // stderr is a pipe here, not a terminal: indicatif hides the bars, so scripts see only the summaries.
+    let d = tmp("progress");
+    let take = format!("{RECORDINGS}/exo1-walk.mcap");
+    let bvh = d.join("walk.bvh");
+    let (o, e) = mocapd(&["replay", &take, "--export", p(&bvh)]);
+    assert!(o.is_empty(), "replay wrote to stdout: {o}");
+    assert!(!e.contains('\r') && !e.contains("solving ["), "{e:?}");
+    assert_eq!(e.lines().count(), 2, "the take's and the BVH's lines: {e}");
+    let (o, e) = mocapd(&["export", &take, "--out", p(&d.join("e.bvh"))]);
+    assert!(o.is_empty(), "export wrote to stdout: {o}");
+    assert!(!e.contains('\r') && !e.contains("solving ["), "{e:?}");
+    let _ = std::fs::remove_dir_all(d);
+}

@@ -334,6 +334,49 @@ fn demo_streams_vmc_and_shows_the_counters() {
 }
 
 #[test]
+fn demo_without_sink_flags_streams_to_every_sink_and_says_where() {
+    let dir = std::env::temp_dir().join(format!("mocapd-vmc-all-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let demo = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+            .args(["demo", "--seconds", "1.5"])
+            .args(args)
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "demo {args:?}: {stderr}");
+        stderr
+    };
+    let e = demo(&["--record", "a.mcap"]);
+    assert!(
+        e.lines().any(|l| l
+            == "vmc: sending to 127.0.0.1:39539 at 60 Hz (VSeeFace, VMC-compatible receivers)"),
+        "{e}"
+    );
+    assert!(e.contains("vmc sent "), "{e}");
+    // --no-sinks: none; --record-dir: a new take-YYYYMMDD-HHMMSS.mcap there.
+    let e = demo(&["--no-sinks", "--record-dir", "takes"]);
+    assert!(!e.contains("vmc"), "{e}");
+    let takes: Vec<String> = std::fs::read_dir(dir.join("takes"))
+        .unwrap()
+        .map(|d| d.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        takes.len() == 1 && takes[0].starts_with("take-") && takes[0].ends_with(".mcap"),
+        "{takes:?}"
+    );
+    // --no-sinks with a sink flag is a contradiction.
+    let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["demo", "--no-sinks", "--vmc"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn udev_rules_cover_the_suit_and_the_gloves() {
     let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .arg("udev-rules")

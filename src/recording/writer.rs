@@ -432,10 +432,16 @@ fn now_rfc3339() -> (String, u128) {
     let since = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .unwrap_or_default();
-    let secs = since.as_secs();
-    let (days, rem) = (secs / 86_400, secs % 86_400);
+    let [year, month, day, h, m, s] = civil_utc(since.as_secs());
+    let text = format!("{year:04}-{month:02}-{day:02}T{h:02}:{m:02}:{s:02}Z");
+    (text, since.as_nanos())
+}
+
+/// Seconds since the UNIX epoch as UTC `[year, month, day, hour, minute, second]` (proleptic Gregorian).
+pub fn civil_utc(secs: u64) -> [i64; 6] {
+    let (days, rem) = ((secs / 86_400) as i64, (secs % 86_400) as i64);
     // Howard Hinnant's civil_from_days.
-    let z = days as i64 + 719_468;
+    let z = days + 719_468;
     let era = z.div_euclid(146_097);
     let doe = z.rem_euclid(146_097);
     let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
@@ -444,11 +450,12 @@ fn now_rfc3339() -> (String, u128) {
     let day = doy - (153 * mp + 2) / 5 + 1;
     let month = if mp < 10 { mp + 3 } else { mp - 9 };
     let year = yoe + era * 400 + i64::from(month <= 2);
-    let text = format!(
-        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
-        rem / 3600,
-        rem / 60 % 60,
-        rem % 60
-    );
-    (text, since.as_nanos())
+    [year, month, day, rem / 3600, rem / 60 % 60, rem % 60]
+}
+
+/// The file name of a take started at `at`: `take-YYYYMMDD-HHMMSS.mcap` (UTC).
+pub fn take_file_name(at: SystemTime) -> String {
+    let secs = at.duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let [y, mo, d, h, mi, s] = civil_utc(secs);
+    format!("take-{y:04}{mo:02}{d:02}-{h:02}{mi:02}{s:02}.mcap")
 }

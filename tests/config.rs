@@ -1,0 +1,273 @@
+//! `mocapd run --config studio.toml` as a user runs it: a virtual suit and two virtual CyberGloves on
+//! pseudo-terminals named in the file, a take recorded into the file's folder that replays, VMC to the file's
+//! target; flags over the file; one-line errors for unknown keys.
+//!
+//! Real-time tests: they assert on content, with generous timeouts, never on timing.
+
+use mocap_drivers::exo1::{EmulatorConfig, SuitEmulator, VecSource};
+use mocap_drivers::SerialTransport;
+use mocapd::recording::Take;
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+fn temp_dir(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mocapd-config-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Virtual devices on pseudo-terminals playing a bundled take in real time; the daemon opens the `paths`.
+struct Rig {
+    /// The suit's port, then each glove's (model, hand, port).
+    suit: String,
+    gloves: Vec<(String, String, String)>,
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+    /// The daemon's ends, kept open so the device ends never see a hang-up before the daemon opens them.
+    _ports: Vec<serialport::TTYPort>,
+}
+
+impl Rig {
+    fn start(take: &str, with_gloves: bool) -> Rig {
+        let take = Take::open(&Path::new(env!("CARGO_MANIFEST_DIR")).join(take)).unwrap();
+        let dev = take.devices.iter().find(|d| d.name == "exo").unwrap();
+        let (descriptor, samples) =
+            mocapd::live::suit_session(dev.raw.iter().map(|(_, b)| b.as_slice())).unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut threads = Vec::new();
+        let mut ports = Vec::new();
+        let (suit_end, port) = serialport::TTYPort::pair().unwrap();
+        let suit = serialport::SerialPort::name(&port).unwrap();
+        ports.push(port);
+        {
+            let stop = stop.clone();
+            threads.push(std::thread::spawn(move || {
+                let mut emu = SuitEmulator::new(
+                    SerialTransport::from_tty(suit_end),
+                    VecSource::new(samples, true),
+                    EmulatorConfig {
+                        descriptor,
+                        realtime: true,
+                        ..EmulatorConfig::default()
+                    },
+                );
+                let _ = emu.run(&stop);
+            }));
+        }
+        let mut gloves = Vec::new();
+        for g in mocapd::pipeline::glove_devices(&take)
+            .into_iter()
+            .filter(|_| with_gloves)
+        {
+            use mocap_drivers::cyberglove::{EmulatorConfig, GloveEmulator};
+            let values = mocapd::live::glove_session(&take, &g).unwrap();
+            let (dev_end, port) = serialport::TTYPort::pair().unwrap();
+            let path = serialport::SerialPort::name(&port).unwrap();
+            ports.push(port);
+            gloves.push((g.model.as_str().to_string(), g.hand.to_string(), path));
+            let (model, stop) = (g.model, stop.clone());
+            threads.push(std::thread::spawn(move || {
+                let mut k = 0usize;
+                let src = move |out: &mut [u16]| {
+                    let v = &values[k % values.len()];
+                    k += 1;
+                    let n = out.len().min(v.len());
+                    out[..n].copy_from_slice(&v[..n]);
+                    true
+                };
+                let cfg = EmulatorConfig {
+                    model,
+                    realtime: true,
+                    rate_hz: model.nominal_rate_hz(),
+                    ..EmulatorConfig::default()
+                };
+                let _ = GloveEmulator::new(SerialTransport::from_tty(dev_end), src, cfg).run(&stop);
+            }));
+        }
+        Rig {
+            suit,
+            gloves,
+            stop,
+            threads,
+            _ports: ports,
+        }
+    }
+
+    fn stop(self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A UDP socket standing in for a VMC receiver.
+fn receiver() -> (UdpSocket, String) {
+    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+    s.set_read_timeout(Some(Duration::from_millis(500)))
+        .unwrap();
+    let a = s.local_addr().unwrap().to_string();
+    (s, a)
+}
+
+/// A local UDP port nobody listens on.
+fn closed_port() -> String {
+    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+    s.local_addr().unwrap().to_string()
+}
+
+fn received_vmc(s: &UdpSocket) -> bool {
+    let mut buf = [0u8; 65_536];
+    match s.recv(&mut buf) {
+        Ok(n) => buf[..n].starts_with(b"#bundle\0"),
+        Err(_) => false,
+    }
+}
+
+#[test]
+fn run_with_a_studio_config_records_a_take_in_its_folder_that_replays() {
+    let dir = temp_dir("studio");
+    let rig = Rig::start("recordings/exo1-walk-gloves.mcap", true);
+    assert_eq!(rig.gloves.len(), 2, "the bundled take has two gloves");
+    let (vmc, target) = receiver();
+    let mut toml = format!(
+        "# a studio\n[devices]\nexo = \"{}\"\nglove_full_scale = 4095\n",
+        rig.suit
+    );
+    for (model, hand, path) in &rig.gloves {
+        toml += &format!(
+            "[[devices.glove]]\nmodel = \"{model}\"\npath = \"{path}\"\nhand = \"{hand}\"\n"
+        );
+    }
+    toml += &format!(
+        "[performer]\nname = \"Ana\"\n[sinks.vmc]\ntarget = \"{target}\"\nrate = 30\n[recording]\nfolder = \"takes\"\nrecord = true\n"
+    );
+    let cfg = dir.join("studio.toml");
+    std::fs::write(&cfg, toml).unwrap();
+    // Run from another folder: "takes" is relative to the config file, not to the working directory.
+    let elsewhere = temp_dir("studio-cwd");
+    let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .args(["--seconds", "7"])
+        .current_dir(&elsewhere)
+        .output()
+        .unwrap();
+    rig.stop();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "run --config failed: {stderr}");
+    assert!(
+        stderr.contains(&format!("vmc: sending to {target} at 30 Hz")),
+        "the file's sink and rate: {stderr}"
+    );
+    assert!(received_vmc(&vmc), "no VMC datagram at the file's target");
+    assert_eq!(std::fs::read_dir(&elsewhere).unwrap().count(), 0);
+    let takes: Vec<PathBuf> = std::fs::read_dir(dir.join("takes"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(takes.len(), 1, "{takes:?}");
+    let name = takes[0].file_name().unwrap().to_str().unwrap().to_string();
+    // take-YYYYMMDD-HHMMSS.mcap
+    let digits: String = name.chars().filter(char::is_ascii_digit).collect();
+    assert!(
+        name.starts_with("take-20")
+            && name.ends_with(".mcap")
+            && name.len() == 25
+            && digits.len() == 14,
+        "{name}"
+    );
+    let take = Take::open(&takes[0]).unwrap();
+    assert_eq!(take.devices.len(), 3, "suit and two gloves");
+    assert_eq!(take.meta.as_ref().unwrap()["performer_name"], "Ana");
+    let r = mocapd::cli::resolve(&take, None).unwrap();
+    assert!(r.poses.len() > 1000, "{} poses replayed", r.poses.len());
+    assert_eq!(r.gloves.len(), 2, "both gloves replay");
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&elsewhere);
+}
+
+#[test]
+fn flags_beat_the_studio_config() {
+    let dir = temp_dir("flags");
+    let rig = Rig::start("recordings/exo1-walk.mcap", false);
+    let (vmc, target) = receiver();
+    let cfg = dir.join("studio.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[devices]\nexo = \"/dev/mocapd-no-such-port\"\n[sinks.vmc]\ntarget = \"{}\"\nrate = 90\n[recording]\nfolder = \"takes\"\nrecord = true\n",
+            closed_port()
+        ),
+    )
+    .unwrap();
+    let record = dir.join("given.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .args(["--exo", &rig.suit, "--vmc", &target, "--vmc-rate", "60"])
+        .args(["--seconds", "2.5", "--quiet", "--record"])
+        .arg(&record)
+        .output()
+        .unwrap();
+    rig.stop();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    // --vmc-rate 60 is the default value, given: it still beats the file's 90.
+    assert!(
+        stderr.contains(&format!("vmc: sending to {target} at 60 Hz")),
+        "{stderr}"
+    );
+    assert!(received_vmc(&vmc), "no VMC datagram at the flag's target");
+    assert!(Take::open(&record).unwrap().devices.len() == 1);
+    assert!(!dir.join("takes").exists(), "--record beats [recording]");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_unknown_key_is_one_line_naming_the_file_and_the_key() {
+    let dir = temp_dir("unknown");
+    let cfg = dir.join("studio.toml");
+    std::fs::write(
+        &cfg,
+        "[devices]\nexo = \"/dev/ttyACM0\"\n\n[sinks.vmc]\ntargett = \"127.0.0.1:39539\"\n",
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "{stderr}");
+    assert!(
+        lines[0].contains(&format!(
+            "{}:5: [sinks.vmc] targett: unknown key `targett`",
+            cfg.display()
+        )),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn run_without_a_suit_port_names_both_ways_to_give_one() {
+    let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["run", "--seconds", "1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--exo") && stderr.contains("--config"),
+        "{stderr}"
+    );
+}
