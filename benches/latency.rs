@@ -515,33 +515,40 @@ fn main() {
     let dir = std::env::temp_dir().join(format!("mocapd-latency-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
 
-    eprintln!(
-        "latency: baseline, bare pty round trip, {BASELINE_FRAMES} frames at {RATE_HZ} Hz ..."
-    );
-    let base = baseline(samples[samples.len() / 2]);
+    let load_before = loadavg();
     let mut runs = Vec::new();
     for rate in [1000.0, mocapd::sinks::vmc::DEFAULT_RATE_HZ] {
+        // A baseline right before each run, so each ratio compares like with like on a shared machine.
+        eprintln!(
+            "latency: baseline, bare pty round trip, {BASELINE_FRAMES} frames at {RATE_HZ} Hz ..."
+        );
+        let base = baseline(samples[samples.len() / 2]);
         eprintln!(
             "latency: suit at {RATE_HZ} Hz + CyberGlove 22 + OpenGloves, recording, sinks on, VMC at {rate} Hz, {:.1} s ...",
             (WARMUP + MEASURE + TAIL).as_secs_f32()
         );
-        runs.push(live_run(samples.clone(), desc.clone(), t0, rate, &dir));
+        runs.push((
+            base,
+            live_run(samples.clone(), desc.clone(), t0, rate, &dir),
+        ));
     }
+    let load_after = loadavg();
     let _ = std::fs::remove_dir_all(&dir);
 
     println!();
     println!("Latency, suit sample's last byte written to the pty → VMC datagram with its pose received on loopback UDP");
     println!(
-        "(suit {RATE_HZ} Hz, two gloves, recording on; µs; warm-up {} s excluded)",
-        WARMUP.as_secs()
+        "(suit {RATE_HZ} Hz, two gloves, recording on; µs; warm-up {} s excluded; load average {load_before} before, {load_after} after, on {} cores)",
+        WARMUP.as_secs(),
+        std::thread::available_parallelism().map_or(0, |n| n.get())
     );
     println!();
     println!(
         "{:<44} {:>7} {:>9} {:>9} {:>9} {:>9}",
         "path", "n", "p50", "p99", "p99.9", "max"
     );
-    println!("{}", row("baseline: bare pty round trip", &base));
-    for r in &runs {
+    for (base, r) in &runs {
+        println!("{}", row("baseline: bare pty round trip", base));
         println!(
             "{}",
             row(&format!("end to end, VMC {} Hz", r.vmc_rate), &r.end_to_end)
@@ -552,9 +559,9 @@ fn main() {
     println!();
     println!(
         "{:<44} {:>9} {:>9} {:>9}",
-        "ratio to baseline", "p50", "p99", "p99.9"
+        "ratio to the baseline before it", "p50", "p99", "p99.9"
     );
-    for r in &runs {
+    for (base, r) in &runs {
         let e = &r.end_to_end;
         println!(
             "{:<44} {:>8.1}x {:>8.1}x {:>8.1}x",
@@ -565,7 +572,7 @@ fn main() {
         );
     }
     println!();
-    for r in &runs {
+    for (_, r) in &runs {
         println!(
             "VMC {} Hz: {} samples measured: {} sent (timed), {} superseded by a newer pose before a tick, {} never solved; {} datagrams, {} unmatched, {} with /VMC/Ext/T off their pose's suit time",
             r.vmc_rate,
@@ -579,11 +586,19 @@ fn main() {
         );
         println!("  {}; sinks: {}", r.report, r.sinks.join(", "));
     }
-    for r in &runs {
+    for (_, r) in &runs {
         assert!(r.end_to_end.n > 0, "VMC {} Hz: no sample timed", r.vmc_rate);
     }
     assert!(
-        runs[0].samples >= 10_000,
+        runs[0].1.samples >= 10_000,
         "fewer than 10 000 samples measured"
     );
+}
+
+/// The 1-minute load average (Linux), for the conditions line.
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_owned))
+        .unwrap_or_else(|| "?".into())
 }
