@@ -193,7 +193,8 @@ impl LiveCharacterArgs {
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct RunArgs {
-    /// Serial port of the suit (e.g. /dev/ttyACM0).
+    /// Serial port of the suit: a path (/dev/ttyACM0), a glob over one folder ('/dev/ttyACM*') or `auto` (USB
+    /// 1209:0001); looked up again on every reconnect, and the suit is recognised by its IDENT serial.
     #[arg(long)]
     pub exo: String,
     /// Record the take to this MCAP file.

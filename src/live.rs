@@ -6,18 +6,24 @@
 //! it when it is unplugged (keeping the calibration); `demo` plays a bundled recording through a suit emulator on
 //! a pseudo-terminal and captures it exactly as `run` would.
 //!
+//! `run` finds the suit through [`SuitPorts`] (a path, a glob or `auto`) on every reopen and recognises it by its
+//! IDENT serial: a reopened port's bytes wait until its descriptor says it is the take's suit; another suit is
+//! reported and not recorded.
+//!
 //! **Invariant:** the capture thread never blocks on the recorder and does not allocate per sample (queue
 //! messages are fixed-size; JSON only on the rare paths: descriptor, calibration, events, status lines).
 
 mod calibrate;
 mod devices;
 mod gloves;
+mod ports;
 mod recorder;
 mod status;
 
 pub use calibrate::{calibrate, HOLD};
 pub use devices::{driver_for, sysfs_usb, UsbIdent};
 pub use gloves::{hardware_opener, GloveSpec, Opener, GLOVE_QUEUE, HAND_HISTORY};
+pub use ports::{wildcard_match, SuitPorts, SUIT_USB_ID};
 pub use recorder::{Recorder, FLUSH_EVERY, QUEUE_CAPACITY, RAW_CHUNK};
 
 use crate::cli::RunArgs;
@@ -50,6 +56,11 @@ pub const BAUD: u32 = 921_600;
 pub const DEMO_TAKE: &str = "recordings/exo1-walk-gloves.mcap";
 /// How long the demo's virtual suit stays connected after its recording ends.
 const DEMO_LINGER: Duration = Duration::from_millis(300);
+/// How long a (re)opened port may stay without a complete descriptor before `run` closes it and looks again (the
+/// driver asks with HELLO every 500 ms meanwhile): a glob or `auto` may have matched a port that is no suit.
+pub const IDENT_TIMEOUT: Duration = Duration::from_secs(3);
+/// Raw bytes of a reconnected port held back until its IDENT says it is the take's suit.
+pub const MAX_UNVERIFIED: usize = 1 << 20;
 /// Where `demo` records by default (in the current folder).
 pub const DEMO_RECORD: &str = "demo-take.mcap";
 
@@ -99,7 +110,10 @@ pub struct CaptureReport {
     pub poses: u64,
     pub decode_errors: u64,
     pub lost_samples: u64,
-    /// Recorder messages dropped because its queue was full.
+    /// Samples the driver could not use: before the descriptor was complete, a wrong channel count, or a
+    /// repeated sequence number.
+    pub discarded_samples: u64,
+    /// Recorder messages dropped because its queue was full (or the take could not be written).
     pub recorder_drops: u64,
     pub reconnects: u64,
     pub calibration: Option<Calibration>,
@@ -110,6 +124,10 @@ pub struct CaptureReport {
     pub gloves: Vec<(String, u64)>,
     /// Glove queue messages dropped because the capture thread fell behind.
     pub glove_drops: u64,
+    /// Why the take could not be written, if it could not (the capture went on without it).
+    pub record_error: Option<String>,
+    /// Suits with another serial that answered on the port and were not recorded.
+    pub other_suits: Vec<String>,
 }
 
 impl CaptureReport {
@@ -209,6 +227,7 @@ struct Totals {
     samples: u64,
     decode_errors: u64,
     lost: u64,
+    discarded: u64,
 }
 
 impl Totals {
@@ -218,6 +237,7 @@ impl Totals {
             samples: self.samples + d.samples,
             decode_errors: self.decode_errors + d.decode.errors,
             lost: self.lost + d.lost_samples,
+            discarded: self.discarded + d.no_descriptor + d.bad_n + d.duplicates,
         }
     }
 }
@@ -239,6 +259,15 @@ struct Session<'a> {
     hand_skel: crate::skeleton::Skeleton,
     /// The suit's clock on the host's, from sample receive times (joins gloves to poses).
     clock: HostClock,
+    /// The serial of the take's suit, from its first IDENT.
+    serial: Option<String>,
+    /// A reconnected port whose IDENT has not come yet: its raw reads wait here (the reconnect path only).
+    unverified: Option<Vec<(u64, Vec<u8>)>>,
+    /// A port answered with another suit's IDENT: close it.
+    foreign: Option<String>,
+    /// The current connection gave the take's suit's descriptor.
+    identified: bool,
+    other_suits: Vec<String>,
 }
 
 /// One glove in a live capture.
@@ -293,13 +322,49 @@ impl Session<'_> {
         }
     }
 
+    /// A new connection: hold its bytes back until its IDENT names the take's suit.
+    fn verify_next(&mut self) {
+        if self.serial.is_some() {
+            self.unverified = Some(Vec::new());
+        }
+    }
+
+    fn flush_unverified(&mut self) {
+        if let (Some(held), Some(r)) = (self.unverified.take(), self.rec.as_mut()) {
+            for (t, b) in held {
+                r.raw(t, &b);
+            }
+        }
+    }
+
     fn on_event(&mut self, ev: &DriverEvent<'_>) {
+        if self.foreign.is_some() {
+            return;
+        }
         match ev {
             DriverEvent::Raw { bytes, rx_time_ns } => {
                 self.rx_ns = *rx_time_ns;
-                if let Some(r) = &mut self.rec {
+                if let Some(held) = &mut self.unverified {
+                    held.push((*rx_time_ns, bytes.to_vec()));
+                    if held.iter().map(|(_, b)| b.len()).sum::<usize>() > MAX_UNVERIFIED {
+                        // Nothing identified the suit for a long while: keep its bytes after all.
+                        self.flush_unverified();
+                    }
+                } else if let Some(r) = &mut self.rec {
                     r.raw(*rx_time_ns, bytes);
                 }
+            }
+            DriverEvent::Descriptor(d)
+                if self
+                    .serial
+                    .as_deref()
+                    .is_some_and(|s| s != d.ident.serial_str()) =>
+            {
+                // Another suit on the port: not this take's; report it and close the port.
+                let other = d.ident.serial_str().to_string();
+                self.unverified = None;
+                self.foreign = Some(other);
+                return;
             }
             DriverEvent::Sample { t_us, .. } => {
                 self.status.on_sample(self.rx_ns, *t_us);
@@ -307,6 +372,9 @@ impl Session<'_> {
             }
             DriverEvent::ClockOffset { offset_us, .. } => self.status.set_offset(*offset_us),
             DriverEvent::Descriptor(d) => {
+                self.serial = Some(d.ident.serial_str().to_string());
+                self.identified = true;
+                self.flush_unverified();
                 if let Some(r) = &mut self.rec {
                     r.descriptor(self.rx_ns, descriptor_json(d));
                 }
@@ -593,6 +661,11 @@ fn capture_inner<T: Transport>(
         gloves: live_gloves,
         hand_skel: crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.75)),
         clock: HostClock::default(),
+        serial: None,
+        unverified: None,
+        foreign: None,
+        identified: false,
+        other_suits: Vec::new(),
     };
     // The glove threads stop with the capture (their own flag) or with Ctrl-C.
     let glove_threads = if glove_openers.is_empty() {
@@ -605,10 +678,22 @@ fn capture_inner<T: Transport>(
     let mut reconnects = 0u64;
     let mut last_try = Instant::now();
     let mut last_error = String::new();
+    let mut record_failed = false;
+    let mut connected_at = Instant::now();
     loop {
         let now = Instant::now();
         if stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| now >= d) {
             break;
+        }
+        if !record_failed {
+            if let Some(e) = s.rec.as_ref().and_then(|r| r.failure()) {
+                // Once, not per sample: the capture goes on; the status line counts what is not written.
+                record_failed = true;
+                eprintln!(
+                    "{}: error: recording stopped: {e}; capture goes on without it (what reached the disk is kept)",
+                    opts.device
+                );
+            }
         }
         if !opts.quiet && s.status.due(now) {
             let t = done.with(driver.as_ref().map(|d| d.stats()));
@@ -620,6 +705,9 @@ fn capture_inner<T: Transport>(
                 recorder_drops: s.rec.as_ref().map_or(0, |r| r.dropped()),
             };
             let mut state = s.state(driver.is_some());
+            if record_failed {
+                state += " | NOT RECORDING";
+            }
             for st in &opts.sink_stats {
                 state += &format!(" | {}", st.summary());
             }
@@ -641,7 +729,11 @@ fn capture_inner<T: Transport>(
                 // A new connection is a new clock: keep the calibration, forget the timeline.
                 s.pipe
                     .on_event(&DriverEvent::Rebooted, &mut |_| {}, &mut |_| {});
+                s.clock.reset();
                 s.event("reconnected");
+                s.verify_next();
+                s.identified = false;
+                connected_at = now;
                 s.say(format_args!("{} is back", opts.port));
             }
             continue;
@@ -649,11 +741,63 @@ fn capture_inner<T: Transport>(
         if let Some(g) = &glove_threads {
             s.drain_gloves(&g.rx);
         }
-        match d.poll(POLL_TIMEOUT, &mut |ev| s.on_event(&ev)) {
+        if reopen.is_some()
+            && !s.identified
+            && now.saturating_duration_since(connected_at) >= IDENT_TIMEOUT
+        {
+            // No descriptor from this port: not (or no longer) a suit that answers; look again.
+            done = done.with(Some(d.stats()));
+            driver = None;
+            // Not shown to be another suit: its bytes stay in the take.
+            s.flush_unverified();
+            let text = format!(
+                "{}: no IDENT within {} s; closed, looking again",
+                opts.port,
+                IDENT_TIMEOUT.as_secs()
+            );
+            if text != last_error {
+                s.say(format_args!("{text}"));
+                last_error = text;
+            }
+            s.event("no answer");
+            last_try = now;
+            continue;
+        }
+        let polled = d.poll(POLL_TIMEOUT, &mut |ev| s.on_event(&ev));
+        if let Some(other) = s.foreign.take() {
+            // Not the take's suit: leave it stopped, close the port (its bytes are not recorded) and look again.
+            send_stop(d);
+            done = done.with(Some(d.stats()));
+            driver = None;
+            let expected = s.serial.clone().unwrap_or_default();
+            if !s.other_suits.contains(&other) {
+                eprintln!(
+                    "{}: the suit on {} is {other}, not {expected}: not recorded; still looking for {expected}",
+                    opts.device, opts.port
+                );
+                if let Some(r) = &mut s.rec {
+                    r.json(
+                        recording::TOPIC_EVENTS,
+                        wall_ns(),
+                        json!({ "kind": "other suit", "serial": other, "expected": expected }),
+                    );
+                }
+                s.other_suits.push(other);
+            }
+            // Opening another suit's port was no reconnect.
+            reconnects = reconnects.saturating_sub(1);
+            last_try = now;
+            if reopen.is_none() {
+                break;
+            }
+            continue;
+        }
+        match polled {
             Ok(()) => {}
             Err(DriverError::Transport(TransportError::Disconnected)) => {
                 done = done.with(Some(d.stats()));
                 driver = None;
+                s.flush_unverified();
                 s.event("disconnected");
                 if reopen.is_none() {
                     break;
@@ -689,8 +833,15 @@ fn capture_inner<T: Transport>(
         s.gloves.iter().map(|g| (g.name(), g.pipe.solved)).collect();
     let t = done.with(driver.as_ref().map(|d| d.stats()));
     let recorder_drops = s.rec.as_ref().map_or(0, |r| r.dropped());
+    let mut record_error = None;
     let record = match s.rec.take() {
-        Some(r) => Some(r.finish().context("finishing the take")?),
+        Some(r) => match r.finish() {
+            Ok(t) => Some(t),
+            Err(e) => {
+                record_error = Some(format!("{e:#}"));
+                None
+            }
+        },
         None => None,
     };
     Ok(CaptureReport {
@@ -698,6 +849,7 @@ fn capture_inner<T: Transport>(
         poses: s.poses,
         decode_errors: t.decode_errors,
         lost_samples: t.lost,
+        discarded_samples: t.discarded,
         recorder_drops,
         reconnects,
         calibration: s.calibration,
@@ -705,6 +857,8 @@ fn capture_inner<T: Transport>(
         elapsed: start.elapsed(),
         gloves: glove_report,
         glove_drops,
+        record_error,
+        other_suits: s.other_suits,
     })
 }
 
@@ -728,12 +882,13 @@ fn interrupt_flag() -> &'static AtomicBool {
 
 fn print_report(r: &CaptureReport) {
     eprintln!(
-        "captured {:.1} s: {} samples, {} poses, decode errors {}, lost samples {}, recorder drops {}, reconnects {}, calibration: {}",
+        "captured {:.1} s: {} samples, {} poses, decode errors {}, lost samples {}, discarded samples {}, recorder drops {}, reconnects {}, calibration: {}",
         r.elapsed.as_secs_f64(),
         r.samples,
         r.poses,
         r.decode_errors,
         r.lost_samples,
+        r.discarded_samples,
         r.recorder_drops,
         r.reconnects,
         r.calibration.as_ref().map_or("none", |c| c.source.as_str())
@@ -752,6 +907,27 @@ fn print_report(r: &CaptureReport) {
             t.bytes
         );
     }
+    if !r.other_suits.is_empty() {
+        eprintln!(
+            "other suits seen and not recorded: {}",
+            r.other_suits.join(", ")
+        );
+    }
+}
+
+/// The end of `run` and `demo`: a take that could not be written fails the command (after the capture ran to its
+/// end), naming what is left of it.
+fn check_recorded(r: &CaptureReport, path: Option<&Path>) -> anyhow::Result<()> {
+    match (&r.record_error, path) {
+        (Some(e), Some(p)) => bail!(
+            "the take {} is incomplete: {e}; {} records were not written; `mocapd replay {}` reads what reached the disk",
+            p.display(),
+            r.recorder_drops,
+            p.display()
+        ),
+        (Some(e), None) => bail!("the take is incomplete: {e}"),
+        _ => Ok(()),
+    }
 }
 
 /// `mocapd run`: live capture from the suit on `--exo`, reopening it when it is unplugged, until `--seconds` or
@@ -763,7 +939,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         (args.seconds.unwrap_or(60.0).max(1.0) * 250.0) as usize,
         args.quiet,
     )?;
-    let transport = SerialTransport::open(&args.exo, BAUD)?;
+    let mut ports = SuitPorts::new(&args.exo);
+    let (transport, first) = ports
+        .open(BAUD)
+        .with_context(|| format!("opening the suit ({})", args.exo))?;
+    if ports.is_pattern() && !args.quiet {
+        eprintln!("exo: {} matches {first}", args.exo);
+    }
     let mut gloves = args.glove.clone();
     for g in &mut gloves {
         if g.model == mocap_drivers::GloveModel::OpenGloves {
@@ -795,8 +977,17 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         ..opts
     };
     let stop = interrupt_flag();
-    let path = args.exo.clone();
-    let mut reopen = move || SerialTransport::open(&path, BAUD);
+    let quiet = args.quiet;
+    let mut reopen = move || match ports.open(BAUD) {
+        Ok((t, path)) => {
+            if !quiet && ports.is_pattern() {
+                eprintln!("exo: opened {path}");
+            }
+            Ok(t)
+        }
+        // Not there (yet): the capture loop tries again.
+        Err(_) => Err(TransportError::Disconnected),
+    };
     let report = capture_with_gloves(
         transport,
         Some(&mut reopen),
@@ -815,7 +1006,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     if let Some(l) = live {
         l.finish()?;
     }
-    Ok(())
+    check_recorded(&report, args.record.as_deref())
 }
 
 /// The sinks `--vmc` and friends ask for, running.
@@ -1092,6 +1283,7 @@ pub fn demo(
     if let Some(l) = live {
         l.finish()?;
     }
+    check_recorded(&report, opts.record.as_deref())?;
     if let Some(p) = report.path() {
         eprintln!(
             "demo: the take is in {0}; try `mocapd replay {0} --export demo.bvh`",

@@ -18,7 +18,9 @@ mod pose;
 mod reader;
 mod writer;
 
-pub use pose::{decode_pose, encode_pose, PoseRecord, POSE_FLAG_FILLED, POSE_HEADER_LEN};
+pub use pose::{
+    decode_pose, encode_pose, PoseRecord, POSE_FLAG_FILLED, POSE_FLAG_GAP, POSE_HEADER_LEN,
+};
 pub use reader::{DeviceTake, Take};
 pub use writer::{DeviceChannels, TakeSummary, TakeWriter};
 

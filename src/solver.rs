@@ -20,6 +20,9 @@ pub const BONES: usize = 55;
 
 /// Flag on a pose that was interpolated across lost samples.
 pub const FLAG_FILLED: u32 = 1;
+/// Pose flag: the timeline restarts at this pose (after a reconnect, a suit reboot or a gap too long to fill); the
+/// samples between the previous pose and this one are missing, and `/events` says why.
+pub const FLAG_GAP: u32 = 2;
 
 /// The result of a calibration: what the host learned about this performer in this suit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -146,6 +149,8 @@ pub struct Solver {
     pose: SolvedPose,
     prev: Option<SolvedPose>,
     fill: SolvedPose,
+    /// The next pose follows a break in the timeline ([`FLAG_GAP`]).
+    gap: bool,
     stats: SolverStats,
 }
 
@@ -172,6 +177,7 @@ impl Solver {
             pose: SolvedPose::default(),
             prev: None,
             fill: SolvedPose::default(),
+            gap: false,
             stats: SolverStats::default(),
             cfg,
         };
@@ -241,6 +247,8 @@ impl Solver {
 
     /// Forgets the clock continuity (after a reconnect or a suit reboot), keeping the calibration.
     pub fn reset_timeline(&mut self) {
+        // Only a break after a pose is a gap (a reconnect before the first pose is not).
+        self.gap |= self.prev.is_some();
         self.prev = None;
         self.root.reset_contacts();
     }
@@ -352,7 +360,11 @@ impl Solver {
         self.skeleton.world_rotations(&pose.local, &mut pose.world);
         pose.seq = seq;
         pose.t_us = t_us;
-        pose.flags = 0;
+        pose.flags = if std::mem::take(&mut self.gap) {
+            FLAG_GAP
+        } else {
+            0
+        };
         pose.feet = self.feet;
         pose.root = self
             .root
@@ -378,6 +390,7 @@ impl Solver {
                 }
             } else {
                 self.stats.unfilled_gaps += 1;
+                self.pose.flags |= FLAG_GAP;
             }
         }
         self.stats.poses += 1;

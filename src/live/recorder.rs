@@ -16,7 +16,7 @@ use glam::{Quat, Vec3};
 use serde_json::json;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -78,6 +78,8 @@ pub struct Recorder {
     unreported: u64,
     /// Rare records waiting for room, in order.
     backlog: VecDeque<Record>,
+    /// Set once by the writer thread when the take cannot be written (disk full): why.
+    failure: Arc<OnceLock<String>>,
     thread: Option<JoinHandle<anyhow::Result<TakeSummary>>>,
 }
 
@@ -129,13 +131,20 @@ impl Recorder {
             .map(|(name, driver, port)| writer.add_device(name, driver, port))
             .collect::<anyhow::Result<Vec<_>>>()?;
         let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
+        let failure = Arc::new(OnceLock::new());
+        let failed = failure.clone();
         let thread = std::thread::Builder::new()
             .name("mocapd-recorder".into())
             .spawn(move || {
                 if let Some(g) = gate {
                     let _ = g.recv();
                 }
-                writer_main(writer, dev, rx)
+                // On a write error the thread ends: the queue hangs up, so every later record counts as dropped.
+                let r = writer_main(writer, dev, rx);
+                if let Err(e) = &r {
+                    let _ = failed.set(format!("{e:#}"));
+                }
+                r
             })
             .context("starting the recorder thread")?;
         Ok(Recorder {
@@ -143,8 +152,14 @@ impl Recorder {
             dropped: Arc::new(AtomicU64::new(0)),
             unreported: 0,
             backlog: VecDeque::new(),
+            failure,
             thread: Some(thread),
         })
+    }
+
+    /// Why the take could not be written, once the writer failed (a full disk, a file size limit).
+    pub fn failure(&self) -> Option<&str> {
+        self.failure.get().map(String::as_str)
     }
 
     /// Records dropped so far because the queue was full (or the writer had failed).

@@ -8,6 +8,9 @@ use glam::{Quat, Vec3};
 
 /// `flags` bit 0: the pose was filled in (interpolated) rather than solved from a fresh sample.
 pub const POSE_FLAG_FILLED: u32 = 1;
+/// `flags` bit 1: the timeline restarts at this pose (reconnect, suit reboot, or a gap too long to fill); `/events`
+/// says why.
+pub const POSE_FLAG_GAP: u32 = 2;
 /// Bytes before the rotations: seq 8 + t_us 8 + flags 4 + root 12 + n 2.
 pub const POSE_HEADER_LEN: usize = 34;
 const ROTATION_LEN: usize = 16;
@@ -19,7 +22,7 @@ pub struct PoseRecord {
     pub seq: u64,
     /// Sample time in microseconds (the solver's clock).
     pub t_us: u64,
-    /// Flags, see [`POSE_FLAG_FILLED`].
+    /// Flags, see [`POSE_FLAG_FILLED`] and [`POSE_FLAG_GAP`].
     pub flags: u32,
     /// Root translation.
     pub root: Vec3,

@@ -32,7 +32,7 @@ static NEXT_WRITER_ID: AtomicU32 = AtomicU32::new(1);
 
 const RAW_LAYOUT: &str = "raw device bytes exactly as read from the port, one message per read; \
      log_time = publish_time = host receive time, ns since the UNIX epoch";
-const POSE_LAYOUT: &str = "little-endian: seq u64, t_us u64, flags u32 (bit0 = filled/interpolated), \
+const POSE_LAYOUT: &str = "little-endian: seq u64, t_us u64, flags u32 (bit0 = filled/interpolated, bit1 = the timeline restarts here), \
      root_x f32, root_y f32, root_z f32, n u16, n x (w f32, x f32, y f32, z f32) local joint \
      rotations in skeleton order; log_time = publish_time = host time of the sample, ns since the UNIX epoch";
 

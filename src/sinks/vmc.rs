@@ -189,6 +189,11 @@ impl VmcSender {
         socket
             .set_nonblocking(true)
             .context("making the VMC socket non-blocking")?;
+        // Connected, so that a receiver that has gone (ICMP port unreachable) shows as a send error to count; the
+        // socket keeps sending and delivers again when the receiver is back.
+        socket
+            .connect(cfg.target)
+            .with_context(|| format!("setting the VMC target {}", cfg.target))?;
         Ok(VmcSender {
             enc: FrameEncoder::new(cfg.max_datagram),
             cfg,
@@ -207,7 +212,7 @@ impl VmcSender {
         };
         let mut ok = true;
         for g in grams {
-            if self.socket.send_to(&g, self.cfg.target).is_err() {
+            if self.socket.send(&g).is_err() {
                 stats.errors.fetch_add(1, Ordering::Relaxed);
                 ok = false;
             }

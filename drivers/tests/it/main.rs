@@ -5,6 +5,7 @@ mod capture;
 mod cyberglove;
 mod driver;
 mod emulator;
+mod faults;
 mod fivedt;
 mod garbage;
 mod opengloves;
