@@ -235,7 +235,9 @@ pub struct RunArgs {
     /// Studio config (TOML): devices, performer, character, sinks, recording folder; flags override it.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Serial port of the suit (e.g. /dev/ttyACM0); required unless the config's [devices] exo gives it.
+    /// Serial port of the suit: a path (/dev/ttyACM0), a glob over one folder ('/dev/ttyACM*') or `auto` (USB
+    /// 1209:0001); looked up again on every reconnect, and the suit is recognised by its IDENT serial. Required
+    /// unless the config's [devices] exo gives it.
     #[arg(long)]
     pub exo: Option<String>,
     /// Record the take to this MCAP file.
