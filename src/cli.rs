@@ -133,6 +133,10 @@ pub enum Command {
         /// The recording the virtual suit plays (default: the bundled walk).
         #[arg(long)]
         take: Option<PathBuf>,
+        /// Where takes started from the page (or another control action) go, as take-YYYYMMDD-HHMMSS.mcap (UTC);
+        /// default: the current folder.
+        #[arg(long, value_name = "DIR")]
+        record_dir: Option<PathBuf>,
         #[command(flatten)]
         retarget: LiveCharacterArgs,
         #[command(flatten)]
@@ -151,6 +155,12 @@ pub struct SinkArgs {
     /// VMC frames per second (the newest pose at each tick).
     #[arg(long, value_name = "HZ", default_value_t = crate::sinks::vmc::DEFAULT_RATE_HZ)]
     pub vmc_rate: f32,
+    /// Serve the live feed (Foxglove WebSocket, foxglove.websocket.v1) and the browser page on HOST:PORT (default 127.0.0.1:8765).
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sinks::web::DEFAULT_LISTEN)]
+    pub web: Option<String>,
+    /// Token clients must present (query `?token=` or header `Authorization: Bearer`); required when --web listens beyond loopback.
+    #[arg(long, value_name = "TOKEN")]
+    pub web_token: Option<String>,
 }
 
 /// Live retargeting options of `run` and `demo`.
@@ -208,6 +218,10 @@ pub struct RunArgs {
     /// Print no status lines.
     #[arg(long)]
     pub quiet: bool,
+    /// Where takes started from the page (or another control action) go, as take-YYYYMMDD-HHMMSS.mcap (UTC);
+    /// default: the current folder.
+    #[arg(long, value_name = "DIR")]
+    pub record_dir: Option<PathBuf>,
     /// A data glove: MODEL:PATH[:left|right], MODEL one of 5dt14, 5dt5, cyberglove22, cyberglove18, opengloves;
     /// PATH a serial port, a hidraw path, or `auto` to find it by USB id. Give it once per hand (the first glove
     /// without a hand is the left one).
@@ -287,10 +301,11 @@ pub fn main(cli: Cli) -> anyhow::Result<()> {
         Command::Demo {
             seconds,
             record,
+            record_dir,
             take,
             retarget,
             sinks,
-        } => crate::live::demo(seconds, record, take, &retarget, &sinks),
+        } => crate::live::demo(seconds, record, record_dir, take, &retarget, &sinks),
         Command::UdevRules => {
             print!("{}", crate::live::UDEV_RULES);
             Ok(())
@@ -440,6 +455,26 @@ pub fn resolve(
 
 /// As [`resolve`], from a stored calibration file's contents.
 pub fn resolve_with(take: &Take, stored: StoredCalibration) -> anyhow::Result<pipeline::Replayed> {
+    let mut stored = stored;
+    // A take started mid-stream (from the page) has no T-pose hold: it solves with the calibration it recorded.
+    let mid_stream = take
+        .meta
+        .as_ref()
+        .and_then(|m| m.get("mid_stream"))
+        .and_then(|v| v.as_bool())
+        == Some(true);
+    if mid_stream && stored.body.is_none() {
+        if let Some(c) = take
+            .calibration
+            .as_ref()
+            .and_then(|v| Calibration::from_json(v).ok())
+        {
+            if stored.gloves.is_empty() {
+                stored.gloves = c.gloves.clone();
+            }
+            stored.body = Some(c);
+        }
+    }
     let cfg = SolverConfig {
         calibration: stored.body,
         gloves: stored.gloves,

@@ -24,6 +24,7 @@ use crate::cli::RunArgs;
 use crate::layout::descriptor_json;
 use crate::pipeline::{apply_hand, GlovePipeline, HostClock, Note, SuitPipeline};
 use crate::recording::{self, Take, TakeSummary, TakeWriter};
+use crate::sinks::feed::{Control, DeviceStatus, LiveFeed, LiveStatus, SensorFrame, SinkStatus};
 use crate::solver::{Calibration, SolvedPose, SolverConfig};
 use anyhow::{bail, Context};
 use gloves::{GloveMsg, GloveThreads, HandHistory};
@@ -52,6 +53,10 @@ pub const DEMO_TAKE: &str = "recordings/exo1-walk-gloves.mcap";
 const DEMO_LINGER: Duration = Duration::from_millis(300);
 /// Where `demo` records by default (in the current folder).
 pub const DEMO_RECORD: &str = "demo-take.mcap";
+/// How long the performer holds the T-pose for a `calibrate` control action.
+pub const RECALIBRATE_HOLD_S: f32 = 0.5;
+/// Raw reads kept from a suit's connection (its handshake) for takes started mid-stream.
+const MAX_HANDSHAKE_READS: usize = 256;
 
 /// How to capture.
 #[derive(Debug, Clone)]
@@ -73,6 +78,10 @@ pub struct CaptureOptions {
     pub gloves: Vec<GloveSpec>,
     /// Counters of the sinks fed by the capture's sink closure, for the status line.
     pub sink_stats: Vec<Arc<crate::sinks::SinkStats>>,
+    /// The live feed (status, raw sensor values, skeleton, control actions) for sinks that want it.
+    pub feed: Option<Arc<LiveFeed>>,
+    /// Where a `record/start` control action opens a take (default: the current folder).
+    pub record_dir: Option<PathBuf>,
 }
 
 impl Default for CaptureOptions {
@@ -88,6 +97,8 @@ impl Default for CaptureOptions {
             driver: DriverConfig::default(),
             gloves: Vec::new(),
             sink_stats: Vec::new(),
+            feed: None,
+            record_dir: None,
         }
     }
 }
@@ -110,6 +121,8 @@ pub struct CaptureReport {
     pub gloves: Vec<(String, u64)>,
     /// Glove queue messages dropped because the capture thread fell behind.
     pub glove_drops: u64,
+    /// Takes finished during the capture by a `record/stop` control action (the last one is `record`).
+    pub takes: Vec<TakeSummary>,
 }
 
 impl CaptureReport {
@@ -239,6 +252,20 @@ struct Session<'a> {
     hand_skel: crate::skeleton::Skeleton,
     /// The suit's clock on the host's, from sample receive times (joins gloves to poses).
     clock: HostClock,
+    feed: Option<Arc<LiveFeed>>,
+    /// The suit's reads from connection until its descriptor was complete, with receive times: written first
+    /// into a take started mid-stream, so it replays.
+    handshake: Vec<(u64, Vec<u8>)>,
+    handshake_done: bool,
+    /// The suit's latest STATUS.
+    suit_status: Option<mocap_drivers::exo1::Status>,
+    /// What the last control action did.
+    message: String,
+    /// The take being written.
+    recording: Option<PathBuf>,
+    takes: Vec<TakeSummary>,
+    /// Glove samples at the last status publication (for their rates).
+    glove_counts: Vec<u64>,
 }
 
 /// One glove in a live capture.
@@ -300,13 +327,36 @@ impl Session<'_> {
                 if let Some(r) = &mut self.rec {
                     r.raw(*rx_time_ns, bytes);
                 }
+                // Only until the descriptor is complete (the rare connection path).
+                if !self.handshake_done && self.handshake.len() < MAX_HANDSHAKE_READS {
+                    self.handshake.push((*rx_time_ns, bytes.to_vec()));
+                }
             }
-            DriverEvent::Sample { t_us, .. } => {
+            DriverEvent::Sample {
+                t_us, seq, sample, ..
+            } => {
                 self.status.on_sample(self.rx_ns, *t_us);
                 self.clock.observe(*t_us, self.rx_ns);
+                if let Some(f) = &self.feed {
+                    let mut values = [0u16; crate::sinks::feed::MAX_VALUES];
+                    let w = sample.words();
+                    values[..w.len()].copy_from_slice(w);
+                    f.publish_sensors(&SensorFrame {
+                        device: 0,
+                        seq: *seq,
+                        t_us: *t_us,
+                        rx_ns: self.rx_ns,
+                        n: w.len() as u8,
+                        values,
+                        quat: sample.quat,
+                        feet: sample.feet,
+                    });
+                }
             }
+            DriverEvent::Status(st) => self.suit_status = Some(**st),
             DriverEvent::ClockOffset { offset_us, .. } => self.status.set_offset(*offset_us),
             DriverEvent::Descriptor(d) => {
+                self.handshake_done = true;
                 if let Some(r) = &mut self.rec {
                     r.descriptor(self.rx_ns, descriptor_json(d));
                 }
@@ -386,6 +436,9 @@ impl Session<'_> {
         if self.calibration.as_ref() == Some(&c) {
             return;
         }
+        if let Some(f) = &self.feed {
+            f.set_skeleton(solver.skeleton());
+        }
         if let Some(r) = &mut self.rec {
             r.json(recording::TOPIC_CALIBRATION, self.rx_ns, c.to_json());
             if !self.skeleton_sent {
@@ -433,6 +486,22 @@ impl Session<'_> {
                     let Some(g) = self.gloves.get_mut(glove as usize) else {
                         continue;
                     };
+                    if let Some(f) = &self.feed {
+                        let mut values = [0u16; crate::sinks::feed::MAX_VALUES];
+                        let v = sample.values();
+                        let n = v.len().min(values.len());
+                        values[..n].copy_from_slice(&v[..n]);
+                        f.publish_sensors(&SensorFrame {
+                            device: g.dev,
+                            seq: g.pipe.samples,
+                            t_us: 0,
+                            rx_ns,
+                            n: n as u8,
+                            values,
+                            quat: None,
+                            feet: None,
+                        });
+                    }
                     let history = &mut g.history;
                     let done = g.pipe.on_sample(rx_ns, &sample, &mut |h| history.push(*h));
                     if done {
@@ -492,6 +561,140 @@ impl Session<'_> {
                     }
                 }
             }
+        }
+    }
+
+    /// Does what a sink asked (the rare control path: allocation and file work are fine here).
+    fn control(&mut self, c: Control) {
+        self.message = match c {
+            Control::Calibrate => {
+                if self.pipe.recalibrate(RECALIBRATE_HOLD_S) {
+                    self.event("recalibrate");
+                    format!("calibrating: hold the T-pose for {RECALIBRATE_HOLD_S} s")
+                } else {
+                    "no calibrated suit yet (its first T-pose hold calibrates it)".into()
+                }
+            }
+            Control::StartRecording => match &self.recording {
+                Some(p) => format!("already recording {}", p.display()),
+                None => match self.start_take() {
+                    Ok(p) => {
+                        let m = format!("recording {}", p.display());
+                        self.recording = Some(p);
+                        m
+                    }
+                    Err(e) => format!("cannot start recording: {e:#}"),
+                },
+            },
+            Control::StopRecording => match self.rec.take() {
+                None => "not recording".into(),
+                Some(r) => {
+                    self.recording = None;
+                    match r.finish() {
+                        Ok(t) => {
+                            let m = format!("wrote {} ({} messages)", t.path.display(), t.messages);
+                            self.takes.push(t);
+                            m
+                        }
+                        Err(e) => format!("finishing the take failed: {e:#}"),
+                    }
+                }
+            },
+        };
+        self.say(format_args!("{}: {}", c.as_str(), self.message));
+    }
+
+    /// Opens `take-YYYYMMDD-HHMMSS.mcap` (UTC) in the recording folder mid-stream: the suit's handshake reads
+    /// first (original receive times), its descriptor, the gloves' descriptors, the current calibration and
+    /// skeleton, so the take replays without a T-pose hold.
+    fn start_take(&mut self) -> anyhow::Result<PathBuf> {
+        let dir = self
+            .opts
+            .record_dir
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("."));
+        let [y, mo, d, h, mi, se] = recording::civil_utc(wall_ns() / 1_000_000_000);
+        let stem = format!("take-{y:04}{mo:02}{d:02}-{h:02}{mi:02}{se:02}");
+        let mut path = dir.join(format!("{stem}.mcap"));
+        let mut k = 2;
+        while path.exists() {
+            path = dir.join(format!("{stem}-{k}.mcap"));
+            k += 1;
+        }
+        let mut r = open_recorder(&path, self.opts, &self.gloves, true)?;
+        for (t, bytes) in &self.handshake {
+            r.raw(*t, bytes);
+        }
+        if let Some(d) = self.pipe.descriptor() {
+            r.descriptor(self.rx_ns, descriptor_json(d));
+        }
+        self.rec = Some(r);
+        self.skeleton_sent = false;
+        self.calibration = None;
+        self.note_calibration();
+        Ok(path)
+    }
+
+    /// The status snapshot for the live feed.
+    fn live_status(&mut self, connected: bool, c: &Counters, t: &Totals) -> LiveStatus {
+        let iv = self.status.figures;
+        let suit_state = match self.pipe.solver() {
+            _ if !connected => "disconnected",
+            None => "waiting for the suit",
+            Some(s) if s.is_recalibrating() => "recalibrating (T-pose)",
+            Some(s) if s.is_calibrated() => "calibrated",
+            Some(_) => "calibrating (T-pose)",
+        };
+        let mut devices = vec![DeviceStatus {
+            name: self.opts.device.clone(),
+            kind: "exo1".into(),
+            connected,
+            state: suit_state.into(),
+            rate_hz: iv.rate_hz,
+            samples: t.samples,
+            lost: t.lost,
+            decode_errors: t.decode_errors,
+            battery_mv: self.suit_status.map(|s| s.battery_mv),
+            temperature_c: self.suit_status.map(|s| f32::from(s.temp_c10) / 10.0),
+            device_dropped: self.suit_status.map(|s| s.dropped),
+            latency_p50_ms: iv.latency_p50_ms,
+            latency_max_ms: iv.latency_max_ms,
+        }];
+        self.glove_counts.resize(self.gloves.len(), 0);
+        let dt = self.opts.status_interval.as_secs_f64().max(1e-3);
+        for (g, last) in self.gloves.iter().zip(self.glove_counts.iter_mut()) {
+            let n = g.pipe.samples;
+            devices.push(DeviceStatus {
+                name: g.name(),
+                kind: g.spec.model.as_str().into(),
+                connected: g.connected,
+                state: g.state().into(),
+                rate_hz: n.saturating_sub(*last) as f64 / dt,
+                samples: n,
+                ..DeviceStatus::default()
+            });
+            *last = n;
+        }
+        LiveStatus {
+            elapsed_s: iv.elapsed_s,
+            poses: c.poses,
+            devices,
+            sinks: self
+                .opts
+                .sink_stats
+                .iter()
+                .map(|s| SinkStatus::from(s.as_ref()))
+                .collect(),
+            recording: self.recording.as_ref().map(|p| p.display().to_string()),
+            recorder_drops: c.recorder_drops,
+            record_dir: self
+                .opts
+                .record_dir
+                .as_ref()
+                .map_or_else(|| ".".into(), |p| p.display().to_string()),
+            last_take: self.takes.last().map(|t| t.path.display().to_string()),
+            calibration: self.calibration.as_ref().map(|c| c.source.clone()),
+            message: self.message.clone(),
         }
     }
 
@@ -561,25 +764,14 @@ fn capture_inner<T: Transport>(
         })
         .collect();
     let rec = match &opts.record {
-        Some(path) => {
-            let names: Vec<String> = live_gloves.iter().map(LiveGlove::name).collect();
-            let mut devices = vec![(opts.device.as_str(), "exo1", opts.port.as_str())];
-            for (g, n) in live_gloves.iter().zip(&names) {
-                devices.push((n.as_str(), g.spec.model.as_str(), g.spec.path.as_str()));
-            }
-            let mut r = Recorder::spawn_devices(TakeWriter::create(path)?, &devices)?;
-            for g in &live_gloves {
-                r.descriptor_on(g.dev, wall_ns(), g.descriptor());
-            }
-            r.json(
-                recording::TOPIC_META,
-                wall_ns(),
-                json!({ "kind": "live", "device": opts.device, "port": opts.port, "mocapd": env!("CARGO_PKG_VERSION") }),
-            );
-            Some(r)
-        }
+        Some(path) => Some(open_recorder(path, opts, &live_gloves, false)?),
         None => None,
     };
+    if let Some(f) = &opts.feed {
+        let mut names = vec![opts.device.clone()];
+        names.extend(live_gloves.iter().map(LiveGlove::name));
+        f.set_devices(names);
+    }
     let mut s = Session {
         opts,
         pipe: SuitPipeline::new(opts.solver.clone()),
@@ -593,6 +785,14 @@ fn capture_inner<T: Transport>(
         gloves: live_gloves,
         hand_skel: crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.75)),
         clock: HostClock::default(),
+        feed: opts.feed.clone(),
+        handshake: Vec::new(),
+        handshake_done: false,
+        suit_status: None,
+        message: String::new(),
+        recording: opts.record.clone(),
+        takes: Vec::new(),
+        glove_counts: Vec::new(),
     };
     // The glove threads stop with the capture (their own flag) or with Ctrl-C.
     let glove_threads = if glove_openers.is_empty() {
@@ -610,7 +810,12 @@ fn capture_inner<T: Transport>(
         if stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| now >= d) {
             break;
         }
-        if !opts.quiet && s.status.due(now) {
+        if let Some(f) = &opts.feed {
+            while let Some(c) = f.next_control() {
+                s.control(c);
+            }
+        }
+        if (!opts.quiet || opts.feed.is_some()) && s.status.due(now) {
             let t = done.with(driver.as_ref().map(|d| d.stats()));
             let c = Counters {
                 samples: t.samples,
@@ -623,7 +828,13 @@ fn capture_inner<T: Transport>(
             for st in &opts.sink_stats {
                 state += &format!(" | {}", st.summary());
             }
-            eprintln!("{}", s.status.line(now, &c, &state));
+            let line = s.status.line(now, &c, &state);
+            if !opts.quiet {
+                eprintln!("{line}");
+            }
+            if let Some(f) = opts.feed.clone() {
+                f.set_status(s.live_status(driver.is_some(), &c, &t));
+            }
         }
         let Some(d) = driver.as_mut() else {
             // Disconnected and reconnecting: try the port again every REOPEN_EVERY.
@@ -638,6 +849,9 @@ fn capture_inner<T: Transport>(
             if let Ok(t) = reopen() {
                 driver = Some(ExoDriver::new(t, opts.driver));
                 reconnects += 1;
+                // A new connection has its own handshake.
+                s.handshake.clear();
+                s.handshake_done = false;
                 // A new connection is a new clock: keep the calibration, forget the timeline.
                 s.pipe
                     .on_event(&DriverEvent::Rebooted, &mut |_| {}, &mut |_| {});
@@ -693,6 +907,13 @@ fn capture_inner<T: Transport>(
         Some(r) => Some(r.finish().context("finishing the take")?),
         None => None,
     };
+    let mut takes = std::mem::take(&mut s.takes);
+    let record = record.or_else(|| takes.last().cloned());
+    if let Some(r) = &record {
+        if takes.last() != Some(r) {
+            takes.push(r.clone());
+        }
+    }
     Ok(CaptureReport {
         samples: t.samples,
         poses: s.poses,
@@ -705,7 +926,32 @@ fn capture_inner<T: Transport>(
         elapsed: start.elapsed(),
         gloves: glove_report,
         glove_drops,
+        takes,
     })
+}
+
+/// A recorder for a take of this capture's devices: the suit, then each glove (with its descriptor), and `/meta`.
+fn open_recorder(
+    path: &Path,
+    opts: &CaptureOptions,
+    gloves: &[LiveGlove],
+    mid_stream: bool,
+) -> anyhow::Result<Recorder> {
+    let names: Vec<String> = gloves.iter().map(LiveGlove::name).collect();
+    let mut devices = vec![(opts.device.as_str(), "exo1", opts.port.as_str())];
+    for (g, n) in gloves.iter().zip(&names) {
+        devices.push((n.as_str(), g.spec.model.as_str(), g.spec.path.as_str()));
+    }
+    let mut r = Recorder::spawn_devices(TakeWriter::create(path)?, &devices)?;
+    for g in gloves {
+        r.descriptor_on(g.dev, wall_ns(), g.descriptor());
+    }
+    r.json(
+        recording::TOPIC_META,
+        wall_ns(),
+        json!({ "kind": "live", "device": opts.device, "port": opts.port, "mocapd": env!("CARGO_PKG_VERSION"), "mid_stream": mid_stream }),
+    );
+    Ok(r)
 }
 
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
@@ -792,6 +1038,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let sinks = start_sinks(&args.sinks)?;
     let opts = CaptureOptions {
         sink_stats: sinks.stats(),
+        feed: sinks.feed(),
+        record_dir: args.record_dir.clone(),
         ..opts
     };
     let stop = interrupt_flag();
@@ -818,14 +1066,48 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The sinks `--vmc` and friends ask for, running.
+/// The sinks `--vmc`, `--web` and friends ask for, running; a busy `--web` port is an error.
 pub fn start_sinks(args: &crate::cli::SinkArgs) -> anyhow::Result<crate::sinks::Sinks> {
-    use crate::sinks::{vmc, Sinks, SINK_QUEUE};
+    start_sinks_inner(args, false)
+}
+
+/// As [`start_sinks`], but a busy `--web` port falls back to a free one on the same address (for `demo`).
+pub fn start_sinks_with_fallback(
+    args: &crate::cli::SinkArgs,
+) -> anyhow::Result<crate::sinks::Sinks> {
+    start_sinks_inner(args, true)
+}
+
+fn start_sinks_inner(
+    args: &crate::cli::SinkArgs,
+    fallback: bool,
+) -> anyhow::Result<crate::sinks::Sinks> {
+    use crate::sinks::{vmc, web, Sinks, SINK_QUEUE};
     let mut sinks = Sinks::new();
     if let Some(target) = &args.vmc {
         let cfg = vmc::VmcConfig::new(target, args.vmc_rate)?;
         eprintln!("vmc: sending to {} at {} Hz", cfg.target, cfg.rate_hz);
         sinks.spawn(vmc::VmcSender::new(cfg)?, SINK_QUEUE)?;
+    }
+    if args.web_token.is_some() && args.web.is_none() {
+        bail!("--web-token needs --web");
+    }
+    if let Some(listen) = &args.web {
+        let cfg = web::WebConfig {
+            fallback,
+            ..web::WebConfig::new(listen, args.web_token.clone())
+        };
+        let feed = sinks.feed_or_new();
+        let w = web::WebSink::start(&cfg, feed)?;
+        eprintln!(
+            "web: {} (the page; its buttons use the token in this URL)",
+            w.url()
+        );
+        eprintln!(
+            "web: Foxglove/Lichtblick: open connection > Foxglove WebSocket > {}",
+            w.ws_url()
+        );
+        sinks.spawn(w, SINK_QUEUE)?;
     }
     Ok(sinks)
 }
@@ -950,6 +1232,7 @@ fn default_demo_take() -> anyhow::Result<PathBuf> {
 pub fn demo(
     seconds: Option<f32>,
     record: Option<PathBuf>,
+    record_dir: Option<PathBuf>,
     take: Option<PathBuf>,
     retarget: &crate::cli::LiveCharacterArgs,
     sink_args: &crate::cli::SinkArgs,
@@ -1036,7 +1319,7 @@ pub fn demo(
             })
             .context("starting the virtual suit")?
     };
-    let sinks = start_sinks(sink_args)?;
+    let sinks = start_sinks_with_fallback(sink_args)?;
     let mut specs = Vec::new();
     let mut openers: Vec<Opener> = Vec::new();
     let mut glove_emulators = Vec::new();
@@ -1058,6 +1341,8 @@ pub fn demo(
         port,
         gloves: specs,
         sink_stats: sinks.stats(),
+        feed: sinks.feed(),
+        record_dir,
         ..CaptureOptions::default()
     };
     let report = capture_with_gloves(

@@ -52,6 +52,18 @@ impl SuitPipeline {
         self.descriptor.as_ref()
     }
 
+    /// Re-takes the suit's zeros from the next `hold_s` seconds (see [`Solver::recalibrate`]); false without a
+    /// calibrated suit.
+    pub fn recalibrate(&mut self, hold_s: f32) -> bool {
+        match self.solver.as_mut() {
+            Some(s) if s.is_calibrated() => {
+                s.recalibrate(hold_s);
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// Handles one driver event; poses go to `pose`, other news to `note`.
     pub fn on_event(
         &mut self,

@@ -13,6 +13,7 @@
 //! | `/calibration`, `/skeleton`, `/meta`, `/events` | `json` (`jsonschema`) | caller-supplied JSON |
 //! | `/hand/truth` | `json` (`jsonschema`) | synthetic takes: `{hand, device, seq, phase, angles}` per glove sample |
 //! | `/pose/solved`, `/pose/truth` | `mocapd.pose.v1` (no schema) | see [`encode_pose`] |
+//! | `/tf` | `json` (`jsonschema` `foxglove.FrameTransforms`) | live takes: each solved pose for Foxglove/Lichtblick (see [`crate::foxglove`]) |
 
 mod pose;
 mod reader;
@@ -20,6 +21,7 @@ mod writer;
 
 pub use pose::{decode_pose, encode_pose, PoseRecord, POSE_FLAG_FILLED, POSE_HEADER_LEN};
 pub use reader::{DeviceTake, Take};
+pub(crate) use writer::civil_utc;
 pub use writer::{DeviceChannels, TakeSummary, TakeWriter};
 
 /// MCAP header profile written into every take.

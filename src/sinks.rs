@@ -1,4 +1,4 @@
-//! Pose sinks: each consumer of live poses (the VMC sender, ...) runs on its own thread behind a bounded queue, so
+//! Pose sinks: each consumer of live poses (the VMC sender, the web server, ...) runs on its own thread behind a bounded queue, so
 //! a slow or stuck consumer never slows capture.
 //!
 //! **Overflow policy:** drop-oldest. [`Sinks::push`] never blocks: when a sink's queue is full, the oldest queued
@@ -6,7 +6,9 @@
 //! sees the newest poses. Queue messages are `SolvedPose` values (fixed size, `Copy`) in a preallocated
 //! crossbeam ring: the per-pose path allocates nothing, takes no lock and does not log.
 
+pub mod feed;
 pub mod vmc;
+pub mod web;
 
 use crate::solver::SolvedPose;
 use anyhow::Context;
@@ -32,17 +34,25 @@ pub struct SinkStats {
     pub sent: AtomicU64,
     /// Delivery failures the sink counted and survived (for VMC: UDP send errors).
     pub errors: AtomicU64,
+    /// Messages a slow client of the sink could not take (the web sink: each client's drop-oldest queue).
+    pub lagged: AtomicU64,
 }
 
 impl SinkStats {
     /// `name sent N dropped N errors N`, for the status line.
     pub fn summary(&self) -> String {
+        let lagged = self.lagged.load(Ordering::Relaxed);
         format!(
-            "{} sent {} dropped {} errors {}",
+            "{} sent {} dropped {} errors {}{}",
             self.name,
             self.sent.load(Ordering::Relaxed),
             self.dropped.load(Ordering::Relaxed),
-            self.errors.load(Ordering::Relaxed)
+            self.errors.load(Ordering::Relaxed),
+            if lagged > 0 {
+                format!(" lagged {lagged}")
+            } else {
+                String::new()
+            }
         )
     }
 }
@@ -67,6 +77,8 @@ pub struct Sinks {
     lanes: Vec<Lane>,
     threads: Vec<JoinHandle<()>>,
     stop: Arc<AtomicBool>,
+    /// What the capture shares with sinks that want more than poses (the web sink), if one runs.
+    feed: Option<Arc<feed::LiveFeed>>,
 }
 
 impl Sinks {
@@ -97,6 +109,16 @@ impl Sinks {
             stats: stats.clone(),
         });
         Ok(stats)
+    }
+
+    /// The live feed the capture should publish to (created on first use).
+    pub fn feed_or_new(&mut self) -> Arc<feed::LiveFeed> {
+        self.feed.get_or_insert_with(feed::LiveFeed::new).clone()
+    }
+
+    /// The live feed, if a sink asked for one.
+    pub fn feed(&self) -> Option<Arc<feed::LiveFeed>> {
+        self.feed.clone()
     }
 
     /// Every sink's counters.

@@ -138,6 +138,9 @@ pub struct Solver {
     skeleton: Skeleton,
     held: Vec<Held>,
     hold_start: Option<u64>,
+    /// A recalibration asked while calibrated: collect this long (s) of held samples, then re-take the zeros.
+    rehold: Option<f32>,
+    rate_hz: f32,
     last_word: [u16; MAX_CHANNELS],
     have_word: [bool; MAX_CHANNELS],
     hips: Quat,
@@ -164,6 +167,8 @@ impl Solver {
             skeleton: humanoid::skeleton(&props),
             held: Vec::with_capacity((rate * cfg.hold_s * 2.0) as usize + 16),
             hold_start: None,
+            rehold: None,
+            rate_hz: rate,
             last_word: [0; MAX_CHANNELS],
             have_word: [false; MAX_CHANNELS],
             hips: Quat::IDENTITY,
@@ -216,7 +221,7 @@ impl Solver {
         self.stats.samples += 1;
         if self.calibration.is_some() {
             self.solve(seq, t_us, lost, sample, emit);
-            return false;
+            return self.rehold.is_some() && self.push_rehold(seq, t_us, lost, sample);
         }
         let start = *self.hold_start.get_or_insert(t_us);
         self.held.push(Held {
@@ -236,6 +241,58 @@ impl Solver {
         for h in &held {
             self.solve(h.seq, h.t_us, h.lost, &h.sample, emit);
         }
+        true
+    }
+
+    /// Re-takes the encoder zeros from the next `hold_s` seconds of samples (the performer holds the T-pose);
+    /// poses go on with the current calibration meanwhile, and limb lengths and proportions are kept. Before a
+    /// first calibration the T-pose hold is already running and this does nothing. Allocates the hold buffer
+    /// here (the control path), never per sample.
+    pub fn recalibrate(&mut self, hold_s: f32) {
+        if self.calibration.is_none() {
+            return;
+        }
+        let hold_s = hold_s.clamp(0.05, 10.0);
+        self.held = Vec::with_capacity((self.rate_hz * hold_s * 2.0) as usize + 16);
+        self.hold_start = None;
+        self.rehold = Some(hold_s);
+    }
+
+    /// Whether a recalibration is collecting samples.
+    pub fn is_recalibrating(&self) -> bool {
+        self.rehold.is_some()
+    }
+
+    fn push_rehold(&mut self, seq: u64, t_us: u64, lost: u64, sample: &Sample) -> bool {
+        let Some(hold_s) = self.rehold else {
+            return false;
+        };
+        let start = *self.hold_start.get_or_insert(t_us);
+        if self.held.len() < self.held.capacity() {
+            self.held.push(Held {
+                seq,
+                t_us,
+                lost,
+                sample: *sample,
+            });
+        }
+        let done = t_us.saturating_sub(start) as f32 >= hold_s * 1e6
+            || self.held.len() == self.held.capacity();
+        if !done {
+            return false;
+        }
+        let fresh = self.calibrate_from_hold();
+        let Some(c) = self.calibration.as_mut() else {
+            return false;
+        };
+        c.zeros = fresh.zeros;
+        c.samples = fresh.samples;
+        c.source = "recalibrated (t-pose)".into();
+        for (i, z) in c.zeros.iter().enumerate().take(MAX_CHANNELS) {
+            self.zeros[i] = z.unwrap_or(0.0);
+        }
+        self.held.clear();
+        self.rehold = None;
         true
     }
 

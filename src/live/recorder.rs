@@ -308,6 +308,8 @@ fn writer_main(
     let mut next_flush = Instant::now() + FLUSH_EVERY;
     let mut skeleton = false;
     let mut held: Vec<Record> = Vec::new();
+    // `/tf` needs the performer skeleton's offsets: from the take's `/skeleton`, else the template's.
+    let mut tf = crate::foxglove::TfEncoder::template();
     loop {
         match rx.recv_deadline(next_flush) {
             Ok(rec) => {
@@ -319,15 +321,22 @@ fn writer_main(
                     if skeleton {
                         continue;
                     }
-                    write(&mut w, &dev, rec)?;
+                    if let Record::Json { json, .. } = &rec {
+                        if let Ok(s) =
+                            serde_json::from_value::<crate::skeleton::Skeleton>(json.clone())
+                        {
+                            tf = crate::foxglove::TfEncoder::new(&s);
+                        }
+                    }
+                    write(&mut w, &dev, &mut tf, rec)?;
                     skeleton = true;
                     for h in held.drain(..) {
-                        write(&mut w, &dev, h)?;
+                        write(&mut w, &dev, &mut tf, h)?;
                     }
                 } else if !skeleton && matches!(rec, Record::Pose { .. }) {
                     held.push(rec);
                 } else {
-                    write(&mut w, &dev, rec)?;
+                    write(&mut w, &dev, &mut tf, rec)?;
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}
@@ -339,12 +348,17 @@ fn writer_main(
         }
     }
     for h in held {
-        write(&mut w, &dev, h)?;
+        write(&mut w, &dev, &mut tf, h)?;
     }
     w.finish()
 }
 
-fn write(w: &mut TakeWriter, devs: &[DeviceChannels], rec: Record) -> anyhow::Result<()> {
+fn write(
+    w: &mut TakeWriter,
+    devs: &[DeviceChannels],
+    tf: &mut crate::foxglove::TfEncoder,
+    rec: Record,
+) -> anyhow::Result<()> {
     let dev_of = |i: u8| {
         devs.get(usize::from(i))
             .context("record for a device the take does not have")
@@ -363,15 +377,19 @@ fn write(w: &mut TakeWriter, devs: &[DeviceChannels], rec: Record) -> anyhow::Re
             flags,
             root,
             local,
-        } => w.write_pose(
-            recording::TOPIC_POSE_SOLVED,
-            time_ns,
-            seq,
-            t_us,
-            flags,
-            root,
-            &local,
-        ),
+        } => {
+            w.write_pose(
+                recording::TOPIC_POSE_SOLVED,
+                time_ns,
+                seq,
+                t_us,
+                flags,
+                root,
+                &local,
+            )?;
+            // The same pose for Foxglove, serialised here on the writer thread (never on the capture thread).
+            w.write_tf(time_ns, tf.encode(time_ns, root, &local))
+        }
         Record::Descriptor { dev, time_ns, json } => {
             w.write_descriptor(dev_of(dev)?, time_ns, &json)
         }

@@ -28,6 +28,17 @@ pub(crate) struct Status {
     /// Suit µs minus host µs, from the latest PING/PONG.
     offset_us: Option<i64>,
     latencies_ms: Vec<f32>,
+    /// The figures of the last line.
+    pub figures: Interval,
+}
+
+/// One interval's figures (for the live feed).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Interval {
+    pub elapsed_s: f64,
+    pub rate_hz: f64,
+    pub latency_p50_ms: Option<f32>,
+    pub latency_max_ms: Option<f32>,
 }
 
 impl Status {
@@ -40,6 +51,7 @@ impl Status {
             last_samples: 0,
             offset_us: None,
             latencies_ms: Vec::with_capacity(MAX_LATENCIES),
+            figures: Interval::default(),
         }
     }
 
@@ -76,14 +88,25 @@ impl Status {
         let rate = c.samples.saturating_sub(self.last_samples) as f64 / dt;
         self.last = now;
         self.last_samples = c.samples;
-        let latency = if self.latencies_ms.is_empty() {
-            "-".to_string()
+        let (latency, p50, max) = if self.latencies_ms.is_empty() {
+            ("-".to_string(), None, None)
         } else {
             let l = &mut self.latencies_ms;
             l.sort_unstable_by(f32::total_cmp);
-            format!("p50 {:.1} max {:.1} ms", l[l.len() / 2], l[l.len() - 1])
+            let (p50, max) = (l[l.len() / 2], l[l.len() - 1]);
+            (
+                format!("p50 {p50:.1} max {max:.1} ms"),
+                Some(p50),
+                Some(max),
+            )
         };
         self.latencies_ms.clear();
+        self.figures = Interval {
+            elapsed_s: now.saturating_duration_since(self.start).as_secs_f64(),
+            rate_hz: rate,
+            latency_p50_ms: p50,
+            latency_max_ms: max,
+        };
         format!(
             "[{:6.1} s] {:4.0} Hz | poses {} | decode errors {} | lost {} | latency {} | {} | recorder drops {}",
             now.saturating_duration_since(self.start).as_secs_f64(),

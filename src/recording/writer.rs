@@ -108,6 +108,8 @@ pub struct TakeWriter {
     json_channels: Vec<(&'static str, u16)>,
     solved: Option<u16>,
     truth: Option<u16>,
+    /// `/tf` (`foxglove.FrameTransforms`), opened on first use.
+    tf: Option<u16>,
     skeleton_written: bool,
     poses_written: bool,
     /// Reused payload buffer (poses, JSON).
@@ -155,6 +157,7 @@ impl TakeWriter {
             json_channels: Vec::new(),
             solved: None,
             truth: None,
+            tf: None,
             skeleton_written: false,
             poses_written: false,
             buf: Vec::with_capacity(4096),
@@ -334,6 +337,36 @@ impl TakeWriter {
         Ok(())
     }
 
+    /// Writes one pose as `foxglove.FrameTransforms` JSON (see [`crate::foxglove`]) to `/tf`, so Foxglove and
+    /// Lichtblick show the take's skeleton.
+    pub fn write_tf(&mut self, time_ns: u64, json: &[u8]) -> Result<()> {
+        let channel = match self.tf {
+            Some(id) => id,
+            None => {
+                let schema = self
+                    .mcap
+                    .add_schema(
+                        crate::foxglove::FRAME_TRANSFORMS,
+                        "jsonschema",
+                        crate::foxglove::FRAME_TRANSFORMS_SCHEMA.as_bytes(),
+                    )
+                    .map_err(|e| self.error("write /tf", e.into()))?;
+                let meta = BTreeMap::from([(
+                    "layout".to_string(),
+                    json_layout("foxglove.FrameTransforms: world > root (Y up) > HumanBodyBones, one per pose"),
+                )]);
+                let id = self
+                    .mcap
+                    .add_channel(schema, crate::foxglove::TOPIC_TF, JSON_ENCODING, &meta)
+                    .map_err(|e| self.error("write /tf", e.into()))?;
+                self.tf = Some(id);
+                id
+            }
+        };
+        self.write_message(channel, time_ns, Payload::Bytes(json))
+            .map_err(|e| self.error("write /tf", e))
+    }
+
     /// Closes the open chunk and hands it to the OS (no fsync), so a killed process loses at
     /// most what came after the last flush. The recorder calls it every 500 ms.
     pub fn flush(&mut self) -> Result<()> {
@@ -432,7 +465,13 @@ fn now_rfc3339() -> (String, u128) {
     let since = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .unwrap_or_default();
-    let secs = since.as_secs();
+    let [year, month, day, h, m, sec] = civil_utc(since.as_secs());
+    let text = format!("{year:04}-{month:02}-{day:02}T{h:02}:{m:02}:{sec:02}Z");
+    (text, since.as_nanos())
+}
+
+/// Year, month, day, hour, minute, second (UTC) of a UNIX time in seconds.
+pub(crate) fn civil_utc(secs: u64) -> [i64; 6] {
     let (days, rem) = (secs / 86_400, secs % 86_400);
     // Howard Hinnant's civil_from_days.
     let z = days as i64 + 719_468;
@@ -444,11 +483,6 @@ fn now_rfc3339() -> (String, u128) {
     let day = doy - (153 * mp + 2) / 5 + 1;
     let month = if mp < 10 { mp + 3 } else { mp - 9 };
     let year = yoe + era * 400 + i64::from(month <= 2);
-    let text = format!(
-        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
-        rem / 3600,
-        rem / 60 % 60,
-        rem % 60
-    );
-    (text, since.as_nanos())
+    let rem = rem as i64;
+    [year, month, day, rem / 3600, rem / 60 % 60, rem % 60]
 }
