@@ -237,4 +237,47 @@ mod tests {
             serde_json::from_str::<serde_json::Value>(s).unwrap();
         }
     }
+
+    /// Chaining the transforms (as Foxglove does) puts every joint where our forward kinematics does, turned
+    /// upright.
+    #[test]
+    fn chained_transforms_match_forward_kinematics() {
+        let skel = crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.62));
+        let mut enc = TfEncoder::new(&skel);
+        let mut local = [Quat::IDENTITY; BONES.len()];
+        for (i, q) in local.iter_mut().enumerate() {
+            *q = Quat::from_euler(glam::EulerRot::XYZ, 0.1 * i as f32, -0.05 * i as f32, 0.3);
+        }
+        let root = Vec3::new(0.2, 0.85, -0.4);
+        let v: serde_json::Value = serde_json::from_slice(enc.encode(1, root, &local)).unwrap();
+        let mut frames: std::collections::HashMap<String, (Vec3, Quat)> = Default::default();
+        frames.insert(WORLD_FRAME.into(), (Vec3::ZERO, Quat::IDENTITY));
+        let f = |x: &serde_json::Value| x.as_f64().unwrap() as f32;
+        for t in v["transforms"].as_array().unwrap() {
+            let (pp, pq) = frames[t["parent_frame_id"].as_str().unwrap()];
+            let tr = &t["translation"];
+            let ro = &t["rotation"];
+            let tv = Vec3::new(f(&tr["x"]), f(&tr["y"]), f(&tr["z"]));
+            let q = Quat::from_xyzw(f(&ro["x"]), f(&ro["y"]), f(&ro["z"]), f(&ro["w"]));
+            frames.insert(
+                t["child_frame_id"].as_str().unwrap().into(),
+                (pp + pq * tv, pq * q),
+            );
+        }
+        let mut pose = crate::skeleton::Pose::rest(skel.len());
+        pose.rotations.copy_from_slice(&local);
+        pose.translations[0] = root - skel.joints()[0].offset;
+        let mut world = Vec::new();
+        skel.forward(&pose, &mut world);
+        let up = y_up_to_z_up();
+        for (j, w) in skel.joints().iter().zip(&world) {
+            let (p, _) = frames[&j.name];
+            assert!(
+                (p - up * w.position).length() < 1e-4,
+                "{}: {p} vs {}",
+                j.name,
+                up * w.position
+            );
+        }
+    }
 }

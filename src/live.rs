@@ -6,6 +6,11 @@
 //! it when it is unplugged (keeping the calibration); `demo` plays a bundled recording through a suit emulator on
 //! a pseudo-terminal and captures it exactly as `run` would.
 //!
+//! With a live feed (`--web`), the capture loop also publishes raw sensor values per sample, a status snapshot
+//! per interval and the skeleton, and polls the feed's control queue: `calibrate` re-takes the suit's zeros
+//! from the next [`RECALIBRATE_HOLD_S`] seconds, `record/start` opens a take mid-stream in `--record-dir` (with the
+//! suit's handshake reads and the calibration, so it replays), `record/stop` finishes it.
+//!
 //! **Invariant:** the capture thread never blocks on the recorder and does not allocate per sample (queue
 //! messages are fixed-size; JSON only on the rare paths: descriptor, calibration, events, status lines).
 

@@ -465,7 +465,8 @@ fn serve(mut stream: TcpStream, sh: &Shared) {
         "/api/record/stop" => Some(Control::StopRecording),
         _ => None,
     };
-    let r = match (req.method.as_str(), req.path.as_str(), action) {
+    // A failed write means the client went away: nothing more to do for it.
+    let _ = match (req.method.as_str(), req.path.as_str(), action) {
         ("GET", "/" | "/index.html", _) => http::respond(
             &mut stream,
             200,
@@ -497,7 +498,6 @@ fn serve(mut stream: TcpStream, sh: &Shared) {
         ),
         _ => http::respond(&mut stream, 404, json, "", &http::error_body("not found")),
     };
-    let _ = r;
 }
 
 fn discard_body(stream: &mut TcpStream, req: &Request, already: usize) {

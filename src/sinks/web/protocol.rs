@@ -136,11 +136,12 @@ mod tests {
             r#"{"op":"subscribe","subscriptions":[{"id":-1,"channelId":99999999999}]}"#,
         ] {
             let op = client_op(junk);
-            assert!(
-                matches!(op, ClientOp::Other | ClientOp::Subscribe(ref v) if v.is_empty())
-                    || op == ClientOp::Other,
-                "{junk}"
-            );
+            let harmless = match &op {
+                ClientOp::Other => true,
+                ClientOp::Subscribe(v) => v.is_empty(),
+                ClientOp::Unsubscribe(_) => false,
+            };
+            assert!(harmless, "{junk}: {op:?}");
         }
     }
 
