@@ -131,7 +131,8 @@ pub enum Command {
         /// Where to write the take (default: demo-take.mcap in the current folder, or a new take in --record-dir).
         #[arg(long)]
         record: Option<PathBuf>,
-        /// Folder for takes started from the page or by [recording] record = true (default: the current folder).
+        /// Folder for takes started from the page or by [recording] record = true, named take-YYYYMMDD-HHMMSS.mcap
+        /// (UTC); default: the current folder.
         #[arg(long, value_name = "DIR")]
         record_dir: Option<PathBuf>,
         /// Studio config (TOML): its [character], [sinks] and [recording] apply; flags override it.
@@ -162,7 +163,7 @@ pub struct SinkArgs {
     #[arg(long, value_name = "HZ", default_value_t = crate::sinks::vmc::DEFAULT_RATE_HZ)]
     pub vmc_rate: f32,
     /// Serve the live feed (Foxglove WebSocket, foxglove.websocket.v1) and the browser page on HOST:PORT (default 127.0.0.1:8765).
-    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sinks::web::DEFAULT_LISTEN)]
     pub web: Option<String>,
     /// Token clients must present (query `?token=` or header `Authorization: Bearer`); required when --web listens beyond loopback.
     #[arg(long, value_name = "TOKEN")]
@@ -184,6 +185,8 @@ impl SinkArgs {
     pub fn fill_defaults(&mut self) {
         self.vmc
             .get_or_insert_with(|| crate::sinks::vmc::DEFAULT_TARGET.into());
+        self.web
+            .get_or_insert_with(|| crate::sinks::web::DEFAULT_LISTEN.into());
     }
 
     /// Whether any sink is on.
@@ -243,7 +246,8 @@ pub struct RunArgs {
     /// Record the take to this MCAP file.
     #[arg(long)]
     pub record: Option<PathBuf>,
-    /// Folder for takes started from the page or by [recording] record = true (default: the current folder).
+    /// Folder for takes started from the page or by [recording] record = true, named take-YYYYMMDD-HHMMSS.mcap
+    /// (UTC); default: the current folder.
     #[arg(long, value_name = "DIR")]
     pub record_dir: Option<PathBuf>,
     /// Record from the start into a new take in `record_dir` (the config's `[recording] record = true`).
@@ -413,7 +417,7 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             if let (None, Some(dir)) = (&record, &record_dir) {
                 record = Some(crate::live::new_take_in(dir)?);
             }
-            crate::live::demo(seconds, record, take, &retarget, &sinks)
+            crate::live::demo(seconds, record, record_dir, take, &retarget, &sinks)
         }
         Command::UdevRules => {
             print!("{}", crate::live::UDEV_RULES);
@@ -564,6 +568,26 @@ pub fn resolve(
 
 /// As [`resolve`], from a stored calibration file's contents.
 pub fn resolve_with(take: &Take, stored: StoredCalibration) -> anyhow::Result<pipeline::Replayed> {
+    let mut stored = stored;
+    // A take started mid-stream (from the page) has no T-pose hold: it solves with the calibration it recorded.
+    let mid_stream = take
+        .meta
+        .as_ref()
+        .and_then(|m| m.get("mid_stream"))
+        .and_then(|v| v.as_bool())
+        == Some(true);
+    if mid_stream && stored.body.is_none() {
+        if let Some(c) = take
+            .calibration
+            .as_ref()
+            .and_then(|v| Calibration::from_json(v).ok())
+        {
+            if stored.gloves.is_empty() {
+                stored.gloves = c.gloves.clone();
+            }
+            stored.body = Some(c);
+        }
+    }
     let cfg = SolverConfig {
         calibration: stored.body,
         gloves: stored.gloves,

@@ -108,6 +108,8 @@ pub struct TakeWriter {
     json_channels: Vec<(&'static str, u16)>,
     solved: Option<u16>,
     truth: Option<u16>,
+    /// `/tf` (`foxglove.FrameTransforms`), opened on first use.
+    tf: Option<u16>,
     skeleton_written: bool,
     poses_written: bool,
     /// Reused payload buffer (poses, JSON).
@@ -155,6 +157,7 @@ impl TakeWriter {
             json_channels: Vec::new(),
             solved: None,
             truth: None,
+            tf: None,
             skeleton_written: false,
             poses_written: false,
             buf: Vec::with_capacity(4096),
@@ -332,6 +335,36 @@ impl TakeWriter {
         result?;
         self.poses_written = true;
         Ok(())
+    }
+
+    /// Writes one pose as `foxglove.FrameTransforms` JSON (see [`crate::foxglove`]) to `/tf`, so Foxglove and
+    /// Lichtblick show the take's skeleton.
+    pub fn write_tf(&mut self, time_ns: u64, json: &[u8]) -> Result<()> {
+        let channel = match self.tf {
+            Some(id) => id,
+            None => {
+                let schema = self
+                    .mcap
+                    .add_schema(
+                        crate::foxglove::FRAME_TRANSFORMS,
+                        "jsonschema",
+                        crate::foxglove::FRAME_TRANSFORMS_SCHEMA.as_bytes(),
+                    )
+                    .map_err(|e| self.error("write /tf", e.into()))?;
+                let meta = BTreeMap::from([(
+                    "layout".to_string(),
+                    json_layout("foxglove.FrameTransforms: world > root (Y up) > HumanBodyBones, one per pose"),
+                )]);
+                let id = self
+                    .mcap
+                    .add_channel(schema, crate::foxglove::TOPIC_TF, JSON_ENCODING, &meta)
+                    .map_err(|e| self.error("write /tf", e.into()))?;
+                self.tf = Some(id);
+                id
+            }
+        };
+        self.write_message(channel, time_ns, Payload::Bytes(json))
+            .map_err(|e| self.error("write /tf", e))
     }
 
     /// Closes the open chunk and hands it to the OS (no fsync), so a killed process loses at
