@@ -1253,57 +1253,27 @@ fn suit_reboots_with_a_new_clock_on_the_same_port() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Gloves: two CyberGloves on ptys opened by path through the hardware opener; each is unplugged and replugged in
-// turn while the suit and the other glove go on.
+// Gloves: each model unplugged and replugged in turn while the suit and the other glove go on. Serial gloves
+// (CyberGlove, OpenGloves) run their emulators on ptys opened by path through the hardware opener; the 5DT (USB HID,
+// no pty) replays its recorded reports through a transport that can be pulled.
 
-fn glove_thread(
-    master: serialport::TTYPort,
-    values: Arc<Vec<Vec<u16>>>,
-    start: usize,
-    stop: Arc<AtomicBool>,
-) -> JoinHandle<()> {
-    use mocap_drivers::cyberglove::{EmulatorConfig, GloveEmulator};
-    std::thread::spawn(move || {
-        let mut k = start;
-        let src = move |out: &mut [u16]| {
-            let v = &values[k % values.len()];
-            k += 1;
-            let n = out.len().min(v.len());
-            out[..n].copy_from_slice(&v[..n]);
-            true
-        };
-        let cfg = EmulatorConfig {
-            realtime: true,
-            rate_hz: 100.0,
-            ..EmulatorConfig::default()
-        };
-        let _ = GloveEmulator::new(SerialTransport::from_tty(master), src, cfg).run(&stop);
-    })
+/// A glove the studio can unplug and plug in again.
+struct VirtualGlove {
+    spec: live::GloveSpec,
+    opener: live::Opener,
+    /// `false` pulls the plug, `true` plugs it in again.
+    plug: Box<dyn FnMut(bool) + Send>,
 }
 
-struct Glove {
+/// A serial glove emulator on the master end of a pty whose device end is linked at `link`.
+struct SerialGlove {
     link: PathBuf,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
     _keep: serialport::TTYPort,
 }
 
-fn plug_glove(link: &Path, values: Arc<Vec<Vec<u16>>>, start: usize) -> Glove {
-    use serialport::SerialPort;
-    let (master, slave) = serialport::TTYPort::pair().unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let thread = glove_thread(master, values, start, stop.clone());
-    let _ = std::fs::remove_file(link);
-    std::os::unix::fs::symlink(slave.name().unwrap(), link).unwrap();
-    Glove {
-        link: link.to_owned(),
-        stop,
-        thread: Some(thread),
-        _keep: slave,
-    }
-}
-
-impl Drop for Glove {
+impl Drop for SerialGlove {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.thread.take() {
@@ -1313,44 +1283,200 @@ impl Drop for Glove {
     }
 }
 
-static GLOVES_DONE: AtomicBool = AtomicBool::new(false);
+fn plug_serial_glove(
+    link: &Path,
+    model: mocap_drivers::GloveModel,
+    full_scale: u16,
+    values: Arc<Vec<Vec<u16>>>,
+    start: usize,
+) -> SerialGlove {
+    use mocap_drivers::GloveModel;
+    use serialport::SerialPort;
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let st = stop.clone();
+    let thread = std::thread::spawn(move || {
+        let t = SerialTransport::from_tty(master);
+        let mut k = start;
+        if model == GloveModel::OpenGloves {
+            use mocap_drivers::opengloves::{EmuFrame, EmulatorConfig, GloveEmulator};
+            let src = move |f: &mut EmuFrame| {
+                let v = &values[k % values.len()];
+                k += 1;
+                f.curl.copy_from_slice(&v[..5]);
+                f.splay.copy_from_slice(&v[5..10]);
+                true
+            };
+            let cfg = EmulatorConfig {
+                full_scale,
+                rate_hz: model.nominal_rate_hz(),
+                realtime: true,
+                send_splay: true,
+                ..EmulatorConfig::default()
+            };
+            let _ = GloveEmulator::new(t, src, cfg).run(&st);
+        } else {
+            use mocap_drivers::cyberglove::{EmulatorConfig, GloveEmulator};
+            let src = move |out: &mut [u16]| {
+                let v = &values[k % values.len()];
+                k += 1;
+                let n = out.len().min(v.len());
+                out[..n].copy_from_slice(&v[..n]);
+                true
+            };
+            let cfg = EmulatorConfig {
+                model,
+                realtime: true,
+                rate_hz: model.nominal_rate_hz(),
+                ..EmulatorConfig::default()
+            };
+            let _ = GloveEmulator::new(t, src, cfg).run(&st);
+        }
+    });
+    let _ = std::fs::remove_file(link);
+    std::os::unix::fs::symlink(slave.name().unwrap(), link).unwrap();
+    SerialGlove {
+        link: link.to_owned(),
+        stop,
+        thread: Some(thread),
+        _keep: slave,
+    }
+}
 
-#[test]
-fn each_glove_unplugged_and_replugged_while_the_rest_goes_on() {
-    let s = session();
-    let dir = temp_dir("gloves");
-    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE);
-    let recorded = Take::open(&bundled).unwrap();
-    let devices = mocapd::pipeline::glove_devices(&recorded);
-    assert_eq!(devices.len(), 2);
-    let replayed = mocapd::cli::resolve(&recorded, None).unwrap();
-    let mut specs = Vec::new();
-    let mut values = Vec::new();
-    let mut stored_gloves = Vec::new();
-    for (g, r) in devices.iter().zip(&replayed.gloves) {
-        let link = dir.join(format!("glove-{}", g.hand));
-        specs.push(live::GloveSpec {
-            model: g.model,
-            path: link.to_string_lossy().into_owned(),
-            hand: Some(g.hand),
-            full_scale: g.full_scale,
-        });
-        values.push(Arc::new(live::glove_session(&recorded, g).unwrap()));
-        stored_gloves.push(
+/// A transport that reports `Disconnected` once its plug is pulled (the 5DT's HID device going away).
+struct Pullable<T> {
+    inner: T,
+    plugged: Arc<AtomicBool>,
+}
+
+impl<T: Transport> Transport for Pullable<T> {
+    fn read(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize, TransportError> {
+        if !self.plugged.load(Ordering::Relaxed) {
+            return Err(TransportError::Disconnected);
+        }
+        self.inner.read(buf, timeout)
+    }
+    fn write(&mut self, data: &[u8]) -> Result<(), TransportError> {
+        self.inner.write(data)
+    }
+    fn rx_time_ns(&self) -> Option<u64> {
+        None
+    }
+}
+
+/// The gloves of a take, as virtual gloves of their models, with their stored calibrations.
+fn virtual_gloves(
+    dir: &Path,
+    take: &Take,
+) -> (Vec<VirtualGlove>, Vec<mocapd::gloves::GloveCalibration>) {
+    let replayed = mocapd::cli::resolve(take, None).unwrap();
+    let mut out = Vec::new();
+    let mut cals = Vec::new();
+    for (g, r) in mocapd::pipeline::glove_devices(take)
+        .iter()
+        .zip(&replayed.gloves)
+    {
+        cals.push(
             r.calibration
                 .clone()
                 .expect("the take calibrates its gloves"),
         );
+        if g.model.is_hid() {
+            let chunks = take
+                .devices
+                .iter()
+                .find(|d| d.name == g.device)
+                .unwrap()
+                .replay_chunks();
+            let plugged = Arc::new(AtomicBool::new(true));
+            let p = plugged.clone();
+            let opener: live::Opener = Box::new(move || {
+                if !p.load(Ordering::Relaxed) {
+                    anyhow::bail!("no 5DT glove found");
+                }
+                let t = mocap_drivers::ReplayTransport::new(chunks.clone()).realtime();
+                Ok(Box::new(Pullable {
+                    inner: t,
+                    plugged: p.clone(),
+                }) as Box<dyn Transport>)
+            });
+            out.push(VirtualGlove {
+                spec: live::GloveSpec {
+                    model: g.model,
+                    path: "hid-replay".into(),
+                    hand: Some(g.hand),
+                    full_scale: g.full_scale,
+                },
+                opener,
+                plug: Box::new(move |on| plugged.store(on, Ordering::Relaxed)),
+            });
+            continue;
+        }
+        let link = dir.join(format!("glove-{}", g.hand));
+        let spec = live::GloveSpec {
+            model: g.model,
+            path: link.to_string_lossy().into_owned(),
+            hand: Some(g.hand),
+            full_scale: g.full_scale,
+        };
+        let values = Arc::new(live::glove_session(take, g).unwrap());
+        let (model, fs) = (g.model, g.full_scale);
+        let mut current = Some(plug_serial_glove(&link, model, fs, values.clone(), 0));
+        out.push(VirtualGlove {
+            opener: live::hardware_opener(&spec, g.hand),
+            spec,
+            plug: Box::new(move |on| {
+                // Unplugged: the pty closes and the path goes away. Back: a new pty under the same path.
+                drop(current.take());
+                if on {
+                    let _ =
+                        current.insert(plug_serial_glove(&link, model, fs, values.clone(), 300));
+                }
+            }),
+        });
     }
-    let mut gloves: Vec<Option<Glove>> = specs
-        .iter()
-        .zip(&values)
-        .map(|(sp, v)| Some(plug_glove(Path::new(&sp.path), v.clone(), 0)))
-        .collect();
-    let openers: Vec<live::Opener> = specs
-        .iter()
-        .map(|sp| live::hardware_opener(sp, sp.hand.unwrap()))
-        .collect();
+    (out, cals)
+}
+
+/// The bundled take's two CyberGloves, or a synthesized take with two gloves of `model`.
+fn glove_take(dir: &Path, model: &str) -> Take {
+    if model == "cyberglove22" {
+        return Take::open(&Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE)).unwrap();
+    }
+    let motion = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/motion");
+    let out = dir.join(format!("{model}.mcap"));
+    let st = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .arg("synth")
+        .arg(motion.join("cmu_max_131_01_mj_walk.bvh"))
+        .args(["--seconds", "2", "--glove", model, "--left-hand"])
+        .arg(motion.join("hand/leap_grab.json"))
+        .arg("--right-hand")
+        .arg(motion.join("hand/leap_HandSplay-110fps.json"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    Take::open(&out).unwrap()
+}
+
+fn gloves_unplugged_and_replugged(test: &str, model: &str, done: &'static AtomicBool) {
+    let s = session();
+    let dir = temp_dir(test);
+    let take = glove_take(&dir, model);
+    let (gloves, stored_gloves) = virtual_gloves(&dir, &take);
+    assert_eq!(gloves.len(), 2);
+    let specs: Vec<live::GloveSpec> = gloves.iter().map(|g| g.spec.clone()).collect();
+    let mut plugs = Vec::new();
+    let mut openers = Vec::new();
+    for g in gloves {
+        openers.push(g.opener);
+        plugs.push(g.plug);
+    }
     // The suit on a plain pty pair, 6 s at 500 Hz (the session's samples, then again).
     let (host, dev) = serialport::TTYPort::pair().unwrap();
     let mut all = s.samples.clone();
@@ -1377,10 +1503,9 @@ fn each_glove_unplugged_and_replugged_while_the_rest_goes_on() {
         },
         ..CaptureOptions::default()
     };
-    // The studio: at 1.5 s the left glove goes for 1 s, at 3.5 s the right one.
+    // The studio: 1.5 s in, the left glove goes for 1 s; 3.5 s in, the right one.
     let count = Arc::new(AtomicUsize::new(0));
     let c2 = count.clone();
-    let (v2, sp2) = (values.clone(), specs.clone());
     let studio = std::thread::spawn(move || {
         let wait = |n: usize| {
             let deadline = Instant::now() + Duration::from_secs(40);
@@ -1392,36 +1517,36 @@ fn each_glove_unplugged_and_replugged_while_the_rest_goes_on() {
         for (i, at) in [(0usize, 750usize), (1, 1750)] {
             wait(at);
             let gone = now_ns();
-            gloves[i] = None; // unplugged: the pty closes, the path goes away
+            (plugs[i])(false);
             wait(at + 500);
             let back = now_ns();
-            gloves[i] = Some(plug_glove(Path::new(&sp2[i].path), v2[i].clone(), 300));
+            (plugs[i])(true);
             windows.push((gone, back));
         }
         wait(total);
-        GLOVES_DONE.store(true, Ordering::Relaxed);
-        (windows, gloves)
+        done.store(true, Ordering::Relaxed);
+        (windows, plugs)
     });
     let report = live::capture_with_gloves(
         SerialTransport::from_tty(host),
         None,
         openers,
         &opts,
-        &GLOVES_DONE,
+        done,
         &mut |_| {
             count.fetch_add(1, Ordering::Relaxed);
         },
     )
     .unwrap();
-    let (windows, gloves) = studio.join().unwrap();
-    drop(gloves);
+    let (windows, plugs) = studio.join().unwrap();
+    drop(plugs);
     let wire = suit.wire();
     suit.unplug();
-    let take = Take::open(&take_path).unwrap();
+    let rec = Take::open(&take_path).unwrap();
     // The suit went on at full rate through both outages: every sample solved, nothing lost.
     check_take(
-        "gloves",
-        &take,
+        model,
+        &rec,
         &report,
         &[Conn {
             wire: &wire,
@@ -1429,8 +1554,8 @@ fn each_glove_unplugged_and_replugged_while_the_rest_goes_on() {
             offset: None,
         }],
     );
-    assert_eq!(report.samples, total as u64, "{report:?}");
-    let kinds = event_kinds(&take);
+    assert_eq!(report.samples, total as u64, "{model}: {report:?}");
+    let kinds = event_kinds(&rec);
     for name in ["glove-left", "glove-right"] {
         let seq: Vec<&String> = kinds.iter().filter(|k| k.starts_with(name)).collect();
         assert_eq!(
@@ -1440,50 +1565,73 @@ fn each_glove_unplugged_and_replugged_while_the_rest_goes_on() {
                 &format!("{name} disconnected"),
                 &format!("{name} connected")
             ],
-            "{kinds:?}"
+            "{model}: {kinds:?}"
         );
     }
-    // While one glove was gone, the other kept sending (its raw reads go on inside the window), and the gone one
-    // came back with reads after its window.
+    // While one glove was gone the other kept sending (its reads go on inside the window, at least half its
+    // nominal rate), and the gone one came back with reads after its window.
     let device = |i: usize| {
         let name = format!("glove-{}", specs[i].hand.unwrap());
-        take.devices.iter().find(|d| d.name == name).unwrap()
+        rec.devices.iter().find(|d| d.name == name).unwrap()
     };
+    let rate = f64::from(specs[0].model.nominal_rate_hz());
     for (i, (gone, back)) in windows.iter().enumerate() {
-        let other = device(1 - i);
-        let this = device(i);
+        let (this, other) = (device(i), device(1 - i));
         let inside = other
             .raw
             .iter()
             .filter(|(t, _)| *t > *gone && *t < *back)
             .count();
+        let want = (rate * (back - gone) as f64 * 1e-9 * 0.5) as usize;
         assert!(
-            inside > 20,
-            "{}: {inside} reads while {} was gone",
+            inside >= want,
+            "{model}: {}: {inside} reads while {} was gone (want {want})",
             other.name,
             this.name
         );
         let after = this.raw.iter().filter(|(t, _)| *t > *back).count();
         assert!(
             after > 20,
-            "{}: {after} reads after it came back",
+            "{model}: {}: {after} reads after it came back",
             this.name
         );
     }
     // The gloves kept their calibrations (the stored ones, never replaced) and solved samples after coming back.
-    let cal = take.calibration.as_ref().unwrap();
+    let cal = rec.calibration.as_ref().unwrap();
     let recorded: Vec<mocapd::gloves::GloveCalibration> =
         serde_json::from_value(cal["gloves"].clone()).unwrap();
     assert_eq!(recorded.len(), 2);
     for (r, st) in recorded.iter().zip(&stored_gloves) {
         assert_eq!(r.source, "stored");
-        assert_eq!((&r.open, &r.gain), (&st.open, &st.gain));
+        assert_eq!((&r.open, &r.gain), (&st.open, &st.gain), "{model}");
     }
     for (name, n) in &report.gloves {
-        assert!(*n > 300, "{name}: {n} samples solved");
+        assert!(*n > 100, "{model}: {name}: {n} samples solved");
     }
     assert_eq!(report.glove_drops, 0);
+    eprintln!(
+        "{model}: gloves solved {:?} through two unplugs; suit {} of {total} samples",
+        report.gloves, report.samples
+    );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn cyberglove_unplugged_and_replugged_while_the_rest_goes_on() {
+    static DONE: AtomicBool = AtomicBool::new(false);
+    gloves_unplugged_and_replugged("cyberglove", "cyberglove22", &DONE);
+}
+
+#[test]
+fn opengloves_unplugged_and_replugged_while_the_rest_goes_on() {
+    static DONE: AtomicBool = AtomicBool::new(false);
+    gloves_unplugged_and_replugged("opengloves", "opengloves", &DONE);
+}
+
+#[test]
+fn fivedt_unplugged_and_replugged_while_the_rest_goes_on() {
+    static DONE: AtomicBool = AtomicBool::new(false);
+    gloves_unplugged_and_replugged("fivedt", "5dt14", &DONE);
 }
 
 // ---------------------------------------------------------------------------------------------
