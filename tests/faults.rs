@@ -30,6 +30,19 @@ const RATE: u16 = 500;
 /// The largest reconnect time the issue allows, from the port reappearing to the first new pose.
 const RECONNECT_BOUND: Duration = Duration::from_secs(2);
 
+/// Pseudo-terminals are opened without `O_CLOEXEC` (serialport's `pair()`), so a child spawned while one is open
+/// keeps it open for its whole life, and closing "our" end no longer hangs the pty up. Tests that spawn children
+/// hold this lock for writing; tests with ptys whose unplug matters hold it for reading.
+static FORK: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+fn ptys() -> std::sync::RwLockReadGuard<'static, ()> {
+    FORK.read().unwrap_or_else(|e| e.into_inner())
+}
+
+fn forks() -> std::sync::RwLockWriteGuard<'static, ()> {
+    FORK.write().unwrap_or_else(|e| e.into_inner())
+}
+
 fn now_ns() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -433,6 +446,7 @@ struct LinkRun {
 /// suit is already streaming (started by an earlier host) and the daemon opens the port in the middle of a frame.
 fn run_link(test: &str, n: usize, t0_us: u32, plan: Plan, mid_stream: bool) -> LinkRun {
     let s = session();
+    let _ptys = ptys();
     let dir = temp_dir(test);
     let (host, dev) = serialport::TTYPort::pair().unwrap();
     let mut host = SerialTransport::from_tty(host);
@@ -934,6 +948,7 @@ fn replug(
     extra: impl FnOnce(&Path) -> Vec<Plugged> + Send + 'static,
 ) -> ReplugRun {
     let s = session();
+    let _ptys = ptys();
     let dir = temp_dir(test);
     let (first, second) = (900, 600);
     let (a, _) = plug(
@@ -1151,6 +1166,7 @@ fn suit_reboots_with_a_new_clock_on_the_same_port() {
     // No unplug: the suit resets (firmware watchdog) and boots again with a new clock; the driver sees IDENT
     // mid-stream.
     let s = session();
+    let _ptys = ptys();
     let dir = temp_dir("reboot");
     let (host, dev) = serialport::TTYPort::pair().unwrap();
     let first = 900usize;
@@ -1467,7 +1483,11 @@ fn glove_take(dir: &Path, model: &str) -> Take {
 fn gloves_unplugged_and_replugged(test: &str, model: &str, done: &'static AtomicBool) {
     let s = session();
     let dir = temp_dir(test);
-    let take = glove_take(&dir, model);
+    let take = {
+        let _forks = forks();
+        glove_take(&dir, model)
+    };
+    let _ptys = ptys();
     let (gloves, stored_gloves) = virtual_gloves(&dir, &take);
     assert_eq!(gloves.len(), 2);
     let specs: Vec<live::GloveSpec> = gloves.iter().map(|g| g.spec.clone()).collect();
@@ -1642,6 +1662,7 @@ fn vmc_receiver_vanishes_and_comes_back() {
     use mocapd::sinks::{vmc, Sinks, SINK_QUEUE};
     use std::net::UdpSocket;
     let s = session();
+    let _ptys = ptys();
     let dir = temp_dir("vmc");
     let receiver = UdpSocket::bind("127.0.0.1:0").unwrap();
     let addr = receiver.local_addr().unwrap();
@@ -1859,6 +1880,7 @@ fn python_mcap_summary(path: &Path) -> Option<serde_json::Value> {
 #[test]
 fn ctrl_c_during_a_take_leaves_a_clean_indexed_file() {
     let s = session();
+    let _forks = forks();
     let dir = temp_dir("ctrlc");
     let (p, _) = plug(&dir, "suit0", s.samples.clone(), emulator_cfg(1_000, true));
     let mut child = mocapd_run(&dir, &[], &[]);
@@ -1898,6 +1920,7 @@ fn ctrl_c_during_a_take_leaves_a_clean_indexed_file() {
 #[test]
 fn kill_9_during_a_take_recovers_up_to_the_last_chunk() {
     let s = session();
+    let _forks = forks();
     let dir = temp_dir("kill9");
     let (p, _) = plug(&dir, "suit0", s.samples.clone(), emulator_cfg(1_000, true));
     let mut child = mocapd_run(&dir, &[], &[]);
@@ -1930,6 +1953,7 @@ fn kill_9_during_a_take_recovers_up_to_the_last_chunk() {
 fn disk_full_during_a_take_capture_goes_on_and_says_so() {
     use std::net::UdpSocket;
     let s = session();
+    let _forks = forks();
     let dir = temp_dir("diskfull");
     let mut twice = s.samples.clone();
     twice.extend_from_slice(&s.samples);
