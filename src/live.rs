@@ -766,8 +766,8 @@ fn capture_inner<T: Transport>(
         let polled = d.poll(POLL_TIMEOUT, &mut |ev| s.on_event(&ev));
         if let Some(other) = s.foreign.take() {
             // Not the take's suit: leave it stopped, close the port (its bytes are not recorded) and look again.
+            // Its counters are not the take's.
             send_stop(d);
-            done = done.with(Some(d.stats()));
             driver = None;
             let expected = s.serial.clone().unwrap_or_default();
             if !s.other_suits.contains(&other) {
@@ -977,17 +977,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         ..opts
     };
     let stop = interrupt_flag();
-    let quiet = args.quiet;
-    let mut reopen = move || match ports.open(BAUD) {
-        Ok((t, path)) => {
-            if !quiet && ports.is_pattern() {
-                eprintln!("exo: opened {path}");
-            }
-            Ok(t)
-        }
-        // Not there (yet): the capture loop tries again.
-        Err(_) => Err(TransportError::Disconnected),
-    };
+    let mut reopen = reopen_suit(ports, args.quiet);
     let report = capture_with_gloves(
         transport,
         Some(&mut reopen),
@@ -1007,6 +997,23 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         l.finish()?;
     }
     check_recorded(&report, args.record.as_deref())
+}
+
+/// `run`'s reopen: the next port `ports` matches that opens, or `Disconnected` while there is none (the capture loop
+/// tries again every [`REOPEN_EVERY`]).
+pub fn reopen_suit(
+    mut ports: SuitPorts,
+    quiet: bool,
+) -> impl FnMut() -> Result<SerialTransport, TransportError> {
+    move || match ports.open(BAUD) {
+        Ok((t, path)) => {
+            if !quiet && ports.is_pattern() {
+                eprintln!("exo: opened {path}");
+            }
+            Ok(t)
+        }
+        Err(_) => Err(TransportError::Disconnected),
+    }
 }
 
 /// The sinks `--vmc` and friends ask for, running.

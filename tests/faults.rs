@@ -1006,20 +1006,8 @@ fn replug(
         done2.store(true, Ordering::Relaxed);
         (wire_a, b, back, others)
     });
-    let mut open = move || match ports.open(live::BAUD) {
-        Ok((t, path)) => {
-            if std::env::var_os("FAULTS_VERBOSE").is_some() {
-                eprintln!("opened {path}");
-            }
-            Ok(t)
-        }
-        Err(e) => {
-            if std::env::var_os("FAULTS_VERBOSE").is_some() {
-                eprintln!("open: {e:#}");
-            }
-            Err(TransportError::Disconnected)
-        }
-    };
+    // `run`'s own reopen.
+    let mut open = live::reopen_suit(ports, opts.quiet);
     let seen3 = seen.clone();
     let report = live::capture_reconnecting(t, &mut open, &opts, &done, &mut |p| {
         seen3.lock().unwrap().poses.push((Instant::now(), *p));
