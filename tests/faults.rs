@@ -1081,6 +1081,23 @@ impl ReplugRun {
             "{what}: the new boot's clock restarts the seq"
         );
         assert_eq!(self.poses.len(), 1500, "{what}");
+        // The take replays into the poses it was captured with, across the replug.
+        let again = mocapd::pipeline::replay(&self.take, "exo", SolverConfig::default(), |_, _| {})
+            .unwrap();
+        assert_eq!(again.poses.len(), self.take.solved.len(), "{what}: replay");
+        for (r, p) in again.poses.iter().zip(&self.take.solved) {
+            assert_eq!(
+                (r.seq, r.t_us, r.flags),
+                (p.seq, p.t_us, p.flags),
+                "{what}: replay"
+            );
+            assert_eq!(
+                &r.local[..],
+                &p.rotations[..],
+                "{what}: replay seq {}",
+                p.seq
+            );
+        }
         eprintln!(
             "{what}: reconnected {:.0} ms after the port came back; {} poses, calibration kept ({})",
             self.reconnect.as_secs_f64() * 1e3,
