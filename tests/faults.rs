@@ -10,6 +10,28 @@
 //!
 //! Real-time tests: they assert on content, with generous timeouts, never on timing (except the 2 s reconnect
 //! bound the issue demands, measured from the moment the port reappears).
+//!
+//! Inventory (issue 6): fault → what covered it before → what this file adds.
+//! - open mid-frame / mid-stream: `drivers/tests/it/{garbage,driver}.rs` (decoder, replay) → over a pty into a take:
+//!   [`opened_mid_frame_in_a_running_stream`].
+//! - bit errors, dropped bytes: `garbage.rs` (decoder only) → through the daemon, poses checked against a clean
+//!   replay: [`bit_errors_one_in_a_thousand_bytes`], [`dropped_bytes_one_in_a_thousand`].
+//! - seq gaps, clock wrap: `driver.rs` (replay), `pty.rs` (driver) → filled, flagged, counted in a take:
+//!   [`sequence_gaps_are_filled_and_flagged`], [`suit_clock_wraps_mid_take`].
+//! - MAG, STALE: driver counters only → the solver keeps the last good value: [`mag_and_stale_words_keep_the_last_good_value`].
+//! - LOG, STATUS interleaved: the emulator's STATUS only → injected between samples: [`log_and_status_interleaved_with_samples`].
+//! - descriptor corrupted or missing: `driver.rs` (one lost CHANNEL, replay) → IDENT and CHANNEL damaged or lost over
+//!   a pty: [`corrupted_channel_descriptor_is_asked_for_again`], [`missing_descriptor_messages_are_asked_for_again`].
+//! - unplug/replug: `tests/live.rs` (a reopen closure handing a new pty, no path) → by path, same and another name,
+//!   a foreign suit, a reboot on the same port, 2 s bound: the `suit_*` tests and
+//!   [`a_different_suit_on_the_new_path_is_reported_not_recorded`].
+//! - gloves: reopen threads, untested for unplug → each model unplugged and replugged: the `*_unplugged_and_replugged_*` tests.
+//! - sink stalls / vanishes: `tests/vmc.rs` (a receiver that never reads) → one that goes and comes back:
+//!   [`vmc_receiver_vanishes_and_comes_back`].
+//! - disk full: nothing → [`disk_full_during_a_take_capture_goes_on_and_says_so`].
+//! - kill -9: `tests/recording.rs` (a child writer, not the daemon) → `mocapd run` killed:
+//!   [`kill_9_during_a_take_recovers_up_to_the_last_chunk`].
+//! - Ctrl-C: nothing → [`ctrl_c_during_a_take_leaves_a_clean_indexed_file`].
 
 use mocap_drivers::exo1::*;
 use mocap_drivers::{SerialTransport, Transport, TransportError};
