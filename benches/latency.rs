@@ -1,6 +1,6 @@
 //! End-to-end latency: a suit sample's last byte written to the pseudo-terminal → the VMC datagram carrying its
-//! pose received on a loopback UDP socket, at 1000 Hz with two gloves, every sink `start_sinks` can start, and
-//! recording on. `cargo bench --bench latency`.
+//! pose received on a loopback UDP socket, at 1000 Hz with two gloves, every sink on (VMC, and the web sink with a
+//! Foxglove client subscribed to every channel and reading) and recording on. `cargo bench --bench latency`.
 //!
 //! The suit emulator writes through a wrapper that stamps `Instant::now()` right after each write returns and
 //! decodes the frame it wrote, so every SAMPLE has a write time keyed by its seq. The capture's sink closure stamps
@@ -21,6 +21,8 @@ use mocap_drivers::{GloveModel, SerialTransport, Transport, TransportError};
 use mocapd::cli::SinkArgs;
 use mocapd::live::{self, CaptureOptions, GloveSpec, Opener};
 use mocapd::sinks::vmc::{to_unity_position, to_unity_rotation};
+use mocapd::sinks::web::{WebConfig, WebSink};
+use mocapd::sinks::SINK_QUEUE;
 use mocapd::synth::{self, SynthOptions};
 use std::collections::HashMap;
 use std::net::UdpSocket;
@@ -276,6 +278,8 @@ fn glove(
 /// One live run's figures.
 struct Run {
     vmc_rate: f32,
+    /// Binary (Foxglove Message Data) frames the reading web client received.
+    web_messages: u64,
     /// Samples written in the measured window.
     samples: usize,
     /// Of those, samples whose pose went out in a datagram (timed).
@@ -358,13 +362,20 @@ fn live_run(
         openers.push(o);
         glove_threads.push(t);
     }
-    // Every sink start_sinks builds, at its default, with VMC to our socket at the rate under test.
+    // Every sink start_sinks builds, at its default, with VMC to our socket at the rate under test; the web sink
+    // (Foxglove feed and page) on a free loopback port, with a Foxglove client subscribed to every channel and
+    // reading, so its encoding and sending run as they do when someone watches.
     let sink_args = SinkArgs {
         vmc: Some(target),
         vmc_rate,
+        web: None,
         ..SinkArgs::all_defaults()
     };
-    let sinks = live::start_sinks(&sink_args).expect("sinks");
+    let mut sinks = live::start_sinks(&sink_args).expect("sinks");
+    let web = WebSink::start(&WebConfig::new("127.0.0.1:0", None), sinks.feed_or_new())
+        .expect("web sink");
+    let web_client = foxglove_client(web.addr(), rx_stop.clone());
+    sinks.spawn(web, SINK_QUEUE).expect("web sink thread");
     let take = dir.join(format!("latency-{vmc_rate}.mcap"));
     let _ = std::fs::remove_file(&take);
     let opts = CaptureOptions {
@@ -374,6 +385,7 @@ fn live_run(
         port: "pty".into(),
         gloves: specs,
         sink_stats: sinks.stats(),
+        feed: sinks.feed(),
         ..CaptureOptions::default()
     };
     let mut pushed: Vec<Pushed> = Vec::with_capacity(40_000);
@@ -404,6 +416,7 @@ fn live_run(
     std::thread::sleep(Duration::from_millis(50));
     rx_stop.store(true, Ordering::Relaxed);
     let grams = rx_thread.join().expect("receiver");
+    let web_messages = web_client.join().expect("foxglove client");
     let _ = std::fs::remove_file(&take);
 
     // Poses by key (a key seen twice is ambiguous and dropped) and by seq.
@@ -475,6 +488,7 @@ fn live_run(
         unmatched_datagrams: unmatched,
         t_mismatch,
         sinks: sink_summaries,
+        web_messages,
         report: format!(
             "capture: {} samples, {} poses, decode errors {}, lost {}, recorder drops {}, gloves {:?}, glove drops {}",
             report.samples,
@@ -584,10 +598,20 @@ fn main() {
             r.unmatched_datagrams,
             r.t_mismatch
         );
-        println!("  {}; sinks: {}", r.report, r.sinks.join(", "));
+        println!(
+            "  {}; sinks: {}; the Foxglove client read {} messages",
+            r.report,
+            r.sinks.join(", "),
+            r.web_messages
+        );
     }
     for (_, r) in &runs {
         assert!(r.end_to_end.n > 0, "VMC {} Hz: no sample timed", r.vmc_rate);
+        assert!(
+            r.web_messages > 0,
+            "VMC {} Hz: the web client got nothing",
+            r.vmc_rate
+        );
     }
     assert!(
         runs[0].1.samples >= 10_000,
@@ -601,4 +625,56 @@ fn loadavg() -> String {
         .ok()
         .and_then(|s| s.split_whitespace().next().map(str::to_owned))
         .unwrap_or_else(|| "?".into())
+}
+
+/// A Foxglove WebSocket client on `addr`: subscribes to every advertised channel and reads until `stop`; returns
+/// the binary messages it received.
+fn foxglove_client(
+    addr: std::net::SocketAddr,
+    stop: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<u64> {
+    use tungstenite::client::IntoClientRequest;
+    std::thread::spawn(move || {
+        let stream = std::net::TcpStream::connect(addr).expect("connect to the web sink");
+        stream
+            .set_read_timeout(Some(Duration::from_millis(100)))
+            .unwrap();
+        let mut req = format!("ws://{addr}/").into_client_request().unwrap();
+        req.headers_mut().insert(
+            "Sec-WebSocket-Protocol",
+            "foxglove.websocket.v1".parse().unwrap(),
+        );
+        let (mut ws, _) = tungstenite::client(req, stream).expect("websocket handshake");
+        let (mut binary, mut next_id) = (0u64, 0u32);
+        while !stop.load(Ordering::Relaxed) {
+            match ws.read() {
+                Ok(tungstenite::Message::Text(t)) => {
+                    let v: serde_json::Value = serde_json::from_str(t.as_str()).unwrap_or_default();
+                    if v["op"] == "advertise" {
+                        let subs: Vec<serde_json::Value> = v["channels"]
+                            .as_array()
+                            .into_iter()
+                            .flatten()
+                            .map(|c| {
+                                next_id += 1;
+                                serde_json::json!({ "id": next_id, "channelId": c["id"] })
+                            })
+                            .collect();
+                        let msg = serde_json::json!({ "op": "subscribe", "subscriptions": subs });
+                        ws.send(tungstenite::Message::text(msg.to_string()))
+                            .expect("subscribe");
+                    }
+                }
+                Ok(tungstenite::Message::Binary(_)) => binary += 1,
+                Ok(_) => {}
+                Err(tungstenite::Error::Io(e))
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) => {}
+                Err(_) => break,
+            }
+        }
+        binary
+    })
 }
