@@ -1309,6 +1309,9 @@ fn start_sinks_inner(
             "vmc: sending to {} at {} Hz (VSeeFace, VMC-compatible receivers)",
             cfg.target, cfg.rate_hz
         );
+        eprintln!(
+            "vmc: while nothing listens there, its error counter counts the refused datagrams; capture is unaffected"
+        );
         sinks.spawn(vmc::VmcSender::new(cfg)?, SINK_QUEUE)?;
     }
     if args.web_token.is_some() && args.web.is_none() {

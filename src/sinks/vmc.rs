@@ -212,9 +212,20 @@ impl VmcSender {
         };
         let mut ok = true;
         for g in grams {
-            if self.socket.send(&g).is_err() {
-                stats.errors.fetch_add(1, Ordering::Relaxed);
-                ok = false;
+            match self.socket.send(&g) {
+                Ok(_) => {}
+                // The error of an earlier datagram (ICMP port unreachable) comes back on this send, which then
+                // did not go: counted, and this datagram is sent again so a receiver that is back gets it whole.
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {
+                    stats.errors.fetch_add(1, Ordering::Relaxed);
+                    if self.socket.send(&g).is_err() {
+                        ok = false;
+                    }
+                }
+                Err(_) => {
+                    stats.errors.fetch_add(1, Ordering::Relaxed);
+                    ok = false;
+                }
             }
         }
         ok
