@@ -431,6 +431,29 @@ fn the_page_in_headless_chromium_shows_a_moving_skeleton_and_its_buttons_record_
         orbited > 50,
         "dragging did not orbit the view ({orbited} pixels changed)"
     );
+    // The device table: the suit at its rate with its battery and latency; the web sink's
+    // counters in the sink table.
+    let devices = r["tables"]["devices"].as_array().expect("device rows");
+    let row = |name: &str| {
+        devices
+            .iter()
+            .find(|d| d[0].as_str() == Some(name))
+            .unwrap_or_else(|| panic!("no {name} row: {r}"))
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_str().unwrap().to_string())
+            .collect::<Vec<_>>()
+    };
+    let exo = row("exo");
+    let rate: f64 = exo[1].split_whitespace().next().unwrap().parse().unwrap();
+    assert!((200.0..=260.0).contains(&rate), "suit rate {exo:?}");
+    assert!(
+        exo[3].contains('V') && exo[4].contains("ms"),
+        "battery and latency: {exo:?}"
+    );
+    let sinks = r["tables"]["sinks"].to_string();
+    assert!(sinks.contains("web"), "{sinks}");
     let msgs = r["messages"].to_string();
     assert!(
         msgs.contains("not recording") && msgs.contains("recording: "),

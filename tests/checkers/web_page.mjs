@@ -41,6 +41,10 @@ try {
   await page.click("#stop");
   await waitMsg("wrote .*take-");
   report.status = await page.evaluate(() => window.mocapStatus);
+  // What the operator reads: the device table (rate, lost, battery, latency) and the sink table, as text rows.
+  await page.waitForFunction(() => document.querySelectorAll("#devices tbody tr").length > 0, null, { timeout: 30000 });
+  report.tables = await page.evaluate(() => Object.fromEntries(["devices", "sinks"].map(id =>
+    [id, [...document.querySelectorAll("#" + id + " tbody tr")].map(tr => [...tr.cells].map(c => c.textContent.trim()))])));
 } catch (e) {
   report.errors.push(String(e));
 } finally {
