@@ -352,16 +352,36 @@ pub struct PoseFile {
 
 impl MappingFile {
     pub fn load(path: &Path) -> anyhow::Result<MappingFile> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        Self::parse(&text).with_context(|| format!("mapping file {}", path.display()))
+        let text = crate::files::read_text(path, crate::files::MAX_TOML_BYTES)?;
+        Self::parse(&text).with_context(|| format!("{}: not a bone mapping file", path.display()))
     }
 
     pub fn parse(text: &str) -> anyhow::Result<MappingFile> {
-        let f: MappingFile = toml::from_str(text)?;
+        let f: MappingFile = toml::from_str(text).map_err(|e| {
+            // The message alone, at its line and column (toml's own Display quotes the line,
+            // which may be megabytes long).
+            let at = e.span().map(|s| {
+                let before = &text.as_bytes()[..s.start.min(text.len())];
+                let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+                let col = before.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
+                format!("line {line}, column {col}: ")
+            });
+            anyhow::anyhow!("{}{}", at.unwrap_or_default(), e.message().trim())
+        })?;
         for b in f.bones.keys() {
             if bone_index(b).is_none() {
                 bail!("[bones]: {b:?} is not a HumanBodyBones name");
+            }
+        }
+        if let Some(p) = &f.pose {
+            if let Some(o) = p.rest.as_deref().filter(|r| !matches!(*r, "auto" | "bind")) {
+                bail!("[pose] rest = {o:?}: expected \"auto\" or \"bind\"");
+            }
+            for (j, q) in &p.rotations {
+                let l = Quat::from_array(*q).length();
+                if !q.iter().all(|v| v.is_finite()) || !l.is_finite() || l <= 0.5 {
+                    bail!("[pose.rotations] {j:?}: {q:?} is not a rotation [x, y, z, w]");
+                }
             }
         }
         Ok(f)
@@ -530,7 +550,7 @@ impl BoneMap {
                         .index_of(j)
                         .with_context(|| format!("[pose.rotations] {j:?}: no such joint"))?;
                     let q = Quat::from_array(*q);
-                    if q.length().is_nan() || q.length() <= 0.5 {
+                    if !q.is_finite() || !q.length().is_finite() || q.length() <= 0.5 {
                         bail!("[pose.rotations] {j:?}: not a rotation [x, y, z, w]");
                     }
                     pose.rotations.push((ji, q.normalize()));

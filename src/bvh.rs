@@ -378,9 +378,8 @@ impl Bvh {
 
     /// Read and parse a BVH file.
     pub fn from_path(path: &Path) -> anyhow::Result<Bvh> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("reading BVH file {}", path.display()))?;
-        Bvh::parse(&text).with_context(|| format!("parsing BVH file {}", path.display()))
+        let text = crate::files::read_text(path, crate::files::MAX_BVH_BYTES)?;
+        Bvh::parse(&text).with_context(|| format!("{}: not a valid BVH file", path.display()))
     }
 
     pub fn num_frames(&self) -> usize {

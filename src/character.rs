@@ -127,9 +127,9 @@ impl Character {
             };
             return Ok(c);
         }
-        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let bytes = crate::files::read_bounded(path, crate::files::MAX_CHARACTER_BYTES)?;
         Character::from_gltf_bytes(&bytes, path)
-            .with_context(|| format!("loading character {}", path.display()))
+            .with_context(|| format!("{}: cannot load the character", path.display()))
     }
 
     /// A character from a BVH hierarchy: rest = bind = the OFFSETs with zero rotations.
@@ -192,6 +192,7 @@ impl Character {
     /// A character from glTF or GLB bytes; `path` locates external buffers and names the character.
     pub fn from_gltf_bytes(bytes: &[u8], path: &Path) -> anyhow::Result<Character> {
         let (document, bin) = split_glb(bytes)?;
+        check_mesh_accessors(&document)?;
         let gltf = gltf::Gltf::from_slice(bytes).context("not valid glTF 2.0")?;
         let doc = &gltf.document;
         let mut buffers: Vec<Vec<u8>> = Vec::new();
@@ -215,12 +216,7 @@ impl Character {
         }
         let skins: Vec<gltf::Skin> = doc.skins().collect();
         let n_nodes = doc.nodes().len();
-        let mut node_parent: Vec<Option<usize>> = vec![None; n_nodes];
-        for n in doc.nodes() {
-            for c in n.children() {
-                node_parent[c.index()] = Some(n.index());
-            }
-        }
+        let node_parent = node_tree(doc)?;
         let ancestors = |mut i: usize| {
             let mut v = vec![i];
             while let Some(p) = node_parent[i] {
@@ -233,6 +229,15 @@ impl Character {
         let mut ibm: Vec<Option<Mat4>> = vec![None; n_nodes];
         let mut is_joint = vec![false; n_nodes];
         for skin in &skins {
+            if let Some(a) = skin.inverse_bind_matrices() {
+                check_matrices(&a, &buffers).with_context(|| {
+                    format!(
+                        "skin {}: inverse bind matrices (accessor {})",
+                        skin.index(),
+                        a.index()
+                    )
+                })?;
+            }
             let reader = skin.reader(|b| buffers.get(b.index()).map(|v| v.as_slice()));
             let mats: Option<Vec<Mat4>> = reader
                 .read_inverse_bind_matrices()
@@ -271,10 +276,23 @@ impl Character {
         if joint_nodes.is_empty() {
             bail!("the file has no joints (no skeleton to retarget onto)");
         }
-        let first = ancestors(joint_nodes[0]);
-        let root = *first
-            .iter()
-            .find(|a| joint_nodes.iter().all(|&j| ancestors(j).contains(a)))
+        if joint_nodes.len() > MAX_JOINTS {
+            bail!(
+                "the file has {} joints, more than {MAX_JOINTS}",
+                joint_nodes.len()
+            );
+        }
+        // How many joints each node is an ancestor of (or is): the common root is the lowest
+        // ancestor of the first joint that all of them have.
+        let mut below = vec![0usize; n_nodes];
+        for &j in &joint_nodes {
+            for a in ancestors(j) {
+                below[a] += 1;
+            }
+        }
+        let root = ancestors(joint_nodes[0])
+            .into_iter()
+            .find(|&a| below[a] == joint_nodes.len())
             .context("the skin's joints share no common root node")?;
         let mut included = vec![false; n_nodes];
         for &j in &joint_nodes {
@@ -296,6 +314,9 @@ impl Character {
         let mut root_transform = Mat4::IDENTITY;
         for a in ancestors(root).into_iter().skip(1).rev() {
             root_transform *= local_of(a).matrix();
+        }
+        if !root_transform.is_finite() {
+            bail!("the nodes above the skeleton have a transform that is not finite");
         }
         // Depth-first order from the root.
         let mut order: Vec<(usize, Option<usize>)> = Vec::new();
@@ -346,6 +367,9 @@ impl Character {
                 }
                 _ => parent_world * rest.matrix(),
             };
+            if !(rest.matrix().is_finite() && bind_world.is_finite()) {
+                bail!("node {n} ({name}): its transform or inverse bind matrix is not finite");
+            }
             let bind_local = Trs::from_matrix(&(parent_world.inverse() * bind_world));
             joints.push(CharacterJoint {
                 name,
@@ -471,7 +495,127 @@ fn load_uri(uri: &str, doc_path: &Path) -> anyhow::Result<Vec<u8>> {
     }
     let rel = percent_decode(uri);
     let p = doc_path.parent().unwrap_or(Path::new(".")).join(rel);
-    std::fs::read(&p).with_context(|| format!("reading {}", p.display()))
+    crate::files::read_bounded(&p, crate::files::MAX_CHARACTER_BYTES)
+}
+
+/// Every mesh primitive's attributes name an accessor that exists. The `gltf` crate's validation
+/// (gltf-json 1.4.1, `primitive_validate_hook`) indexes the accessors with the POSITION attribute
+/// before checking it and panics on a bad index, so this runs first.
+fn check_mesh_accessors(document: &serde_json::Value) -> anyhow::Result<()> {
+    let accessors = document
+        .get("accessors")
+        .and_then(|a| a.as_array())
+        .map_or(0, Vec::len) as u64;
+    let meshes = document.get("meshes").and_then(|m| m.as_array());
+    for (m, mesh) in meshes.into_iter().flatten().enumerate() {
+        let primitives = mesh.get("primitives").and_then(|p| p.as_array());
+        for (p, primitive) in primitives.into_iter().flatten().enumerate() {
+            let attributes = primitive.get("attributes").and_then(|a| a.as_object());
+            for (name, index) in attributes.into_iter().flatten() {
+                if let Some(i) = index.as_u64().filter(|&i| i >= accessors) {
+                    bail!(
+                        "meshes[{m}].primitives[{p}].attributes.{}: accessor {i} does not exist ({accessors} accessors)",
+                        short(name)
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Most nodes between a character's scene root and its deepest joint.
+pub const MAX_NODE_DEPTH: usize = 1024;
+/// Most joints (skinned or between skinned ones) a character may have.
+pub const MAX_JOINTS: usize = 4096;
+
+/// Every node's parent, after checking that the nodes form a forest: no node has two parents, no
+/// node is its own ancestor (a cycle would make every walk up the tree endless) and no path is
+/// deeper than [`MAX_NODE_DEPTH`].
+fn node_tree(doc: &gltf::Document) -> anyhow::Result<Vec<Option<usize>>> {
+    let n_nodes = doc.nodes().len();
+    let mut parent: Vec<Option<usize>> = vec![None; n_nodes];
+    for n in doc.nodes() {
+        for c in n.children() {
+            if let Some(p) = parent[c.index()] {
+                bail!(
+                    "node {} is a child of nodes {p} and {} (not a tree)",
+                    c.index(),
+                    n.index()
+                );
+            }
+            parent[c.index()] = Some(n.index());
+        }
+    }
+    // Depth of every node from the roots down; a node never reached sits on a cycle.
+    let mut depth: Vec<Option<usize>> = vec![None; n_nodes];
+    let mut stack: Vec<(usize, usize)> = (0..n_nodes)
+        .filter(|&i| parent[i].is_none())
+        .map(|i| (i, 0))
+        .collect();
+    while let Some((i, d)) = stack.pop() {
+        if d > MAX_NODE_DEPTH {
+            bail!("the node tree is more than {MAX_NODE_DEPTH} levels deep");
+        }
+        depth[i] = Some(d);
+        let node = doc.nodes().nth(i).expect("node index");
+        stack.extend(node.children().map(|c| (c.index(), d + 1)));
+    }
+    if let Some(i) = depth.iter().position(Option::is_none) {
+        bail!("node {i} is its own ancestor (the node hierarchy has a cycle)");
+    }
+    Ok(parent)
+}
+
+/// An inverse bind matrix accessor that the reader can iterate: float MAT4, dense, and every
+/// matrix inside its buffer view and buffer (checked before anything is read or allocated).
+fn check_matrices(a: &gltf::Accessor<'_>, buffers: &[Vec<u8>]) -> anyhow::Result<()> {
+    use gltf::accessor::{DataType, Dimensions};
+    const MAT4: usize = 64;
+    if a.dimensions() != Dimensions::Mat4 || a.data_type() != DataType::F32 {
+        bail!(
+            "{:?} {:?}, expected MAT4 of FLOAT",
+            a.dimensions(),
+            a.data_type()
+        );
+    }
+    if a.sparse().is_some() {
+        bail!("sparse accessors are not supported");
+    }
+    let Some(view) = a.view() else {
+        bail!("no buffer view");
+    };
+    let count = a.count();
+    if count == 0 {
+        bail!("count is 0");
+    }
+    let stride = view.stride().unwrap_or(MAT4);
+    if stride < MAT4 {
+        bail!("byte stride {stride} is less than a matrix ({MAT4} bytes)");
+    }
+    let end = (count - 1)
+        .checked_mul(stride)
+        .and_then(|v| v.checked_add(MAT4))
+        .and_then(|v| v.checked_add(a.offset()));
+    match end {
+        Some(end) if end <= view.length() => {}
+        _ => bail!(
+            "{count} matrices (stride {stride}, offset {}) do not fit in buffer view {} of {} bytes",
+            a.offset(),
+            view.index(),
+            view.length()
+        ),
+    }
+    let buffer = buffers.get(view.buffer().index()).map_or(0, Vec::len);
+    match view.offset().checked_add(view.length()) {
+        Some(end) if end <= buffer => Ok(()),
+        _ => bail!(
+            "buffer view {} (offset {}, {} bytes) runs past its buffer of {buffer} bytes",
+            view.index(),
+            view.offset(),
+            view.length()
+        ),
+    }
 }
 
 fn percent_decode(s: &str) -> String {

@@ -389,6 +389,33 @@ fn synth_cmd(
     Ok(())
 }
 
+/// An error as the one line `mocapd` prints: `error: ` and the context chain joined with `: `
+/// (`error: FILE: what: cause`), line breaks inside messages turned into spaces, and a context
+/// that already ends with its cause's text, or that its cause starts with, not repeated.
+pub fn error_line(e: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let text: String = cause
+            .to_string()
+            .chars()
+            .map(|c| if c.is_control() { ' ' } else { c })
+            .collect();
+        let text = text.trim().to_owned();
+        if text.is_empty() || parts.last().is_some_and(|p| p.ends_with(&text)) {
+            continue;
+        }
+        // A context that only names the file its cause names first.
+        if parts
+            .last()
+            .is_some_and(|p| text.starts_with(p.as_str()) && text[p.len()..].starts_with(':'))
+        {
+            parts.pop();
+        }
+        parts.push(text);
+    }
+    format!("error: {}", parts.join(": "))
+}
+
 /// A stored calibration file: a take's `/calibration` (suit and gloves), or the gloves alone as
 /// `mocapd calibrate` writes them (`{"gloves": [...]}`).
 #[derive(Debug, Clone, Default)]
@@ -402,18 +429,25 @@ pub(crate) fn load_calibration(path: Option<&Path>) -> anyhow::Result<StoredCali
     let Some(p) = path else {
         return Ok(StoredCalibration::default());
     };
-    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
+    let text = crate::files::read_text(p, crate::files::MAX_JSON_BYTES)?;
+    parse_calibration(&text).with_context(|| format!("{}", p.display()))
+}
+
+/// Parses a stored calibration's JSON (see [`StoredCalibration`]).
+pub fn parse_calibration(text: &str) -> anyhow::Result<StoredCalibration> {
+    let v: serde_json::Value = serde_json::from_str(text).context("not JSON")?;
     if v.get("zeros").is_none() {
         if let Some(g) = v.get("gloves") {
-            let gloves = serde_json::from_value(g.clone())
-                .with_context(|| format!("{}: not a glove calibration", p.display()))?;
+            let gloves: Vec<crate::gloves::GloveCalibration> =
+                serde_json::from_value(g.clone()).context("not a glove calibration")?;
+            for g in &gloves {
+                g.validate().context("not a usable glove calibration")?;
+            }
             return Ok(StoredCalibration { body: None, gloves });
         }
     }
-    let body = Calibration::from_json(&v)
-        .with_context(|| format!("{}: not a calibration", p.display()))?;
+    let body = Calibration::from_json(&v).context("not a calibration")?;
+    body.validate().context("not a usable calibration")?;
     Ok(StoredCalibration {
         gloves: body.gloves.clone(),
         body: Some(body),
@@ -483,8 +517,17 @@ fn replay_cmd(
     out: Option<&Path>,
     calibration: Option<&Path>,
 ) -> anyhow::Result<()> {
+    // Every input is read before the replay starts, so a bad one fails with nothing else printed.
+    let calibration = load_calibration(calibration)?;
+    let loaded = match (character, export) {
+        (Some((c, map)), Some(e)) => {
+            crate::retarget::check_output(e)?;
+            Some(load_character(c, map)?)
+        }
+        _ => None,
+    };
     let take = Take::open(path)?;
-    let r = resolve_with(&take, load_calibration(calibration)?)?;
+    let r = resolve_with(&take, calibration).with_context(|| format!("{}", path.display()))?;
     let d = &r.driver;
     eprintln!(
         "{}: {} poses from {} samples; decode errors {}, lost samples {}, calibration: {}",
@@ -511,7 +554,7 @@ fn replay_cmd(
             .as_ref()
             .map(|d| d.ident.rate_hz as f64)
             .unwrap_or(240.0);
-        if let Some((char_path, map)) = character {
+        if let Some(loaded) = &loaded {
             let (frames, feet) = take_frames(&r, rate)?;
             let name = path
                 .file_stem()
@@ -522,8 +565,7 @@ fn replay_cmd(
                 &frames,
                 feet.as_deref(),
                 1.0 / rate,
-                char_path,
-                map,
+                loaded,
                 e,
                 &name,
             );
@@ -653,7 +695,7 @@ fn solved_poses(
     f64,
     pipeline::Replayed,
 )> {
-    let r = resolve(take, None)?;
+    let r = resolve(take, None).with_context(|| format!("{}", path.display()))?;
     let rate = r
         .descriptor
         .as_ref()
@@ -739,8 +781,9 @@ fn eval_character_cmd(
     map: Option<&Path>,
     json: bool,
 ) -> anyhow::Result<()> {
+    let (c, bm) = load_character(character, map)?;
     let take = Take::open(path)?;
-    let r = resolve(&take, None)?;
+    let r = resolve(&take, None).with_context(|| format!("{}", path.display()))?;
     if r.poses.is_empty() {
         bail!("{}: no poses to retarget", path.display());
     }
@@ -751,7 +794,6 @@ fn eval_character_cmd(
         .map(|d| d.ident.rate_hz as f64)
         .unwrap_or(240.0);
     let (frames, feet) = take_frames(&r, rate)?;
-    let (c, bm) = load_character(character, map)?;
     let report = bm.report(&c).to_text();
     if json {
         eprint!("{report}");
@@ -774,8 +816,14 @@ fn load_character(
 ) -> anyhow::Result<(crate::character::Character, crate::bonemap::BoneMap)> {
     let c = crate::character::Character::load(character)?;
     let file = map.map(crate::bonemap::MappingFile::load).transpose()?;
-    let bm = crate::bonemap::BoneMap::new(&c, file.as_ref())
-        .with_context(|| format!("mapping the humanoid onto {}", character.display()))?;
+    let bm = crate::bonemap::BoneMap::new(&c, file.as_ref()).with_context(|| match map {
+        Some(m) => format!(
+            "{}: cannot map the humanoid onto {}",
+            m.display(),
+            character.display()
+        ),
+        None => format!("mapping the humanoid onto {}", character.display()),
+    })?;
     Ok((c, bm))
 }
 
@@ -834,7 +882,7 @@ fn retarget_cmd(
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let m = crate::motion::from_bvh(&bvh, &name, crate::motion::Hinges::default())
-        .with_context(|| format!("reading {} as humanoid motion", motion.display()))?;
+        .with_context(|| format!("{}: not usable as humanoid motion", motion.display()))?;
     let mut local = [Quat::IDENTITY; BONES];
     let frames: Vec<(Vec3, Vec<Quat>)> = (0..m.frames())
         .map(|f| {
@@ -842,13 +890,14 @@ fn retarget_cmd(
             (m.root[f], local.to_vec())
         })
         .collect();
+    crate::retarget::check_output(out)?;
+    let loaded = load_character(character, map)?;
     retarget_and_write(
         &m.skeleton,
         &frames,
         None,
         m.frame_time,
-        character,
-        map,
+        &loaded,
         out,
         &name,
     )
@@ -863,17 +912,14 @@ fn retarget_and_write(
     frames: &[(Vec3, Vec<Quat>)],
     feet: Option<&[u8]>,
     frame_time: f64,
-    character: &Path,
-    map: Option<&Path>,
+    (c, bm): &(crate::character::Character, crate::bonemap::BoneMap),
     out: &Path,
     name: &str,
 ) -> anyhow::Result<()> {
-    crate::retarget::check_output(out)?;
-    let (c, bm) = load_character(character, map)?;
-    print!("{}", bm.report(&c).to_text());
-    let (poses, quality, scale) = retarget_frames(source, frames, feet, frame_time, &c, &bm)?;
+    print!("{}", bm.report(c).to_text());
+    let (poses, quality, scale) = retarget_frames(source, frames, feet, frame_time, c, bm)?;
     print!("{}", quality.to_text());
-    crate::retarget::write_character_take(&c, &poses, frame_time, name, out)?;
+    crate::retarget::write_character_take(c, &poses, frame_time, name, out)?;
     eprintln!(
         "{}: {} frames at {:.1} Hz on {} ({} joints, {:.3} character units per metre)",
         out.display(),

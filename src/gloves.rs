@@ -272,6 +272,40 @@ pub struct GloveCalibration {
 }
 
 impl GloveCalibration {
+    /// Checks a stored calibration before use: at most [`MAX_SENSORS`] sensors, finite raw values,
+    /// and gains a sensor can have (finite, 10⁻³ to 10⁹ counts per radian either way).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let n = self.open.len();
+        anyhow::ensure!(
+            n <= MAX_SENSORS && self.gain.len() <= MAX_SENSORS,
+            "{} {} glove: {n} sensors, a glove has at most {MAX_SENSORS}",
+            self.hand,
+            self.model
+        );
+        let values = self
+            .open
+            .iter()
+            .chain(self.fist.iter().flatten())
+            .chain(self.spread.iter().flatten());
+        for v in values {
+            anyhow::ensure!(
+                v.is_finite() && v.abs() <= 1e6,
+                "{} {} glove: raw value {v} is out of range",
+                self.hand,
+                self.model
+            );
+        }
+        for g in &self.gain {
+            anyhow::ensure!(
+                g.is_finite() && (1e-3..=1e9).contains(&g.abs()),
+                "{} {} glove: gain {g} counts per radian is out of range",
+                self.hand,
+                self.model
+            );
+        }
+        Ok(())
+    }
+
     /// Builds a calibration from mean raw values in the reference poses.
     pub fn from_poses(
         model: GloveModel,

@@ -37,10 +37,14 @@ impl HandClip {
         if n == 0 {
             return HandAngles::flat();
         }
-        if t <= 0.0 || n == 1 {
+        // Not after the start (NaN included): the first frame.
+        if !(t > 0.0) || n == 1 {
             return self.frames[0];
         }
         let i = self.times.partition_point(|&x| x <= t);
+        if i == 0 {
+            return self.frames[0];
+        }
         if i >= n {
             return self.frames[n - 1];
         }
@@ -84,15 +88,14 @@ fn v3(v: &Value) -> Option<Vec3> {
 
 /// Reads a leapjs-playback recording.
 pub fn load(path: &Path) -> anyhow::Result<HandClip> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text = crate::files::read_text(path, crate::files::MAX_JSON_BYTES)?;
     let doc: Value =
-        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
     let name = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    parse(&doc, &name).with_context(|| format!("reading Leap hand recording {}", path.display()))
+    parse(&doc, &name).with_context(|| format!("{}: not a Leap hand recording", path.display()))
 }
 
 /// Parses a leapjs-playback document.
@@ -213,6 +216,8 @@ pub fn parse(doc: &Value, name: &str) -> anyhow::Result<HandClip> {
     if raw.len() < 2 {
         bail!("fewer than two frames with a complete hand");
     }
+    // In time order (the lookup in `at` needs sorted times); a sorted file stays as it is.
+    raw.sort_by(|a, b| a.0.total_cmp(&b.0));
     let hand = raw[0].1.kind;
     let t0 = raw[0].0;
     let mut times = Vec::with_capacity(raw.len());

@@ -7,6 +7,7 @@
 pub mod bonemap;
 pub mod bvh;
 pub mod character;
+pub mod files;
 pub mod gloves;
 pub mod gltf_export;
 pub mod hand;

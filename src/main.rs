@@ -1,4 +1,5 @@
-//! The mocapd binary: parses the command line and runs it; errors print their whole context chain.
+//! The mocapd binary: parses the command line and runs it; an error prints as one line, its whole
+//! context chain joined with `: ` (the outermost context names the file or device).
 
 use clap::Parser;
 
@@ -14,7 +15,7 @@ fn main() -> std::process::ExitCode {
     match mocapd::cli::main(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("mocapd: {e:#}");
+            eprintln!("{}", mocapd::cli::error_line(&e));
             std::process::ExitCode::from(1)
         }
     }

@@ -90,11 +90,20 @@ pub(crate) const UNITS: [(&str, f32); 5] = [
 ];
 
 /// Converts a clip into humanoid motion.
+/// Longest frame time a clip may have, seconds (a BVH's rate is at least 0.1 frames per second).
+pub const MAX_FRAME_TIME: f64 = 10.0;
+
 pub fn from_bvh(bvh: &Bvh, name: &str, hinges: Hinges) -> anyhow::Result<HumanoidMotion> {
     let map = map_joints(bvh)?;
     let nf = bvh.num_frames();
     if nf == 0 {
         bail!("clip has no frames");
+    }
+    if !(bvh.frame_time > 0.0 && bvh.frame_time <= MAX_FRAME_TIME) {
+        bail!(
+            "Frame Time {:e} s is not a frame time (0 < t <= {MAX_FRAME_TIME} s)",
+            bvh.frame_time
+        );
     }
     let nj = bvh.joints.len();
     // Forward kinematics of every frame, in clip units and axes.

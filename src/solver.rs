@@ -49,6 +49,68 @@ impl Calibration {
     pub fn from_json(v: &serde_json::Value) -> anyhow::Result<Self> {
         Ok(serde_json::from_value(v.clone())?)
     }
+
+    /// Checks a stored calibration before use: at most [`MAX_CHANNELS`] zeros, every value finite,
+    /// limb lengths and body proportions within 0..10 m (the four limbs above zero), and each
+    /// glove's own checks.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.zeros.len() <= MAX_CHANNELS,
+            "{} zeros, a suit has at most {MAX_CHANNELS} channels",
+            self.zeros.len()
+        );
+        for (i, z) in self.zeros.iter().enumerate() {
+            if let Some(z) = z {
+                anyhow::ensure!(
+                    z.is_finite() && (0.0..=65535.0).contains(z),
+                    "zero of channel {i} is {z}, not a raw encoder value"
+                );
+            }
+        }
+        for (bone, l) in &self.lengths {
+            anyhow::ensure!(
+                l.is_finite() && *l > 0.0 && *l < 10.0,
+                "length of {bone:?} is {l} m"
+            );
+        }
+        let p = &self.proportions;
+        for (name, v) in [
+            ("upper_arm", p.upper_arm),
+            ("lower_arm", p.lower_arm),
+            ("upper_leg", p.upper_leg),
+            ("lower_leg", p.lower_leg),
+        ] {
+            anyhow::ensure!(
+                v.iter().all(|l| l.is_finite() && *l > 0.0 && *l < 10.0),
+                "proportions: {name} is {v:?} m"
+            );
+        }
+        for (name, v) in [
+            ("hips_to_spine", p.hips_to_spine),
+            ("spine", p.spine),
+            ("chest", p.chest),
+            ("upper_chest", p.upper_chest),
+            ("neck", p.neck),
+            ("head", p.head),
+            ("hip_width", p.hip_width),
+            ("hip_drop", p.hip_drop),
+            ("shoulder_width", p.shoulder_width),
+            ("ankle_height", p.ankle_height),
+            ("foot_forward", p.foot_forward),
+            ("toe_length", p.toe_length),
+            ("heel_back", p.heel_back),
+            ("hand", p.hand),
+        ] {
+            anyhow::ensure!(
+                v.is_finite() && v.abs() < 10.0,
+                "proportions: {name} is {v} m"
+            );
+        }
+        for g in &self.gloves {
+            g.validate()?;
+        }
+        Ok(())
+    }
 }
 
 /// Solver settings.

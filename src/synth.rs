@@ -18,6 +18,10 @@ use anyhow::Context;
 use glam::{Quat, Vec3};
 use mocap_drivers::exo1::{encode, Ack, Descriptor, Message, Sample, Status, MAX_CHANNELS};
 use serde_json::json;
+
+/// Most samples one synthesized take holds (73 minutes at 240 Hz): the truth and the byte stream
+/// are built in memory, so a clip's length is checked against this before anything is allocated.
+pub const MAX_SAMPLES: usize = 1 << 20;
 use std::path::Path;
 
 mod gloves;
@@ -174,7 +178,13 @@ pub fn synthesize(
             .map(GloveSynth::calibration_s)
             .unwrap_or(0.0)) as f64;
     let pre = tpose_s + opts.settle_s as f64;
-    let total = ((pre + clip_len) * rate).floor() as usize + 1;
+    let samples = ((pre + clip_len) * rate).floor();
+    anyhow::ensure!(
+        samples < MAX_SAMPLES as f64,
+        "the take would hold {samples} samples ({:.0} s at {rate} Hz), more than {MAX_SAMPLES}",
+        pre + clip_len
+    );
+    let total = samples as usize + 1;
     let clip_start = (pre * rate).ceil() as usize;
 
     // The truth at each sample time.

@@ -91,10 +91,18 @@ impl DeviceTake {
 }
 
 impl Take {
-    /// Reads the take at `path` (see the module docs). Errors are one line naming the file.
+    /// Reads the take at `path` (see the module docs). Errors are one line naming the file; a
+    /// take without a footer whose records end before anything usable (nothing was recovered) is
+    /// an error here, while [`Take::from_bytes`] returns it empty and `recovered`.
     pub fn open(path: &Path) -> Result<Take> {
         let result = read_file(path).and_then(|bytes| parse(&bytes));
         match result {
+            Ok((take, Some(reason))) if take == (Take { recovered: true, ..Take::default() }) => {
+                Err(anyhow!(
+                    "{}: cannot read take: no complete record after its header (stopped at {reason:#})",
+                    path.display()
+                ))
+            }
             Ok((take, stop)) => {
                 if let Some(reason) = stop {
                     tracing::warn!(
