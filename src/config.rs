@@ -8,7 +8,7 @@
 
 use crate::cli::{Given, LiveCharacterArgs, RunArgs, SinkArgs};
 use crate::live::GloveSpec;
-use anyhow::{bail, Context};
+use anyhow::bail;
 use mocap_drivers::{GloveModel, Hand};
 use serde::{Deserialize, Deserializer};
 use std::path::{Path, PathBuf};
@@ -125,8 +125,7 @@ fn parsed_opt<'de, D: Deserializer<'de>, T: std::str::FromStr<Err = String>>(
 impl StudioConfig {
     /// Reads and checks a config file; relative paths in it become relative to its folder.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text = crate::files::read_text(path, crate::files::MAX_TOML_BYTES)?;
         let mut cfg = Self::parse(&text).map_err(|e| anyhow::anyhow!("{}{e}", path.display()))?;
         let base = path.parent().unwrap_or(Path::new(""));
         cfg.resolve_paths(base);
