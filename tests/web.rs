@@ -10,6 +10,7 @@ use mocapd::humanoid::BONES;
 use mocapd::live::{self, CaptureOptions, CaptureReport};
 use mocapd::recording::Take;
 use mocapd::sinks::feed::{Control, LiveFeed};
+use mocapd::sinks::vmc::{VmcConfig, VmcSender};
 use mocapd::sinks::web::{WebConfig, WebSink};
 use mocapd::sinks::{SinkStats, Sinks, SINK_QUEUE};
 use mocapd::synth::{self, SynthOptions};
@@ -253,6 +254,21 @@ fn live(
     record: Option<PathBuf>,
     record_dir: Option<PathBuf>,
 ) -> (Live, usize) {
+    live_with_vmc(clip, rate, seconds, looping, web, record, record_dir, None)
+}
+
+/// As [`live`], with a VMC sender beside the web sink when `vmc` is given.
+#[allow(clippy::too_many_arguments)]
+fn live_with_vmc(
+    clip: &str,
+    rate: u16,
+    seconds: f32,
+    looping: bool,
+    web: WebConfig,
+    record: Option<PathBuf>,
+    record_dir: Option<PathBuf>,
+    vmc: Option<VmcConfig>,
+) -> (Live, usize) {
     let bvh = Bvh::from_path(
         &Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../shared/data/motion")
@@ -276,6 +292,11 @@ fn live(
     let w = WebSink::start(&web, feed.clone()).unwrap();
     let (addr, token) = (w.addr(), w.token().to_string());
     sinks.spawn(w, SINK_QUEUE).unwrap();
+    if let Some(cfg) = vmc {
+        sinks
+            .spawn(VmcSender::new(cfg).unwrap(), SINK_QUEUE)
+            .unwrap();
+    }
     let (host, suit) = serialport::TTYPort::pair().unwrap();
     let emu_stop = Arc::new(AtomicBool::new(false));
     let cfg = EmulatorConfig {
@@ -564,7 +585,8 @@ fn read_response_head(s: &mut TcpStream) -> String {
 }
 
 #[test]
-fn a_websocket_client_that_never_reads_slows_nothing_and_the_take_keeps_every_sample() {
+fn a_stalled_websocket_client_and_a_deaf_vmc_receiver_slow_nothing_and_the_take_keeps_every_sample()
+{
     let tmp = temp_dir("stall");
     let take_path = tmp.join("stall.mcap");
     // Every pose goes out (1000 /tf messages a second, about 10 MB/s) to a client that never reads.
@@ -572,7 +594,13 @@ fn a_websocket_client_that_never_reads_slows_nothing_and_the_take_keeps_every_sa
         rate_hz: 1000.0,
         ..WebConfig::new("127.0.0.1:0", None)
     };
-    let (l, expected) = live(
+    // And a VMC receiver that takes a few datagrams, then stops reading (its socket buffer fills; the kernel
+    // drops the rest), with the sender at the full rate.
+    let deaf = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    deaf.set_read_timeout(Some(Duration::from_secs(60)))
+        .unwrap();
+    let vmc = VmcConfig::new(&deaf.local_addr().unwrap().to_string(), 1000.0).unwrap();
+    let (l, expected) = live_with_vmc(
         "cmu_max_jumping_jacks.bvh",
         1000,
         4.0,
@@ -580,8 +608,14 @@ fn a_websocket_client_that_never_reads_slows_nothing_and_the_take_keeps_every_sa
         web,
         Some(take_path.clone()),
         None,
+        Some(vmc),
     );
     let stalled = raw_ws_client(l.addr, "", &[1, 2, 16]);
+    let mut buf = [0u8; 9000];
+    for _ in 0..5 {
+        deaf.recv(&mut buf)
+            .expect("the VMC receiver got datagrams before it stopped reading");
+    }
     let (report, poses, sent, stats) = l.finish(true);
     assert_eq!(sent, expected as u64);
     assert_eq!(report.samples, expected as u64, "{report:?}");
@@ -590,6 +624,12 @@ fn a_websocket_client_that_never_reads_slows_nothing_and_the_take_keeps_every_sa
         (report.lost_samples, report.recorder_drops),
         (0, 0),
         "{report:?}"
+    );
+    let vmc = stats.iter().find(|s| s.name == "vmc").unwrap();
+    assert!(
+        vmc.sent.load(Ordering::Relaxed) > 1000,
+        "the VMC sender kept sending to the deaf receiver: {}",
+        vmc.summary()
     );
     let web = stats.iter().find(|s| s.name == "web").unwrap();
     assert!(
@@ -619,8 +659,9 @@ fn a_websocket_client_that_never_reads_slows_nothing_and_the_take_keeps_every_sa
         "the take's raw bytes hold every sample"
     );
     eprintln!(
-        "stalled client: {} ({} poses, {} samples)",
+        "stalled client: {}; deaf VMC receiver: {} ({} poses, {} samples)",
         web.summary(),
+        vmc.summary(),
         poses,
         report.samples
     );
