@@ -38,7 +38,7 @@ impl HandClip {
             return HandAngles::flat();
         }
         // Not after the start (NaN included): the first frame.
-        if !(t > 0.0) || n == 1 {
+        if t.is_nan() || t <= 0.0 || n == 1 {
             return self.frames[0];
         }
         let i = self.times.partition_point(|&x| x <= t);
