@@ -158,6 +158,42 @@ impl Sinks {
     }
 }
 
+/// The fixed rate at which a sink sends the newest pose (VMC, the web feed).
+#[derive(Debug, Clone)]
+pub struct Ticker {
+    period: Duration,
+    next: std::time::Instant,
+}
+
+impl Ticker {
+    pub fn new(rate_hz: f32) -> Self {
+        Ticker {
+            period: Duration::from_secs_f32(1.0 / rate_hz),
+            next: std::time::Instant::now(),
+        }
+    }
+
+    /// How long a tick may wait for a pose: one period, at most 50 ms (so `stop` is seen).
+    pub fn wait(&self) -> Duration {
+        self.period.min(Duration::from_millis(50))
+    }
+
+    /// True when a tick is due (and schedules the next; a late tick does not cause a burst); otherwise sleeps
+    /// towards it, at most 50 ms, and returns false so the caller checks `stop` again.
+    pub fn due(&mut self) -> bool {
+        let now = std::time::Instant::now();
+        if now < self.next {
+            std::thread::sleep((self.next - now).min(Duration::from_millis(50)));
+            return false;
+        }
+        self.next += self.period;
+        if self.next < now {
+            self.next = now + self.period;
+        }
+        true
+    }
+}
+
 /// Waits up to `wait` for a pose, then drains the queue: the newest pose, if any came; `None` once the queue is
 /// closed and empty.
 pub fn newest(rx: &Receiver<SolvedPose>, wait: Duration) -> Option<Option<SolvedPose>> {

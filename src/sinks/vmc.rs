@@ -20,7 +20,6 @@ use glam::{Quat, Vec3};
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
 
 /// Where a VMC Marionette listens by default.
 pub const DEFAULT_TARGET: &str = "127.0.0.1:39539";
@@ -243,20 +242,13 @@ impl Sink for VmcSender {
         stop: &AtomicBool,
         stats: &SinkStats,
     ) {
-        let period = Duration::from_secs_f32(1.0 / self.cfg.rate_hz);
-        let mut next = Instant::now();
+        let mut tick = crate::sinks::Ticker::new(self.cfg.rate_hz);
         let mut last_seq = None;
         while !stop.load(Ordering::Relaxed) {
-            let now = Instant::now();
-            if now < next {
-                std::thread::sleep((next - now).min(Duration::from_millis(50)));
+            if !tick.due() {
                 continue;
             }
-            next += period;
-            if next < now {
-                next = now + period;
-            }
-            match newest(rx, period.min(Duration::from_millis(50))) {
+            match newest(rx, tick.wait()) {
                 Some(Some(p)) if last_seq != Some(p.seq) => {
                     last_seq = Some(p.seq);
                     if self.send(&p, stats) {

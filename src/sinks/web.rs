@@ -34,7 +34,7 @@ use std::net::{SocketAddr, TcpListener, TcpStream, ToSocketAddrs};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tungstenite::protocol::{Role, WebSocketConfig};
 use tungstenite::{Message, WebSocket};
 
@@ -299,7 +299,7 @@ impl Sink for WebSink {
 
     fn run(&mut self, rx: &Receiver<SolvedPose>, stop: &AtomicBool, stats: &SinkStats) {
         let feed = self.shared.feed.clone();
-        let period = Duration::from_secs_f32(1.0 / self.rate_hz);
+        let mut tick = crate::sinks::Ticker::new(self.rate_hz);
         let mut skel_seq = feed.skeleton_seq.load(Ordering::Acquire);
         let mut enc = feed
             .skeleton()
@@ -308,20 +308,13 @@ impl Sink for WebSink {
         let mut sensors: [Option<SensorFrame>; MAX_DEVICES] = [None; MAX_DEVICES];
         let mut devices = feed.devices();
         let mut devices_seq = feed.devices_seq.load(Ordering::Acquire);
-        let mut next = Instant::now();
         let mut last_seq = None;
         while !stop.load(Ordering::Relaxed) {
-            let now = Instant::now();
-            if now < next {
-                std::thread::sleep((next - now).min(Duration::from_millis(50)));
+            if !tick.due() {
                 continue;
             }
-            next += period;
-            if next < now {
-                next = now + period;
-            }
             let now_ns = wall_ns();
-            match newest(rx, period.min(Duration::from_millis(50))) {
+            match newest(rx, tick.wait()) {
                 Some(Some(p)) if last_seq != Some(p.seq) => {
                     last_seq = Some(p.seq);
                     let s = feed.skeleton_seq.load(Ordering::Acquire);
