@@ -89,6 +89,7 @@ pub struct SinksSection {
 #[serde(deny_unknown_fields)]
 pub struct VmcSection {
     pub target: Option<String>,
+    #[serde(default, deserialize_with = "rate_hz")]
     pub rate: Option<f32>,
 }
 
@@ -107,6 +108,18 @@ pub struct Recording {
     pub folder: Option<PathBuf>,
     #[serde(default)]
     pub record: bool,
+}
+
+/// A rate in frames per second: finite, above 0, at most 1000 (what the VMC sender accepts).
+fn rate_hz<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f32>, D::Error> {
+    let r = f32::deserialize(d)?;
+    if r.is_finite() && r > 0.0 && r <= 1000.0 {
+        Ok(Some(r))
+    } else {
+        Err(serde::de::Error::custom(format!(
+            "{r} is not a rate: give 0 < HZ <= 1000"
+        )))
+    }
 }
 
 fn parsed<'de, D: Deserializer<'de>, T: std::str::FromStr<Err = String>>(

@@ -1,6 +1,6 @@
 //! `mocapd run --config studio.toml` as a user runs it: a virtual suit and two virtual CyberGloves on
 //! pseudo-terminals named in the file, a take recorded into the file's folder that replays, VMC to the file's
-//! target; flags over the file; one-line errors for unknown keys.
+//! target; flags over the file; one-line errors for unknown keys and for hostile or truncated files.
 //!
 //! Real-time tests: they assert on content, with generous timeouts, never on timing.
 
@@ -270,4 +270,87 @@ fn run_without_a_suit_port_names_both_ways_to_give_one() {
         stderr.contains("--exo") && stderr.contains("--config"),
         "{stderr}"
     );
+}
+
+/// Hostile and truncated studio configs (issue 6): each is one line on stderr naming the file, exit code 1 (not
+/// a signal), quickly; sizes are bounded before reading.
+#[test]
+fn hostile_studio_configs_are_one_line_errors_naming_the_file() {
+    let dir = temp_dir("hostile");
+    let deep = format!(
+        "[devices]\nexo = {}1{}\n",
+        "[".repeat(100_000),
+        "]".repeat(100_000)
+    );
+    let big = format!("# {}\n", "x".repeat(17 << 20));
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        (
+            "truncated.toml",
+            b"[devices]\nexo = \"/dev/tty".to_vec(),
+            ":2:",
+        ),
+        ("header.toml", b"[devices".to_vec(), ":1:"),
+        (
+            "binary.toml",
+            vec![0xff, 0xfe, 0x00, 0x9c, b'\n'],
+            "not UTF-8",
+        ),
+        (
+            "type.toml",
+            b"[sinks.vmc]\nrate = \"fast\"\n".to_vec(),
+            "rate",
+        ),
+        ("nan.toml", b"[sinks.vmc]\nrate = nan\n".to_vec(), "rate"),
+        (
+            "negative.toml",
+            b"[sinks.vmc]\nrate = -5\n".to_vec(),
+            "rate",
+        ),
+        (
+            "glove.toml",
+            b"[[devices.glove]]\nmodel = \"powerglove\"\npath = \"x\"\n".to_vec(),
+            "model",
+        ),
+        ("deep.toml", deep.into_bytes(), "deep.toml"),
+        ("big.toml", big.into_bytes(), "allowed"),
+    ];
+    let mut failures = Vec::new();
+    for (name, bytes, needle) in &cases {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).unwrap();
+        let start = std::time::Instant::now();
+        let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+            .args(["run", "--seconds", "1", "--config"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let lines: Vec<&str> = stderr.trim().lines().collect();
+        eprintln!("{name}: {}", stderr.trim());
+        let ok = out.status.code() == Some(1)
+            && lines.len() == 1
+            && lines[0].starts_with("error: ")
+            && lines[0].contains(&*path.to_string_lossy())
+            && lines[0].contains(needle)
+            && start.elapsed() < Duration::from_secs(60);
+        if !ok {
+            failures.push(format!("{name}: code {:?}: {stderr}", out.status.code()));
+        }
+    }
+    for (label, path) in [("a device", "/dev/zero"), ("a folder", "/tmp")] {
+        let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+            .args(["run", "--seconds", "1", "--config", path])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        eprintln!("{label}: {}", stderr.trim());
+        if out.status.code() != Some(1)
+            || stderr.trim().lines().count() != 1
+            || !stderr.contains(path)
+        {
+            failures.push(format!("{label}: code {:?}: {stderr}", out.status.code()));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    let _ = std::fs::remove_dir_all(&dir);
 }
