@@ -203,6 +203,8 @@ fn the_shipped_example_parses() {
     assert_eq!(c.devices.exo.as_deref(), Some("/dev/ttyACM0"));
     assert_eq!(c.devices.glove.len(), 2);
     assert_eq!(c.performer.name.as_deref(), Some("Ana"));
-    assert!(c.sinks.vmc.is_some() && c.sinks.web.is_none());
+    assert!(c.sinks.vmc.is_some());
+    let web = c.sinks.web.as_ref().expect("[sinks.web]");
+    assert_eq!(web.listen.as_deref(), Some("127.0.0.1:8765"));
     assert!(c.recording.record);
 }
