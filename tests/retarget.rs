@@ -450,9 +450,9 @@ fn mapping_files_override_and_are_checked() {
     )
     .unwrap_err();
     assert!(format!("{e:#}").contains("no_such_joint"), "{e:#}");
-    assert!(MappingFile::parse("[pose]\nrest = \"sideways\"\n")
-        .map(|f| BoneMap::new(&c, Some(&f)).is_err())
-        .unwrap());
+    // A bad `rest` is refused as the file is read.
+    let e = MappingFile::parse("[pose]\nrest = \"sideways\"\n").unwrap_err();
+    assert!(format!("{e:#}").contains("sideways"), "{e:#}");
     // A two-bone rig maps only through a file.
     let s = character("SimpleSkin.gltf");
     assert!(BoneMap::new(&s, None).is_err());
