@@ -16,7 +16,7 @@ cd "$here"
 secs=${1:-600}
 shift || true
 all=(exo1_stream cyberglove_stream opengloves_line fivedt_report exo1_driver mcap_take bvh gltf_character
-    leap_json calibration_json bonemap_toml)
+    leap_json calibration_json bonemap_toml studio_toml)
 targets=("$@")
 [ ${#targets[@]} -eq 0 ] && targets=("${all[@]}")
 jobs=${JOBS:-2}

@@ -18,7 +18,7 @@ seeds=$bin/examples/fuzz_seeds
 mocapd=$bin/mocapd
 
 for t in exo1_stream exo1_driver fivedt_report cyberglove_stream opengloves_line bvh gltf_character \
-    mcap_take leap_json calibration_json bonemap_toml; do
+    mcap_take leap_json calibration_json bonemap_toml studio_toml; do
     mkdir -p "$corpus/$t"
 done
 
@@ -93,6 +93,9 @@ Hips = "Hips"
 rest = "bind"
 rotations = { Hips = [1.0, 0.0, 0.0, 0.0] }
 TOML
+# Studio configs: the shipped example and a minimal one.
+cp dist/studio.toml "$corpus/studio_toml/example.toml"
+printf '[devices]\nexo = "/dev/ttyACM0"\n[sinks.vmc]\nrate = 120\n' >"$corpus/studio_toml/minimal.toml"
 for t in "$corpus"/*/; do
     echo "$(basename "$t"): $(find "$t" -type f | wc -l) seeds"
 done
