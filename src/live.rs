@@ -411,19 +411,15 @@ impl Session<'_> {
                 self.status.on_sample(self.rx_ns, *t_us);
                 self.clock.observe(*t_us, self.rx_ns);
                 if let Some(f) = &self.feed {
-                    let mut values = [0u16; crate::sinks::feed::MAX_VALUES];
-                    let w = sample.words();
-                    values[..w.len()].copy_from_slice(w);
-                    f.publish_sensors(&SensorFrame {
-                        device: 0,
-                        seq: *seq,
-                        t_us: *t_us,
-                        rx_ns: self.rx_ns,
-                        n: w.len() as u8,
-                        values,
-                        quat: sample.quat,
-                        feet: sample.feet,
-                    });
+                    f.publish_sensors(&SensorFrame::new(
+                        0,
+                        *seq,
+                        *t_us,
+                        self.rx_ns,
+                        sample.words(),
+                        sample.quat,
+                        sample.feet,
+                    ));
                 }
             }
             DriverEvent::Status(st) => self.suit_status = Some(**st),
@@ -563,20 +559,15 @@ impl Session<'_> {
                         continue;
                     };
                     if let Some(f) = &self.feed {
-                        let mut values = [0u16; crate::sinks::feed::MAX_VALUES];
-                        let v = sample.values();
-                        let n = v.len().min(values.len());
-                        values[..n].copy_from_slice(&v[..n]);
-                        f.publish_sensors(&SensorFrame {
-                            device: g.dev,
-                            seq: g.pipe.samples,
-                            t_us: 0,
+                        f.publish_sensors(&SensorFrame::new(
+                            g.dev,
+                            g.pipe.samples,
+                            0,
                             rx_ns,
-                            n: n as u8,
-                            values,
-                            quat: None,
-                            feet: None,
-                        });
+                            sample.values(),
+                            None,
+                            None,
+                        ));
                     }
                     let history = &mut g.history;
                     let done = g.pipe.on_sample(rx_ns, &sample, &mut |h| history.push(*h));
@@ -684,19 +675,7 @@ impl Session<'_> {
     /// first (original receive times), its descriptor, the gloves' descriptors, the current calibration and
     /// skeleton, so the take replays without a T-pose hold.
     fn start_take(&mut self) -> anyhow::Result<PathBuf> {
-        let dir = self
-            .opts
-            .record_dir
-            .clone()
-            .unwrap_or_else(|| PathBuf::from("."));
-        let [y, mo, d, h, mi, se] = recording::civil_utc(wall_ns() / 1_000_000_000);
-        let stem = format!("take-{y:04}{mo:02}{d:02}-{h:02}{mi:02}{se:02}");
-        let mut path = dir.join(format!("{stem}.mcap"));
-        let mut k = 2;
-        while path.exists() {
-            path = dir.join(format!("{stem}-{k}.mcap"));
-            k += 1;
-        }
+        let path = new_take_in(self.opts.record_dir.as_deref().unwrap_or(Path::new(".")))?;
         let mut r = open_recorder(&path, self.opts, &self.gloves, true)?;
         for (t, bytes) in &self.handshake {
             r.raw(*t, bytes);

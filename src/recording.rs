@@ -23,7 +23,7 @@ pub use pose::{
     decode_pose, encode_pose, PoseRecord, POSE_FLAG_FILLED, POSE_FLAG_GAP, POSE_HEADER_LEN,
 };
 pub use reader::{DeviceTake, Take};
-pub use writer::{civil_utc, take_file_name, DeviceChannels, TakeSummary, TakeWriter};
+pub use writer::{take_file_name, DeviceChannels, TakeSummary, TakeWriter};
 
 /// MCAP header profile written into every take.
 pub const PROFILE: &str = "mocapd";
