@@ -58,6 +58,31 @@ pub struct SensorFrame {
 }
 
 impl SensorFrame {
+    /// A frame of `values` (at most [`MAX_VALUES`] of them are kept), copied into the fixed array.
+    pub fn new(
+        device: u8,
+        seq: u64,
+        t_us: u64,
+        rx_ns: u64,
+        values: &[u16],
+        quat: Option<[i16; 4]>,
+        feet: Option<u8>,
+    ) -> Self {
+        let n = values.len().min(MAX_VALUES);
+        let mut v = [0u16; MAX_VALUES];
+        v[..n].copy_from_slice(&values[..n]);
+        SensorFrame {
+            device,
+            seq,
+            t_us,
+            rx_ns,
+            n: n as u8,
+            values: v,
+            quat,
+            feet,
+        }
+    }
+
     pub fn values(&self) -> &[u16] {
         &self.values[..usize::from(self.n).min(MAX_VALUES)]
     }
