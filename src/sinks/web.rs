@@ -25,6 +25,7 @@ pub use protocol::{client_op, message_data, ClientOp, MESSAGE_HEADER, SUBPROTOCO
 use super::feed::{Control, LiveFeed, SensorFrame};
 use super::{newest, Sink, SinkStats};
 use crate::foxglove::{self, TfEncoder};
+use crate::live::wall_ns;
 use crate::solver::SolvedPose;
 use anyhow::{bail, Context};
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};
@@ -253,12 +254,6 @@ impl Drop for WebSink {
             let _ = t.join();
         }
     }
-}
-
-fn wall_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 fn sensors_json(f: &SensorFrame, device: &str, now_ns: u64) -> Vec<u8> {
