@@ -716,7 +716,8 @@ impl Session<'_> {
             latency_max_ms: iv.latency_max_ms,
         }];
         self.glove_counts.resize(self.gloves.len(), 0);
-        let dt = self.opts.status_interval.as_secs_f64().max(1e-3);
+        // Over the same interval as the suit's rate (its real length, not the nominal one).
+        let dt = iv.dt_s.max(1e-6);
         for (g, last) in self.gloves.iter().zip(self.glove_counts.iter_mut()) {
             let n = g.pipe.samples;
             devices.push(DeviceStatus {

@@ -36,6 +36,8 @@ pub(crate) struct Status {
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct Interval {
     pub elapsed_s: f64,
+    /// The interval's length, s (what every rate of it is counted over).
+    pub dt_s: f64,
     pub rate_hz: f64,
     pub latency_p50_ms: Option<f32>,
     pub latency_max_ms: Option<f32>,
@@ -103,6 +105,7 @@ impl Status {
         self.latencies_ms.clear();
         self.figures = Interval {
             elapsed_s: now.saturating_duration_since(self.start).as_secs_f64(),
+            dt_s: dt,
             rate_hz: rate,
             latency_p50_ms: p50,
             latency_max_ms: max,
