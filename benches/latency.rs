@@ -512,8 +512,8 @@ fn row(name: &str, s: &Stats) -> String {
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let bvh =
-        mocapd::bvh::Bvh::from_path(&root.join("../shared/data/motion/cmu_max_131_01_mj_walk.bvh"))
-            .expect("the walk clip in ../shared/data/motion");
+        mocapd::bvh::Bvh::from_path(&root.join("tests/data/motion/cmu_max_131_01_mj_walk.bvh"))
+            .expect("the walk clip in tests/data/motion");
     let mut descriptor = mocap_drivers::exo1::default_layout();
     descriptor.ident.rate_hz = RATE_HZ;
     let opts = SynthOptions {

@@ -20,11 +20,11 @@ use std::time::{Duration, Instant};
 
 const CLIP: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../shared/data/motion/cmu_max_131_01_mj_walk.bvh"
+    "/tests/data/motion/cmu_max_131_01_mj_walk.bvh"
 );
 const CAPTURE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../shared/protocols/captures/exo1-walk.bin"
+    "/drivers/tests/data/captures/exo1-walk.bin"
 );
 
 /// Interleaved rounds per comparison (best-of-N).

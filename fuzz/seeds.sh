@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
-# Builds the seed corpus of every fuzz target into fuzz/corpus/<target>/ (git-ignored, so nothing
-# from ../shared/data is committed): takes from recordings/ (whole, small synthesized ones, and each
-# device's raw reads for the device decoders), the EXO-1 test vectors, the glove test data, small BVH
-# clips and the glTF characters from ../shared/data, Leap recordings cut to a few frames.
+# Builds the seed corpus of every fuzz target into fuzz/corpus/<target>/ (git-ignored: it is derived,
+# never committed) from the repository's own data: takes from recordings/ (whole, small synthesized ones,
+# and each device's raw reads for the device decoders), the EXO-1 test vectors, the glove test data and the
+# captured EXO-1 session (drivers/tests/data/), small BVH clips and the glTF characters from tests/data/,
+# Leap recordings cut to a few frames. MOCAPD_DATA points it at another folder laid out like tests/data/.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(dirname "$here")
-data=${MOCAPD_DATA:-$root/../shared/data}
+data=${MOCAPD_DATA:-$root/tests/data}
 corpus=$here/corpus
 bin=$root/target/release
 tmp=$(mktemp -d)
@@ -38,6 +39,9 @@ grep -ohE '"([0-9a-f]{2} )+[0-9a-f]{2}"' drivers/tests/it/*.rs | tr -d '"' | sor
         i=$((i + 1))
     done
 }
+# The captured EXO-1 session: its first 4 KiB (whole frames and a cut one).
+head -c 4096 drivers/tests/data/captures/exo1-walk.bin >"$corpus/exo1_stream/capture-exo1-walk.bin"
+cp "$corpus/exo1_stream/capture-exo1-walk.bin" "$corpus/exo1_driver/"
 cp drivers/tests/data/5dt/*.bin "$corpus/fivedt_report/"
 # The cyberglove target reads two format bytes first: 0x01 = 22 sensors, 0x00 = 18, 0x05 = 22 + status.
 for f in drivers/tests/data/cyberglove/*.bin; do

@@ -336,7 +336,7 @@ mod tests {
 
     fn data(name: &str) -> std::path::PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/data/motion/hand")
+            .join("tests/data/motion/hand")
             .join(name)
     }
 
@@ -348,10 +348,6 @@ mod tests {
             "leap_pinch-57fps.json",
         ] {
             let p = data(f);
-            if !p.exists() {
-                eprintln!("skipping {f}: ../shared/data is not here");
-                continue;
-            }
             let clip = load(&p).unwrap();
             assert_eq!(clip.hand, Hand::Right);
             assert!(clip.frames.len() > 100, "{f}: {}", clip.frames.len());
@@ -374,9 +370,6 @@ mod tests {
     #[test]
     fn the_grab_clip_closes_the_fingers() {
         let p = data("leap_grab.json");
-        if !p.exists() {
-            return;
-        }
         let clip = load(&p).unwrap();
         let total = |a: &HandAngles| {
             (1..5)

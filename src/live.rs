@@ -60,8 +60,6 @@ pub const REOPEN_EVERY: Duration = Duration::from_millis(250);
 pub const BAUD: u32 = 921_600;
 /// The recording `demo` plays by default, relative to the crate: a suit and two gloves.
 pub const DEMO_TAKE: &str = "recordings/exo1-walk-gloves.mcap";
-/// How long the demo's virtual suit stays connected after its recording ends.
-const DEMO_LINGER: Duration = Duration::from_millis(300);
 /// How long a (re)opened port may stay without a complete descriptor before `run` closes it and looks again (the
 /// driver asks with HELLO every 500 ms meanwhile): a glob or `auto` may have matched a port that is no suit.
 pub const IDENT_TIMEOUT: Duration = Duration::from_secs(3);
@@ -322,6 +320,33 @@ impl LiveGlove {
         format!("glove-{}", self.hand)
     }
 
+    /// What its lines on stderr start with: the model and the hand (`cyberglove22 left`).
+    fn label(&self) -> String {
+        format!("{} {}", self.spec.model, self.hand)
+    }
+
+    /// The device as one readable line: sensors, rate, full scale and what it said about itself.
+    fn summary(&self) -> String {
+        let model = self.spec.model;
+        let mut s = format!(
+            "{} sensors, {} Hz, full scale {}",
+            model.sensors(),
+            model.nominal_rate_hz(),
+            self.info
+                .as_ref()
+                .map_or(self.spec.full_scale, |i| i.full_scale)
+        );
+        if let Some(i) = &self.info {
+            if let Some(serial) = &i.serial {
+                s += &format!(", serial {serial}");
+            }
+            if let Some(v) = &i.version {
+                s += &format!(", version {v}");
+            }
+        }
+        s + &format!(", on {}", self.spec.path)
+    }
+
     fn descriptor(&self) -> serde_json::Value {
         json!({
             "model": self.spec.model.as_str(),
@@ -346,8 +371,13 @@ impl LiveGlove {
 
 impl Session<'_> {
     fn say(&self, text: std::fmt::Arguments<'_>) {
+        self.say_as(&self.opts.device, text);
+    }
+
+    /// A line about one device, named by `who` (the suit's device name, a glove's model and hand).
+    fn say_as(&self, who: &str, text: std::fmt::Arguments<'_>) {
         if !self.opts.quiet {
-            eprintln!("{}: {text}", self.opts.device);
+            eprintln!("{who}: {text}");
         }
     }
 
@@ -445,6 +475,8 @@ impl Session<'_> {
             DriverEvent::Log(text) => self.say(format_args!("suit log: {text}")),
             DriverEvent::Rebooted => {
                 self.clock.reset();
+                // A new suit clock: latency waits for the next PING's offset.
+                self.status.clear_offset();
                 self.event("rebooted");
                 self.say(format_args!("the suit rebooted; calibration kept"));
             }
@@ -572,18 +604,21 @@ impl Session<'_> {
                     let history = &mut g.history;
                     let done = g.pipe.on_sample(rx_ns, &sample, &mut |h| history.push(*h));
                     if done {
-                        let (name, src, warn) = {
+                        let (label, src, warn) = {
                             let c = g.pipe.calibration().expect("just calibrated");
-                            (g.name(), c.source.clone(), c.warnings.join("; "))
+                            (g.label(), c.source.clone(), c.warnings.join("; "))
                         };
-                        self.say(format_args!(
-                            "{name} calibrated ({src}){}",
-                            if warn.is_empty() {
-                                String::new()
-                            } else {
-                                format!(": {warn}")
-                            }
-                        ));
+                        self.say_as(
+                            &label,
+                            format_args!(
+                                "calibrated ({src}){}",
+                                if warn.is_empty() {
+                                    String::new()
+                                } else {
+                                    format!(": {warn}")
+                                }
+                            ),
+                        );
                         self.note_calibration();
                     }
                 }
@@ -592,25 +627,21 @@ impl Session<'_> {
                         continue;
                     };
                     g.info = Some(info);
-                    let (dev, desc, name) = (g.dev, g.descriptor(), g.name());
+                    let (dev, desc, label, summary) =
+                        (g.dev, g.descriptor(), g.label(), g.summary());
                     if let Some(r) = &mut self.rec {
-                        r.descriptor_on(dev, wall_ns(), desc.clone());
+                        r.descriptor_on(dev, wall_ns(), desc);
                     }
-                    self.say(format_args!("{name}: {desc}"));
+                    self.say_as(&label, format_args!("{summary}"));
                 }
                 GloveMsg::Connected { glove } => {
                     let Some(g) = self.gloves.get_mut(glove as usize) else {
                         continue;
                     };
                     g.connected = true;
-                    let text = format!(
-                        "{} ({}) connected on {}",
-                        g.name(),
-                        g.spec.model,
-                        g.spec.path
-                    );
+                    let (label, text) = (g.label(), format!("connected on {}", g.spec.path));
                     let kind = format!("{} connected", g.name());
-                    self.say(format_args!("{text}"));
+                    self.say_as(&label, format_args!("{text}"));
                     self.event(&kind);
                 }
                 GloveMsg::Disconnected { glove, why } => {
@@ -618,11 +649,11 @@ impl Session<'_> {
                         continue;
                     };
                     let was = std::mem::replace(&mut g.connected, false);
-                    let name = g.name();
-                    self.say(format_args!(
-                        "{name}: {why}; retrying every {} ms",
-                        REOPEN_EVERY.as_millis()
-                    ));
+                    let (name, label) = (g.name(), g.label());
+                    self.say_as(
+                        &label,
+                        format_args!("{why}; retrying every {} ms", REOPEN_EVERY.as_millis()),
+                    );
                     if was {
                         self.event(&format!("{name} disconnected"));
                     }
@@ -763,7 +794,12 @@ impl Session<'_> {
         };
         let mut s = suit.to_string();
         for g in &self.gloves {
-            s += &format!(" | {} {} ({} samples)", g.name(), g.state(), g.pipe.samples);
+            s += &format!(
+                " | {} {} ({} samples)",
+                g.label(),
+                g.state(),
+                g.pipe.samples
+            );
         }
         s
     }
@@ -936,6 +972,7 @@ fn capture_inner<T: Transport>(
                 s.pipe
                     .on_event(&DriverEvent::Rebooted, &mut |_| {}, &mut |_| {});
                 s.clock.reset();
+                s.status.clear_offset();
                 s.event("reconnected");
                 s.verify_next();
                 s.identified = false;
@@ -1290,7 +1327,7 @@ fn start_sinks_inner(
             cfg.target, cfg.rate_hz
         );
         eprintln!(
-            "vmc: while nothing listens there, its error counter counts the refused datagrams; capture is unaffected"
+            "vmc: while nothing listens there, the status line says `no receiver` (the refused datagrams are still counted); capture is unaffected"
         );
         sinks.spawn(vmc::VmcSender::new(cfg)?, SINK_QUEUE)?;
     }
@@ -1471,7 +1508,6 @@ pub fn demo(
     drop(recorded);
     let rate = descriptor.ident.rate_hz.max(1);
     let length_s = samples.len() as f32 / f32::from(rate);
-    let seconds = seconds.unwrap_or(length_s + 1.0);
     let record = match record {
         Some(p) => p,
         None => {
@@ -1485,14 +1521,19 @@ pub fn demo(
     };
     let mut live = retarget.live(
         None,
-        (seconds * f32::from(rate) * 1.05) as usize + 16,
+        (seconds.unwrap_or(length_s) * f32::from(rate) * 1.05) as usize + 16,
         false,
     )?;
     let sinks = start_sinks_with_fallback(sink_args)?;
     let (host, suit) = serialport::TTYPort::pair().context("opening a pseudo-terminal pair")?;
     let port = serialport::SerialPort::name(&suit).unwrap_or_else(|| "pty".into());
+    let how_long = match seconds {
+        Some(s) => format!("{s:.1} s"),
+        None => "until Ctrl-C".to_string(),
+    };
     eprintln!(
-        "demo: virtual suit {} on {port} plays {} ({:.1} s at {rate} Hz); capturing {seconds:.1} s into {}",
+        "demo: virtual suit {} on {port} plays {} ({:.1} s at {rate} Hz) in a loop (each restart is a suit reboot: \
+         a new timeline in the take); capturing {how_long} into {}",
         descriptor.ident.serial_str(),
         take_path.display(),
         length_s,
@@ -1509,20 +1550,7 @@ pub fn demo(
         };
         std::thread::Builder::new()
             .name("mocapd-demo-suit".into())
-            .spawn(move || {
-                let mut emu = SuitEmulator::new(
-                    SerialTransport::from_tty(suit),
-                    VecSource::new(samples, false),
-                    cfg,
-                );
-                let r = emu.run(&stop);
-                // Keep the suit end open a moment: a hang-up is reported before the bytes still in the pty.
-                let until = Instant::now() + DEMO_LINGER;
-                while !stop.load(Ordering::Relaxed) && Instant::now() < until {
-                    std::thread::sleep(Duration::from_millis(5));
-                }
-                r
-            })
+            .spawn(move || demo_suit(SerialTransport::from_tty(suit), samples, cfg, &stop))
             .context("starting the virtual suit")?
     };
     let mut specs = Vec::new();
@@ -1542,7 +1570,7 @@ pub fn demo(
     }
     let opts = CaptureOptions {
         record: Some(record),
-        seconds: Some(seconds),
+        seconds,
         port,
         gloves: specs,
         sink_stats: sinks.stats(),
@@ -1571,7 +1599,10 @@ pub fn demo(
     }
     let report = report?;
     match emulated {
-        Ok(Ok(st)) => eprintln!("demo: the virtual suit sent {} samples", st.samples),
+        Ok(Ok((st, passes))) => eprintln!(
+            "demo: the virtual suit sent {} samples ({passes} times the recording, whole or in part)",
+            st.samples
+        ),
         Ok(Err(e)) => eprintln!(
             "demo: the virtual suit failed: {:#}",
             anyhow::Error::from(e)
@@ -1590,6 +1621,44 @@ pub fn demo(
         );
     }
     Ok(())
+}
+
+/// The demo's virtual suit: plays the recording's samples, then starts over as a suit does when it reboots (boot
+/// log and IDENT, seq and clock from 0), so the take marks each restart the way it marks a reboot (an `/events`
+/// `rebooted`, pose flag bit1) and still replays; until `stop` or the host end closes. Returns the counters summed
+/// over the passes, and how many passes began.
+fn demo_suit(
+    transport: SerialTransport,
+    samples: Vec<Sample>,
+    cfg: EmulatorConfig,
+    stop: &AtomicBool,
+) -> Result<(mocap_drivers::exo1::EmulatorStats, u32), TransportError> {
+    let mut total = mocap_drivers::exo1::EmulatorStats::default();
+    let (mut transport, mut passes) = (Some(transport), 0u32);
+    while let Some(t) = transport.take() {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        passes += 1;
+        if passes > 1 {
+            eprintln!("demo: the recording starts over (pass {passes}): the virtual suit reboots");
+        }
+        let mut emu = SuitEmulator::new(t, VecSource::new(samples.clone(), false), cfg.clone());
+        let st = emu.run(stop)?;
+        total.samples += st.samples;
+        total.dropped += st.dropped;
+        total.hellos += st.hellos;
+        total.starts += st.starts;
+        total.stops += st.stops;
+        total.pings += st.pings;
+        total.statuses += st.statuses;
+        total.rx_errors += st.rx_errors;
+        // The whole recording went out: play it again. Fewer samples: stopped, or the host end closed.
+        if st.samples >= samples.len() as u64 {
+            transport = Some(emu.into_transport());
+        }
+    }
+    Ok((total, passes))
 }
 
 /// The raw sensor values of a recorded glove, sample by sample, decoded by its driver.
@@ -1630,11 +1699,13 @@ fn virtual_glove(
                 data,
             })
             .collect();
-        let mut once = Some(mocap_drivers::ReplayTransport::new(chunks).realtime());
+        // At the end of its recording the replay reads as unplugged; the reopen plays it again (a loop, with a
+        // disconnect and connect in the take's `/events` at each restart).
         let opener: Opener = Box::new(move || {
-            once.take()
-                .map(|t| Box::new(t) as Box<dyn Transport>)
-                .context("the virtual glove has finished its recording")
+            Ok(
+                Box::new(mocap_drivers::ReplayTransport::new(chunks.clone()).realtime())
+                    as Box<dyn Transport>,
+            )
         });
         return Ok((spec_for("hid-replay".into()), opener, None));
     }
@@ -1653,7 +1724,10 @@ fn virtual_glove(
                 GloveModel::OpenGloves => {
                     use mocap_drivers::opengloves::{EmuFrame, EmulatorConfig, GloveEmulator};
                     let src = move |f: &mut EmuFrame| {
-                        let Some(v) = values.get(k) else { return false };
+                        // In a loop, as the suit plays its recording.
+                        let Some(v) = values.get(k % values.len().max(1)) else {
+                            return false;
+                        };
                         k += 1;
                         f.curl.copy_from_slice(&v[..5]);
                         f.splay.copy_from_slice(&v[5..10]);
@@ -1671,7 +1745,9 @@ fn virtual_glove(
                 _ => {
                     use mocap_drivers::cyberglove::{EmulatorConfig, GloveEmulator};
                     let src = move |out: &mut [u16]| {
-                        let Some(v) = values.get(k) else { return false };
+                        let Some(v) = values.get(k % values.len().max(1)) else {
+                            return false;
+                        };
                         k += 1;
                         let n = out.len().min(v.len());
                         out[..n].copy_from_slice(&v[..n]);

@@ -32,22 +32,36 @@ pub struct SinkStats {
     pub dropped: AtomicU64,
     /// Units the sink delivered (for VMC: frames sent whole).
     pub sent: AtomicU64,
-    /// Delivery failures the sink counted and survived (for VMC: UDP send errors).
+    /// Delivery failures the sink counted and survived (for VMC: UDP send errors, `refused` ones included).
     pub errors: AtomicU64,
+    /// Of `errors`, the sends refused because nothing listens at the target (VMC: ICMP port unreachable).
+    pub refused: AtomicU64,
+    /// The sink's latest delivery was refused: there is no receiver at its target (cleared by one that was not).
+    pub no_receiver: AtomicBool,
     /// Messages a slow client of the sink could not take (the web sink: each client's drop-oldest queue).
     pub lagged: AtomicU64,
 }
 
 impl SinkStats {
-    /// `name sent N dropped N errors N`, for the status line.
+    /// `name sent N dropped N errors N`, for the status line; `name no receiver sent N dropped N` while nothing
+    /// listens at the target (the refused sends are not shown as errors then, only the other ones).
     pub fn summary(&self) -> String {
         let lagged = self.lagged.load(Ordering::Relaxed);
+        let errors = self.errors.load(Ordering::Relaxed);
+        let errors = if self.no_receiver.load(Ordering::Relaxed) {
+            match errors.saturating_sub(self.refused.load(Ordering::Relaxed)) {
+                0 => " no receiver".to_string(),
+                e => format!(" no receiver errors {e}"),
+            }
+        } else {
+            format!(" errors {errors}")
+        };
         format!(
-            "{} sent {} dropped {} errors {}{}",
+            "{} sent {} dropped {}{}{}",
             self.name,
             self.sent.load(Ordering::Relaxed),
             self.dropped.load(Ordering::Relaxed),
-            self.errors.load(Ordering::Relaxed),
+            errors,
             if lagged > 0 {
                 format!(" lagged {lagged}")
             } else {

@@ -1,4 +1,4 @@
-//! Synth → replay → eval on every clip in ../shared/data/motion: the solver's accuracy against the motion each
+//! Synth → replay → eval on every clip in tests/data/motion: the solver's accuracy against the motion each
 //! stream came from (the acceptance figures).
 
 use mocap_drivers::ReplayChunk;
@@ -10,7 +10,7 @@ use mocapd::recording::PoseRecord;
 use mocapd::solver::{SolverConfig, BONES};
 use mocapd::synth::{synthesize, SynthOptions};
 
-const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/motion");
+const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 
 fn run(clip: &str) -> EvalReport {
     let bvh = Bvh::from_path(std::path::Path::new(&format!("{MOTION}/{clip}.bvh"))).expect("clip");

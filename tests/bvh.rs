@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 use glam::{Mat3, Quat, Vec3};
 use mocapd::bvh::{euler_to_quat, quat_to_euler, Bvh, Channel};
 
-const MOTION_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/motion");
+const MOTION_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 
-/// (file, joints, channels, frames, end sites) from /work/shared/data/SOURCES.md.
+/// (file, joints, channels, frames, end sites) from tests/data/SOURCES.md.
 const FIXTURES: &[(&str, usize, usize, usize, usize)] = &[
     ("cmu_max_131_01_mj_walk.bvh", 31, 96, 994, 7),
     ("cmu_max_131_03_mj_hop.bvh", 31, 96, 1102, 7),

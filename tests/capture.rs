@@ -1,4 +1,4 @@
-//! The captured EXO-1 session in ../shared/protocols/captures replays into the rotations a correct host reconstructs.
+//! The captured EXO-1 session in drivers/tests/data/captures replays into the rotations a correct host reconstructs.
 
 use mocap_drivers::ReplayChunk;
 use mocapd::humanoid;
@@ -6,7 +6,7 @@ use mocapd::pipeline::replay_chunks;
 use mocapd::skeleton::rotation_angle;
 use mocapd::solver::SolverConfig;
 
-const CAPTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/protocols/captures");
+const CAPTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/drivers/tests/data/captures");
 
 #[test]
 fn captured_walk_replays_within_0_2_degrees_of_every_measurable_row() {

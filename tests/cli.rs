@@ -6,7 +6,7 @@ use mocapd::recording::Take;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/motion");
+const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 const RECORDINGS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/recordings");
 
 fn tmp(name: &str) -> PathBuf {

@@ -96,7 +96,7 @@ fn session() -> &'static Session {
     S.get_or_init(|| {
         let bvh = Bvh::from_path(
             &Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../shared/data/motion/cmu_max_jumping_jacks.bvh"),
+                .join("tests/data/motion/cmu_max_jumping_jacks.bvh"),
         )
         .unwrap();
         let mut descriptor = default_layout();
@@ -1486,7 +1486,7 @@ fn glove_take(dir: &Path, model: &str) -> Take {
     if model == "cyberglove22" {
         return Take::open(&Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE)).unwrap();
     }
-    let motion = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/motion");
+    let motion = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/motion");
     let out = dir.join(format!("{model}.mcap"));
     let st = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .arg("synth")

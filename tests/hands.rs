@@ -11,7 +11,7 @@ use mocapd::recording::Take;
 use mocapd::synth::{synthesize, write_take, GloveSynth, SynthOptions};
 use std::path::{Path, PathBuf};
 
-const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/motion");
+const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 const CLIPS: [&str; 3] = [
     "leap_grab.json",
     "leap_HandSplay-110fps.json",
@@ -86,10 +86,6 @@ fn run(model: GloveModel, clip: &str, seed: u64) -> Vec<HandReport> {
 
 #[test]
 fn every_glove_model_on_every_leap_clip_meets_the_flexion_target() {
-    if !Path::new(DATA).exists() {
-        eprintln!("skipping: ../shared/data is not here");
-        return;
-    }
     let mut table = String::new();
     let mut failures = Vec::new();
     for (mi, model) in GloveModel::ALL.into_iter().enumerate() {
@@ -130,9 +126,6 @@ fn every_glove_model_on_every_leap_clip_meets_the_flexion_target() {
 
 #[test]
 fn a_stored_glove_calibration_replays_the_same_as_the_opening() {
-    if !Path::new(DATA).exists() {
-        return;
-    }
     let bvh = Bvh::from_path(Path::new(&format!("{DATA}/cmu_max_131_01_mj_walk.bvh"))).unwrap();
     let hand = mocapd::leap::load(Path::new(&format!("{DATA}/hand/leap_grab.json"))).unwrap();
     let mut gs = GloveSynth::new(GloveModel::CyberGlove22);

@@ -17,7 +17,7 @@ use std::time::Duration;
 
 fn motion(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/motion")
+        .join("tests/data/motion")
         .join(name)
 }
 
@@ -245,6 +245,146 @@ fn demo_runs_end_to_end() {
     assert!(!take.solved.is_empty(), "no poses recorded:\n{stderr}");
     assert!(take.calibration.is_some() && take.skeleton.is_some());
     assert!(!take.devices[0].raw.is_empty() && !take.devices[0].descriptors.is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Reads a child's stderr on a thread; the lines so far.
+fn stderr_lines(child: &mut std::process::Child) -> Arc<std::sync::Mutex<Vec<String>>> {
+    use std::io::BufRead;
+    let lines = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let l = lines.clone();
+    let err = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            l.lock().unwrap().push(line);
+        }
+    });
+    lines
+}
+
+#[test]
+fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receiver() {
+    let dir = temp_dir("demo-loop");
+    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE);
+    let length_s = {
+        let t = Take::open(&bundled).unwrap();
+        t.solved.len() as f32 / 240.0
+    };
+    let record = dir.join("loop.mcap");
+    // A VMC target where nothing listens: a port bound and closed again.
+    let vmc = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["demo", "--vmc", &vmc.to_string(), "--record"])
+        .arg(&record)
+        .current_dir(&dir)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut child);
+    let is_status = |l: &String| l.contains(" Hz | poses ");
+    // Past the recording's end: it starts over, and the capture goes on for three more status lines.
+    let past_the_loop = |l: &[String]| {
+        l.iter()
+            .position(|x| x.contains("the recording starts over"))
+            .is_some_and(|i| l[i..].iter().filter(|x| is_status(x)).count() >= 3)
+    };
+    let deadline = std::time::Instant::now() + Duration::from_secs(length_s as u64 + 120);
+    while !past_the_loop(&lines.lock().unwrap()) && std::time::Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let running = child.try_wait().unwrap().is_none();
+    let _ = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status();
+    let status = child.wait().unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    let lines = lines.lock().unwrap().clone();
+    let stderr = lines.join("\n");
+    assert!(
+        past_the_loop(&lines),
+        "the demo never played past its recording:\n{stderr}"
+    );
+    assert!(running, "the demo ended by itself:\n{stderr}");
+    assert!(status.success(), "exit {status:?} after Ctrl-C:\n{stderr}");
+    let last = lines.iter().rev().find(|l| is_status(l)).unwrap();
+    let elapsed: f32 = last[1..last.find(" s]").unwrap()].trim().parse().unwrap();
+    assert!(
+        elapsed > length_s + 2.0,
+        "{elapsed} s of a {length_s} s recording"
+    );
+
+    // Device lines name their device, with a readable summary instead of the descriptor's JSON.
+    for hand in ["left", "right"] {
+        let who = format!("cyberglove22 {hand}: ");
+        for what in [
+            "connected on /dev/",
+            "22 sensors, 100 Hz, full scale 254",
+            "calibrated (",
+        ] {
+            assert!(
+                lines
+                    .iter()
+                    .any(|l| l.starts_with(&who) && l.contains(what)),
+                "no `{who}{what}` line:\n{stderr}"
+            );
+        }
+    }
+    assert!(
+        !lines
+            .iter()
+            .any(|l| l.contains('{') || l.starts_with("exo: glove")),
+        "raw JSON or a glove line under the suit's name:\n{stderr}"
+    );
+    assert!(
+        lines.iter().any(|l| l.starts_with("exo: suit EXO1-")),
+        "{stderr}"
+    );
+    // Nothing listens at the VMC target: the status line says so instead of counting errors.
+    let vmc_parts: Vec<&str> = lines
+        .iter()
+        .filter(|l| is_status(l))
+        .filter_map(|l| l.split(" | ").find(|p| p.starts_with("vmc ")))
+        .collect();
+    assert!(vmc_parts.len() >= 3, "{stderr}");
+    for p in &vmc_parts[2..] {
+        assert!(p.ends_with(" no receiver") && !p.contains("errors"), "{p}");
+    }
+
+    // The take: finished, the restart marked as a suit reboot (an /events entry, a pose with flag bit1 where the
+    // suit's clock starts again), and it replays into the same poses.
+    let take = Take::open(&record).unwrap();
+    assert!(!take.recovered, "Ctrl-C leaves a finished take");
+    assert!(
+        take.events.iter().any(|e| e["kind"] == "rebooted"),
+        "{:?}",
+        take.events
+    );
+    let restarts: Vec<usize> = (1..take.solved.len())
+        .filter(|&i| take.solved[i].t_us < take.solved[i - 1].t_us)
+        .collect();
+    assert_eq!(restarts.len(), 1, "one loop restart in the take");
+    let i = restarts[0];
+    assert!(
+        take.solved[i].flags & mocapd::solver::FLAG_GAP != 0,
+        "the first pose after the restart has flag bit1: {:#x}",
+        take.solved[i].flags
+    );
+    assert!(i as f32 / 240.0 > length_s - 1.0, "restart after {i} poses");
+    let replayed = mocapd::cli::resolve(&take, None).unwrap();
+    assert_eq!(replayed.poses.len(), take.solved.len(), "replay pose count");
+    for (r, p) in replayed.poses.iter().zip(&take.solved) {
+        assert_eq!((r.seq, r.t_us, r.flags), (p.seq, p.t_us, p.flags));
+        assert!(
+            (r.root - p.root).abs().max_element() <= 1e-5,
+            "seq {}",
+            p.seq
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

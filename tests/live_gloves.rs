@@ -39,8 +39,8 @@ fn demo_captures_two_gloves_that_calibrate_and_move_the_fingers() {
     assert!(out.status.success(), "demo failed: {stderr}");
     for hand in ["left", "right"] {
         assert!(
-            stderr.contains(&format!("glove-{hand} calibrated")),
-            "glove-{hand} never calibrated:\n{stderr}"
+            stderr.contains(&format!("cyberglove22 {hand}: calibrated")),
+            "the {hand} glove never calibrated:\n{stderr}"
         );
     }
     let take = Take::open(&record).unwrap();

@@ -16,8 +16,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-const CHARACTERS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/characters");
-const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/motion");
+const CHARACTERS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/characters");
+const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 const HUMANOIDS: [&str; 3] = [
     "RiggedFigure.glb",
     "CesiumMan.glb",

@@ -161,8 +161,7 @@ fn a_vmc_receiver_that_never_reads_loses_nothing_from_the_take() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let bvh = Bvh::from_path(
-        &Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/data/motion/cmu_max_jumping_jacks.bvh"),
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/motion/cmu_max_jumping_jacks.bvh"),
     )
     .unwrap();
     let mut descriptor = default_layout();

@@ -271,7 +271,7 @@ fn live_with_vmc(
 ) -> (Live, usize) {
     let bvh = Bvh::from_path(
         &Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/data/motion")
+            .join("tests/data/motion")
             .join(clip),
     )
     .unwrap();

@@ -61,6 +61,11 @@ impl Status {
         self.offset_us = Some(offset_us);
     }
 
+    /// Forgets the offset (the suit's clock restarted).
+    pub fn clear_offset(&mut self) {
+        self.offset_us = None;
+    }
+
     /// The host time (ns since the UNIX epoch) of a suit time, once the clock offset is known.
     pub fn host_ns(&self, t_us: u64) -> Option<u64> {
         self.offset_us

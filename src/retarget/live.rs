@@ -57,6 +57,10 @@ pub struct LiveRetarget {
     poses: u64,
     // Kept for --export: suit time, local rotations (character joints per pose), root translations.
     times: Vec<u64>,
+    /// Added to suit times for the export, so that a restarted suit clock (a reboot, the demo's loop) goes on
+    /// one step after the last exported time instead of back; and that step, µs.
+    t_shift: u64,
+    step_us: u64,
     rotations: Vec<Quat>,
     translations: Vec<Vec3>,
 }
@@ -116,6 +120,8 @@ impl LiveRetarget {
             failed: None,
             switches: false,
             last_t: None,
+            t_shift: 0,
+            step_us: 1_000_000 / 240,
             poses: 0,
             opts,
         })
@@ -185,7 +191,15 @@ impl LiveRetarget {
         run.meter.push(&run.retargeter, &input, &self.pose);
         self.poses += 1;
         if self.opts.export.is_some() {
-            self.times.push(p.t_us);
+            let last = self.times.last().copied();
+            if last.is_some_and(|l| p.t_us + self.t_shift <= l) {
+                self.t_shift = last.unwrap_or(0) + self.step_us - p.t_us;
+            }
+            let t = p.t_us + self.t_shift;
+            if let Some(l) = last {
+                self.step_us = t - l;
+            }
+            self.times.push(t);
             self.rotations.extend_from_slice(&self.pose.local);
             self.translations.push(self.pose.translation);
         }

@@ -209,7 +209,7 @@ impl VmcSender {
                 return false;
             }
         };
-        let mut ok = true;
+        let (mut ok, mut refused) = (true, false);
         for g in grams {
             match self.socket.send(&g) {
                 Ok(_) => {}
@@ -217,6 +217,8 @@ impl VmcSender {
                 // did not go: counted, and this datagram is sent again so a receiver that is back gets it whole.
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {
                     stats.errors.fetch_add(1, Ordering::Relaxed);
+                    stats.refused.fetch_add(1, Ordering::Relaxed);
+                    refused = true;
                     if self.socket.send(&g).is_err() {
                         ok = false;
                     }
@@ -227,6 +229,8 @@ impl VmcSender {
                 }
             }
         }
+        // Nothing listens while every frame's sends come back refused; one frame without a refusal clears it.
+        stats.no_receiver.store(refused, Ordering::Relaxed);
         ok
     }
 }

@@ -4,7 +4,7 @@ use mocap_drivers::exo1::{DecodeError, Message, StreamDecoder};
 
 pub const CAPTURE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../shared/protocols/captures/exo1-walk.bin"
+    "/tests/data/captures/exo1-walk.bin"
 );
 
 pub fn capture() -> Vec<u8> {
