@@ -2,8 +2,10 @@
 //! Pinocchio 4.1's C++ CLIK-DLS, on the same chains and the same targets, in one process.
 //!
 //! Run with `cargo bench --bench ik`. Pinocchio runs as a subprocess, the `clik_pin` binary built by
-//! `sh ../shared/bench-peers/setup_and_run.sh` (looked for in `$PEERS/pinbench/clik_pin`, `$PEERS` defaulting to
-//! `/tmp/mocap-peers`); without it the bench says how to install it and runs ours and k's only.
+//! `sh benches/peers/setup_and_run.sh` (in this repository; looked for in `$PEERS/pinbench/clik_pin`, `$PEERS`
+//! defaulting to `/tmp/mocap-peers`). When it is missing the bench installs it first with
+//! `sh benches/peers/setup_and_run.sh --install-only` (PyPI and Debian packages under `$PEERS`, about 5 minutes
+//! the first time; `IK_NO_INSTALL=1` skips that); if that fails it says so and runs ours and k's only.
 //!
 //! Chains (from example-robot-data 6.0.0, BSD-3 / BSD-2; constants copied from the URDFs below and checked
 //! against them through `k`'s URDF loader whenever the peers are installed):
@@ -754,9 +756,30 @@ fn cell(s: &Stats) -> String {
 fn main() {
     let peers = std::env::var("PEERS").unwrap_or_else(|_| "/tmp/mocap-peers".into());
     let clik = format!("{peers}/pinbench/clik_pin");
+    let setup = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/benches/peers/setup_and_run.sh"
+    );
+    let want_peers = std::env::var_os("IK_OURS_ONLY").is_none();
+    if want_peers
+        && !std::path::Path::new(&clik).exists()
+        && std::env::var_os("IK_NO_INSTALL").is_none()
+    {
+        println!("Pinocchio peer not installed ({clik} missing): installing it with `sh {setup} --install-only` (about 5 minutes; PEERS={peers})");
+        match std::process::Command::new("sh")
+            .arg(setup)
+            .arg("--install-only")
+            .env("PEERS", &peers)
+            .status()
+        {
+            Ok(st) if st.success() => {}
+            Ok(st) => println!("installing the Pinocchio peer failed ({st})"),
+            Err(e) => println!("installing the Pinocchio peer failed: {e}"),
+        }
+    }
     let have_pin = std::path::Path::new(&clik).exists();
-    if !have_pin {
-        println!("Pinocchio peer not installed ({clik} missing): install it with `sh ../shared/bench-peers/setup_and_run.sh` (about 5 minutes; PEERS={peers}); running ours and k's only");
+    if !have_pin && want_peers {
+        println!("Pinocchio peer not installed ({clik} missing): install it with `sh {setup}` (about 5 minutes; PEERS={peers}); running ours and k's only");
     }
 
     let panda = our_chain(&PANDA, panda_tip());

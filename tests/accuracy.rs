@@ -10,11 +10,17 @@ use mocapd::recording::PoseRecord;
 use mocapd::solver::{SolverConfig, BONES};
 use mocapd::synth::{synthesize, SynthOptions};
 
+#[path = "support/six_channel.rs"]
+mod six_channel;
+
 const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 
-fn run(clip: &str) -> EvalReport {
-    let bvh = Bvh::from_path(std::path::Path::new(&format!("{MOTION}/{clip}.bvh"))).expect("clip");
-    let s = synthesize(&bvh, clip, &SynthOptions::default()).expect("synth");
+fn load(clip: &str) -> Bvh {
+    Bvh::from_path(std::path::Path::new(&format!("{MOTION}/{clip}.bvh"))).expect("clip")
+}
+
+fn run(clip: &str, bvh: &Bvh) -> EvalReport {
+    let s = synthesize(bvh, clip, &SynthOptions::default()).expect("synth");
     let chunks = s
         .chunks
         .iter()
@@ -56,7 +62,21 @@ fn run(clip: &str) -> EvalReport {
 }
 
 fn check(clip: &str, walk: bool) {
-    let r = run(clip);
+    check_bvh(clip, &load(clip), walk);
+}
+
+/// A CMU clip rewritten with six channels per joint (positions in every frame), in centimetres, tab-separated,
+/// every `step`-th frame (`support/six_channel.rs`): the convention of the Bandai Namco clips these tests used to
+/// read, which are non-commercial and not in the repository.
+fn check_six_channel(cmu: &str, step: usize, walk: bool) {
+    let (text, _) = six_channel::bandai_style(&load(cmu), six_channel::CMU_TO_CM, step);
+    let bvh = Bvh::parse(&text).expect("six-channel clip");
+    assert!(bvh.joints.iter().all(|j| j.channels.len() == 6));
+    check_bvh(&format!("{cmu} six-channel cm 1/{step}"), &bvh, walk);
+}
+
+fn check_bvh(clip: &str, bvh: &Bvh, walk: bool) {
+    let r = run(clip, bvh);
     eprintln!("{clip}\n{}", r.to_text());
     assert!(r.samples > 200, "{clip}: {} samples evaluated", r.samples);
     for b in &r.bones {
@@ -143,16 +163,16 @@ fn animdraw_zombie_walk() {
 }
 
 #[test]
-fn bandai_walk_normal() {
-    check("bandai1_walk_normal_001", true);
+fn six_channel_cm_walk() {
+    check_six_channel("cmu_max_131_01_mj_walk", 1, true);
 }
 
 #[test]
-fn bandai_walk_tired() {
-    check("bandai1_walk_tired_001", true);
+fn six_channel_cm_walk_at_30_fps() {
+    check_six_channel("cmu_max_131_01_mj_walk", 4, true);
 }
 
 #[test]
-fn bandai_run() {
-    check("bandai2_run_normal_001", false);
+fn six_channel_cm_hop_at_30_fps() {
+    check_six_channel("cmu_max_131_03_mj_hop", 4, false);
 }

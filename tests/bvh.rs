@@ -5,6 +5,9 @@ use std::path::{Path, PathBuf};
 use glam::{Mat3, Quat, Vec3};
 use mocapd::bvh::{euler_to_quat, quat_to_euler, Bvh, Channel};
 
+#[path = "support/six_channel.rs"]
+mod six_channel;
+
 const MOTION_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 
 /// (file, joints, channels, frames, end sites) from tests/data/SOURCES.md.
@@ -14,10 +17,33 @@ const FIXTURES: &[(&str, usize, usize, usize, usize)] = &[
     ("cmu_max_jumping_jacks.bvh", 31, 96, 125, 7),
     ("animdraw_fair1_wave_hello.bvh", 27, 84, 839, 7),
     ("animdraw_fair1_zombie.bvh", 27, 84, 779, 7),
-    ("bandai1_walk_normal_001.bvh", 22, 132, 195, 5),
-    ("bandai1_walk_tired_001.bvh", 22, 132, 247, 5),
-    ("bandai2_run_normal_001.bvh", 22, 132, 68, 5),
 ];
+
+/// The six-channel, centimetre, tab-separated clips built in code from the CMU ones (`support/six_channel.rs`):
+/// (name, CMU clip, frame step, frames).
+const SIX_CHANNEL: &[(&str, &str, usize, usize)] = &[
+    ("six-channel walk", "cmu_max_131_01_mj_walk.bvh", 1, 994),
+    (
+        "six-channel walk 30 fps",
+        "cmu_max_131_01_mj_walk.bvh",
+        4,
+        249,
+    ),
+    (
+        "six-channel hop 30 fps",
+        "cmu_max_131_03_mj_hop.bvh",
+        4,
+        276,
+    ),
+];
+
+/// A six-channel clip: its text, parsed, and the CMU clip it came from with the joint map.
+fn six_channel(cmu: &str, step: usize) -> (String, Bvh, Bvh, Vec<Option<usize>>) {
+    let src = load(cmu);
+    let (text, map) = six_channel::bandai_style(&src, six_channel::CMU_TO_CM, step);
+    let b = Bvh::parse(&text).unwrap_or_else(|e| panic!("six-channel {cmu}: {e}"));
+    (text, b, src, map)
+}
 
 const ORDERS: [[Channel; 3]; 6] = {
     use Channel::{Xrotation as X, Yrotation as Y, Zrotation as Z};
@@ -113,6 +139,71 @@ fn every_fixture_parses_with_the_documented_counts() {
 }
 
 #[test]
+fn six_channel_clips_parse_with_their_counts_and_keep_the_cmu_world_pose() {
+    for &(name, cmu, step, frames) in SIX_CHANNEL {
+        let (text, b, src, map) = six_channel(cmu, step);
+        // Tab-separated keys and values, as the convention writes them.
+        assert!(
+            text.contains("\nFrames:\t") && text.contains("\nFrame Time:\t"),
+            "{name}"
+        );
+        let (_, info) = Bvh::parse_with_info(&text).unwrap();
+        assert_eq!(info.extra_end_sites, 0, "{name}");
+        assert_eq!(b.joints.len(), 22, "{name} joints");
+        assert_eq!(b.num_channels, 132, "{name} channels");
+        assert_eq!(b.num_frames(), frames, "{name} frames");
+        assert_eq!(b.frames.len(), frames * 132, "{name} data");
+        assert_eq!(
+            b.joints.iter().filter(|j| j.end_site.is_some()).count(),
+            5,
+            "{name} end sites"
+        );
+        assert!((b.frame_time - src.frame_time * step as f64).abs() < 1e-9);
+        use Channel::*;
+        assert!(
+            b.joints.iter().all(|j| j.channels
+                == [Xposition, Yposition, Zposition, Zrotation, Xrotation, Yrotation]),
+            "{name}: every joint has 6 channels"
+        );
+        // The OFFSETs lie along +X (no usable rest pose): every translation comes from the position channels.
+        assert!(b
+            .joints
+            .iter()
+            .all(|j| j.offset.y == 0.0 && j.offset.z == 0.0));
+        // FK with replacing position channels gives every joint the CMU clip's world pose, in centimetres.
+        let (mut pb, mut ps) = (Vec::new(), Vec::new());
+        let n = b.num_frames();
+        for f in [0, n / 3, n / 2, n - 1] {
+            b.world_pose(f, &mut pb);
+            src.world_pose(f * step, &mut ps);
+            for (j, m) in map.iter().enumerate() {
+                let Some(m) = *m else { continue };
+                let want = ps[m].1 * six_channel::CMU_TO_CM;
+                assert!(
+                    (pb[j].1 - want).length() < 1e-3 * (1.0 + want.length()),
+                    "{name} frame {f} {}: {} vs {want}",
+                    b.joints[j].name,
+                    pb[j].1
+                );
+                assert!(
+                    quat_diff(pb[j].0, ps[m].0) < 1e-4,
+                    "{name} frame {f} {}",
+                    b.joints[j].name
+                );
+            }
+        }
+        // A standing adult's head, in centimetres, while walking or hopping.
+        let head = b.joints.iter().position(|j| j.name == "Head").unwrap();
+        b.world_pose(0, &mut pb);
+        assert!(
+            pb[head].1.y > 120.0 && pb[head].1.y < 200.0,
+            "{name}: head at {}",
+            pb[head].1
+        );
+    }
+}
+
+#[test]
 fn fixture_details() {
     let b = load("cmu_max_131_01_mj_walk.bvh");
     assert!((b.frame_time - 0.0083333).abs() < 1e-12);
@@ -140,14 +231,22 @@ fn fixture_details() {
         .collect();
     assert_eq!(thumbs.len(), 2, "{thumbs:?}");
 
-    let bandai = load("bandai1_walk_normal_001.bvh");
-    assert!(bandai.joints.iter().all(|j| j.channels.len() == 6));
-    // Head height while walking is about 137 (SOURCES.md): FK with replacing position channels.
-    let head = bandai.joints.iter().position(|j| j.name == "Head").unwrap();
-    let mut pose = Vec::new();
-    bandai.world_pose(0, &mut pose);
+    // Six channels per joint (built from the CMU walk in code): FK with replacing position channels puts the head
+    // where the CMU clip has it, in centimetres (135.5 cm up in the first frame: 24.0 CMU units).
+    let (_, six, _, _) = six_channel("cmu_max_131_01_mj_walk.bvh", 1);
+    assert!(six.joints.iter().all(|j| j.channels.len() == 6));
+    let head = six.joints.iter().position(|j| j.name == "Head").unwrap();
+    let cmu_head = b.joints.iter().position(|j| j.name == "Head").unwrap();
+    let (mut pose, mut cmu_pose) = (Vec::new(), Vec::new());
+    six.world_pose(0, &mut pose);
+    b.world_pose(0, &mut cmu_pose);
     assert!(
-        (pose[head].1.y - 137.0).abs() < 15.0,
+        (pose[head].1.y - cmu_pose[cmu_head].1.y * six_channel::CMU_TO_CM).abs() < 0.01,
+        "head at {:?}",
+        pose[head].1
+    );
+    assert!(
+        (pose[head].1.y - 135.5).abs() < 1.0,
         "head at {:?}",
         pose[head].1
     );
@@ -206,8 +305,14 @@ fn assert_same_motion(name: &str, a: &Bvh, b: &Bvh) {
 
 #[test]
 fn write_read_write_is_stable_and_preserves_motion() {
-    for &(name, ..) in FIXTURES {
-        let a = load(name);
+    let mut clips: Vec<(&str, Bvh)> = FIXTURES.iter().map(|f| (f.0, load(f.0))).collect();
+    clips.extend(
+        SIX_CHANNEL
+            .iter()
+            .map(|&(name, cmu, step, _)| (name, six_channel(cmu, step).1)),
+    );
+    for (name, a) in &clips {
+        let (name, a) = (*name, a);
         let w1 = a.write();
         assert!(!w1.contains('\r'));
         // Plain decimals with 6 fraction digits: no exponents, NaN or infinities.
@@ -236,7 +341,7 @@ fn write_read_write_is_stable_and_preserves_motion() {
         let b = Bvh::parse(&w1).unwrap_or_else(|e| panic!("{name} rewritten: {e}"));
         let w2 = b.write();
         assert!(w1 == w2, "{name}: second write differs");
-        assert_same_motion(name, &a, &b);
+        assert_same_motion(name, a, &b);
 
         // FK: world positions and rotations of every joint unchanged.
         let n = a.num_frames();
@@ -523,12 +628,20 @@ fn set_local_rotation_round_trips_and_stays_continuous() {
             }
         }
     }
-    // Rotating a 6-channel Bandai joint whose rotations follow its positions.
-    let mut b = load("bandai2_run_normal_001.bvh");
+    // Rotating a 6-channel joint whose rotations follow its positions (the six-channel hop, built in code).
+    let (_, mut b, _, _) = six_channel("cmu_max_131_03_mj_hop.bvh", 4);
+    let head = b.joints.iter().position(|j| j.name == "Head").unwrap();
     let q = Quat::from_euler(glam::EulerRot::XYZ, 0.3, -1.2, 2.0);
     let prev = [0.0f32, 0.0, 0.0];
-    b.set_local_rotation(3, 5, q, Some(&prev));
-    assert!(quat_diff(b.local_rotation(3, 5), q) < 1e-5);
+    let before = b.frame(3).to_vec();
+    b.set_local_rotation(3, head, q, Some(&prev));
+    assert!(quat_diff(b.local_rotation(3, head), q) < 1e-5);
+    let o = b.joints[head].channel_offset;
+    assert_eq!(
+        b.frame(3)[o..o + 3],
+        before[o..o + 3],
+        "positions untouched"
+    );
 
     // One rotation channel: the twist is kept.
     let text =

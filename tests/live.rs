@@ -375,6 +375,18 @@ fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receive
         take.solved[i].flags
     );
     assert!(i as f32 / 240.0 > length_s - 1.0, "restart after {i} poses");
+    // `/pose/solved` holds its rotations in the order of the take's `/skeleton` joints (docs/take-format.md).
+    let joints: Vec<&str> = take.skeleton.as_ref().expect("/skeleton")["joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(joints, mocapd::humanoid::BONES, "skeleton order");
+    assert!(take
+        .solved
+        .iter()
+        .all(|p| p.rotations.len() == joints.len()));
     let replayed = mocapd::cli::resolve(&take, None).unwrap();
     assert_eq!(replayed.poses.len(), take.solved.len(), "replay pose count");
     for (r, p) in replayed.poses.iter().zip(&take.solved) {

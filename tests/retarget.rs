@@ -16,6 +16,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
+#[path = "support/six_channel.rs"]
+mod six_channel;
+
 const CHARACTERS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/characters");
 const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 const HUMANOIDS: [&str; 3] = [
@@ -83,6 +86,16 @@ fn retarget(
 
 fn joint<'a>(c: &'a Character, map: &BoneMap, bone: &str) -> Option<&'a str> {
     map.bones[bone_index(bone).expect("bone")].map(|j| c.joints[j].name.as_str())
+}
+
+/// A BVH character with six channels per joint and `_L`/`_R` names (the convention of the non-commercial Bandai
+/// Namco clips, which are not in the repository): the CMU walk rewritten in code, 30 fps, written to `dir`.
+fn six_channel_character(dir: &Path) -> Character {
+    let cmu = Bvh::from_path(&Path::new(MOTION).join("cmu_max_131_01_mj_walk.bvh")).unwrap();
+    let (text, _) = six_channel::bandai_style(&cmu, six_channel::CMU_TO_CM, 4);
+    let path = dir.join("six_channel_walk.bvh");
+    std::fs::write(&path, text).unwrap();
+    Character::load(&path).unwrap()
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -201,7 +214,7 @@ fn mapping_finds_the_humanoid_across_conventions() {
     assert_eq!(r.unmapped_joints, ["Root"], "{}", r.to_text());
     assert!(r.mapped.iter().any(|(_, _, h)| *h == MappedBy::Keyword));
 
-    // BVH characters: CMU (LeftHip = upper leg, LeftShoulder = upper arm) and Bandai (_L/_R).
+    // BVH characters: CMU (LeftHip = upper leg, LeftShoulder = upper arm) and Bandai-style (_L/_R).
     let cmu = Character::load(Path::new(&format!("{MOTION}/cmu_max_jumping_jacks.bvh"))).unwrap();
     let m = BoneMap::new(&cmu, None).unwrap();
     for (b, j) in [
@@ -213,8 +226,7 @@ fn mapping_finds_the_humanoid_across_conventions() {
     ] {
         assert_eq!(joint(&cmu, &m, b), Some(j), "CMU {b}");
     }
-    let bandai =
-        Character::load(Path::new(&format!("{MOTION}/bandai1_walk_normal_001.bvh"))).unwrap();
+    let bandai = six_channel_character(&tmp("six-channel-map"));
     let m = BoneMap::new(&bandai, None).unwrap();
     for (b, j) in [("LeftUpperArm", "UpperArm_L"), ("RightToes", "Toes_R")] {
         assert_eq!(joint(&bandai, &m, b), Some(j), "Bandai {b}");
@@ -529,10 +541,7 @@ fn exports_pass_the_gltf_validator_bvhloader_and_bvhio() {
         (character("SimpleSkin.gltf"), Some(&simple)),
         (character("Fox.glb"), None),
         (Character::from_skeleton(&m.skeleton), None),
-        (
-            Character::load(Path::new(&format!("{MOTION}/bandai1_walk_normal_001.bvh"))).unwrap(),
-            None,
-        ),
+        (six_channel_character(&d), None),
     ];
     for f in HUMANOIDS {
         cases.push((character(f), None));

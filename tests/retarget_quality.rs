@@ -1,5 +1,6 @@
-//! Retarget quality, the acceptance of issue 4: the walks (the bundled take replayed, the CMU walk and the
-//! Bandai walks as clips) onto RiggedFigure, CesiumMan and the Quaternius Soldier keep planted feet still
+//! Retarget quality, the acceptance of issue 4: the walks (the bundled take replayed, the CMU walk, and the CMU
+//! walk rewritten with six channels per joint in centimetres at 120 and at 30 fps, `support/six_channel.rs`, as
+//! clips) onto RiggedFigure, CesiumMan and the Quaternius Soldier keep planted feet still
 //! (mean skate ≤ 5 mm/s) with no joint-limit violations; the Fox maps what maps and does not crash. The
 //! figures, the performer's beside the character's, are printed (`--nocapture`) for the closing note. The
 //! meter itself is checked on motions whose skate and violations are known, and the transfer without IK is
@@ -15,6 +16,9 @@ use mocapd::retarget::{
 use mocapd::skeleton::Skeleton;
 use std::path::Path;
 use std::sync::OnceLock;
+
+#[path = "support/six_channel.rs"]
+mod six_channel;
 
 const CHARACTERS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/characters");
 const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
@@ -35,8 +39,19 @@ struct Walk {
 
 fn clip(file: &str) -> Walk {
     let bvh = Bvh::from_path(Path::new(&format!("{MOTION}/{file}"))).expect("clip");
-    let m =
-        mocapd::motion::from_bvh(&bvh, file, mocapd::motion::Hinges::default()).expect("motion");
+    clip_of(file, &bvh)
+}
+
+/// A CMU clip rewritten with six channels per joint, in centimetres, every `step`-th frame.
+fn six_channel_clip(file: &str, step: usize) -> Walk {
+    let cmu = Bvh::from_path(Path::new(&format!("{MOTION}/{file}"))).expect("clip");
+    let (text, _) = six_channel::bandai_style(&cmu, six_channel::CMU_TO_CM, step);
+    let name = format!("{file} (six channels per joint, cm, every {step}. frame)");
+    clip_of(&name, &Bvh::parse(&text).expect("six-channel clip"))
+}
+
+fn clip_of(file: &str, bvh: &Bvh) -> Walk {
+    let m = mocapd::motion::from_bvh(bvh, file, mocapd::motion::Hinges::default()).expect("motion");
     let frames = (0..m.frames())
         .map(|f| {
             let mut l = [Quat::IDENTITY; 55];
@@ -104,8 +119,8 @@ fn walks() -> &'static [Walk] {
         vec![
             replayed(),
             clip("cmu_max_131_01_mj_walk.bvh"),
-            clip("bandai1_walk_normal_001.bvh"),
-            clip("bandai1_walk_tired_001.bvh"),
+            six_channel_clip("cmu_max_131_01_mj_walk.bvh", 1),
+            six_channel_clip("cmu_max_131_01_mj_walk.bvh", 4),
         ]
     })
 }

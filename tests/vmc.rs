@@ -329,6 +329,13 @@ fn demo_streams_vmc_and_shows_the_counters() {
             .any(|l| l.contains(" Hz | poses ") && l.contains("| vmc sent ")),
         "no VMC counters on the status line:\n{stderr}"
     );
+    // A receiver listened all along: never `no receiver` (tests/live.rs checks the opposite case).
+    assert!(
+        !stderr
+            .lines()
+            .any(|l| l.contains(" Hz | poses ") && l.contains("no receiver")),
+        "{stderr}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

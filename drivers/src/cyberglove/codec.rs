@@ -1,6 +1,6 @@
 //! CyberGlove wire codec: record formats, device-side encoding of records and replies, and the pure single-item parser the streaming decoder is built on.
 //!
-//! Layouts (device-protocols.md §2):
+//! Layouts (`docs/cyberglove.md`):
 //!
 //! | Item | Bytes |
 //! |---|---|
@@ -780,7 +780,7 @@ fn parse_internal(buf: &[u8]) -> Parsed {
 
 /// Guesses the record format of a stream from raw bytes: two consecutive records of the same
 /// shape. Recognises the 16-bit stream (22 or 18 sensors) and the 8-bit `S`/`G` variants of
-/// device-protocols.md §2.2 without timestamp: 20/24 bytes (plain), 21/25 (status byte) and, for
+/// `docs/cyberglove.md` ("Variants seen in the sources") without timestamp: 20/24 bytes (plain), 21/25 (status byte) and, for
 /// `S`, 23/27 (status byte and 2 extra bytes). Pure.
 pub fn detect_format(bytes: &[u8]) -> Option<RecordFormat> {
     let mut values = [0u16; MAX_SENSORS];

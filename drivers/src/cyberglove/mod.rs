@@ -1,4 +1,4 @@
-//! CyberGlove II/III over serial (115200 8N1): protocol codec, streaming decoder, host driver and device-side emulator (device-protocols.md §2).
+//! CyberGlove II/III over serial (115200 8N1): protocol codec, streaming decoder, host driver and device-side emulator (`docs/cyberglove.md`).
 //!
 //! Principal types: [`RecordFormat`] (how records are framed), [`CyberDecoder`] (pure,
 //! allocation-free, resynchronising), [`CyberGloveDriver`] (handshake, fallback, live drain or

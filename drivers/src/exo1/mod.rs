@@ -1,4 +1,4 @@
-//! The EXO-1 exoskeleton suit: wire codec, streaming decoder, host driver and suit emulator (protocol in `shared/protocols/exo1.md`).
+//! The EXO-1 exoskeleton suit: wire codec, streaming decoder, host driver and suit emulator (protocol in `docs/exo1.md`).
 
 pub mod codec;
 pub mod decoder;

@@ -3,7 +3,7 @@
 //! The glove sends one ASCII line per sample, `A<curl>B…E…F<joyX>G<joyY>P<trigger>` plus
 //! presence-only button letters and optional `(AB)`..`(EB)` splay fields; the host answers every
 //! line with its queued force feedback (`A..E`, 0..1000) plus `\n`. Grammar and sources:
-//! `shared/reference/device-protocols.md` §3.
+//! `docs/opengloves.md`.
 //!
 //! ```
 //! use mocap_drivers::opengloves::{encode_line, parse_line, Frame, button, MAX_ENCODED_LINE};

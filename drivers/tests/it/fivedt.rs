@@ -20,7 +20,7 @@ fn data_file(name: &str) -> Vec<u8> {
     std::fs::read(&path).unwrap_or_else(|e| panic!("read {path}: {e}"))
 }
 
-/// The real DG05UR report of the reference (device-protocols.md §1.1), 64 bytes. The
+/// The real DG05UR report (`docs/5dt-data-glove-ultra.md`), 64 bytes. The
 /// reference elides the serial after `DG05UR`; the bytes here, serial included, are the capture
 /// as its source publishes it (`alpdik/arm-o7-digital-twin`, `test/test_mapping.py`), see
 /// tests/data/5dt/README.md.
