@@ -36,14 +36,14 @@ pub struct SinkStats {
     pub errors: AtomicU64,
     /// Of `errors`, the sends refused because nothing listens at the target (VMC: ICMP port unreachable).
     pub refused: AtomicU64,
-    /// The sink's latest delivery was refused: there is no receiver at its target (cleared by one that was not).
+    /// Nothing listens at the sink's target: its sends keep being refused (VMC: within `vmc::NO_RECEIVER_HOLD`).
     pub no_receiver: AtomicBool,
     /// Messages a slow client of the sink could not take (the web sink: each client's drop-oldest queue).
     pub lagged: AtomicU64,
 }
 
 impl SinkStats {
-    /// `name sent N dropped N errors N`, for the status line; `name no receiver sent N dropped N` while nothing
+    /// `name sent N dropped N errors N`, for the status line; `name sent N dropped N no receiver` while nothing
     /// listens at the target (the refused sends are not shown as errors then, only the other ones).
     pub fn summary(&self) -> String {
         let lagged = self.lagged.load(Ordering::Relaxed);

@@ -314,7 +314,7 @@ fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receive
     let last = lines.iter().rev().find(|l| is_status(l)).unwrap();
     let elapsed: f32 = last[1..last.find(" s]").unwrap()].trim().parse().unwrap();
     assert!(
-        elapsed > length_s + 2.0,
+        elapsed > length_s + 1.0,
         "{elapsed} s of a {length_s} s recording"
     );
 

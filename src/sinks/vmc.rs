@@ -20,6 +20,7 @@ use glam::{Quat, Vec3};
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 /// Where a VMC Marionette listens by default.
 pub const DEFAULT_TARGET: &str = "127.0.0.1:39539";
@@ -174,7 +175,13 @@ pub struct VmcSender {
     cfg: VmcConfig,
     socket: UdpSocket,
     enc: FrameEncoder,
+    /// When a send was last refused (nothing listening at the target).
+    last_refused: Option<Instant>,
 }
+
+/// How long after the last refused send the target still counts as having no receiver (ICMP port-unreachable
+/// replies from a remote host are rate-limited, so not every frame sees one).
+pub const NO_RECEIVER_HOLD: Duration = Duration::from_secs(2);
 
 impl VmcSender {
     /// Opens a non-blocking UDP socket for `cfg.target`.
@@ -197,6 +204,7 @@ impl VmcSender {
             enc: FrameEncoder::new(cfg.max_datagram),
             cfg,
             socket,
+            last_refused: None,
         })
     }
 
@@ -229,8 +237,15 @@ impl VmcSender {
                 }
             }
         }
-        // Nothing listens while every frame's sends come back refused; one frame without a refusal clears it.
-        stats.no_receiver.store(refused, Ordering::Relaxed);
+        // Nothing listens while refusals keep coming; a receiver that is back clears it within NO_RECEIVER_HOLD.
+        let now = Instant::now();
+        if refused {
+            self.last_refused = Some(now);
+        }
+        let absent = self
+            .last_refused
+            .is_some_and(|t| now.duration_since(t) < NO_RECEIVER_HOLD);
+        stats.no_receiver.store(absent, Ordering::Relaxed);
         ok
     }
 }
