@@ -819,12 +819,13 @@ fn take_frames(r: &pipeline::Replayed, rate: f64) -> anyhow::Result<(Vec<Frame>,
         })
         .collect();
     let frames = export::uniform_frames(&timed, rate)?;
-    let t0 = r.poses[0].t_us as f64;
+    let times = export::continuous_times(&timed, 1e6 / rate);
+    let t0 = times[0];
     let mut k = 0;
     let feet: Vec<u8> = (0..frames.len())
         .map(|f| {
             let t = t0 + f as f64 * 1e6 / rate;
-            while k + 1 < r.poses.len() && r.poses[k + 1].t_us as f64 <= t {
+            while k + 1 < r.poses.len() && times[k + 1] <= t {
                 k += 1;
             }
             r.poses[k].feet

@@ -16,8 +16,27 @@ pub struct TimedPose<'a> {
     pub local: &'a [Quat],
 }
 
+/// The poses' times on one continuous timeline, µs. Where the suit clock restarts (it goes back or stands still:
+/// a reboot, a reconnect, the demo's loop; the pose has flag bit1) the poses after it go on `step_us` after the
+/// pose before, so every segment is kept, in order, instead of folding onto the earlier ones.
+pub fn continuous_times(poses: &[TimedPose<'_>], step_us: f64) -> Vec<f64> {
+    let mut shift = 0.0;
+    let mut out: Vec<f64> = Vec::with_capacity(poses.len());
+    for (i, p) in poses.iter().enumerate() {
+        let t = p.t_us as f64;
+        if let Some(&prev) = out.last() {
+            if t + shift <= prev && p.t_us <= poses[i - 1].t_us {
+                shift = prev + step_us - t;
+            }
+        }
+        out.push(t + shift);
+    }
+    out
+}
+
 /// Poses resampled onto the uniform timeline `t0 + k / rate` (root lerped, rotations slerped between the
-/// poses around each frame time): (root, local rotations) per frame.
+/// poses around each frame time): (root, local rotations) per frame. Restarts of the suit clock are joined end to
+/// end ([`continuous_times`]).
 pub fn uniform_frames(
     poses: &[TimedPose<'_>],
     rate_hz: f64,
@@ -27,10 +46,11 @@ pub fn uniform_frames(
         rate_hz > 0.0 && rate_hz.is_finite(),
         "bad sample rate {rate_hz}"
     );
-    let t0 = poses[0].t_us;
-    let t1 = poses[poses.len() - 1].t_us;
     let step_us = 1e6 / rate_hz;
-    let nframes = ((t1 - t0) as f64 / step_us).round() as usize + 1;
+    let times = continuous_times(poses, step_us);
+    let t0 = times[0];
+    let t1 = times[times.len() - 1];
+    let nframes = ((t1 - t0) / step_us).round() as usize + 1;
     anyhow::ensure!(
         nframes.saturating_mul(poses[0].local.len().max(1) * 3) <= 100_000_000,
         "take too long to export ({nframes} frames)"
@@ -38,15 +58,15 @@ pub fn uniform_frames(
     let mut out = Vec::with_capacity(nframes);
     let mut k = 0usize;
     for f in 0..nframes {
-        let t = t0 as f64 + f as f64 * step_us;
-        while k + 1 < poses.len() && (poses[k + 1].t_us as f64) <= t {
+        let t = t0 + f as f64 * step_us;
+        while k + 1 < poses.len() && times[k + 1] <= t {
             k += 1;
         }
-        let a = &poses[k];
-        let b = &poses[(k + 1).min(poses.len() - 1)];
-        let span = b.t_us.saturating_sub(a.t_us) as f64;
+        let kb = (k + 1).min(poses.len() - 1);
+        let (a, b) = (&poses[k], &poses[kb]);
+        let span = times[kb] - times[k];
         let s = if span > 0.0 {
-            ((t - a.t_us as f64) / span).clamp(0.0, 1.0) as f32
+            ((t - times[k]) / span).clamp(0.0, 1.0) as f32
         } else {
             0.0
         };
@@ -269,6 +289,37 @@ pub fn character_bvh(
 mod tests {
     use super::*;
     use crate::humanoid::{self, Proportions};
+
+    #[test]
+    fn a_restarted_clock_is_joined_end_to_end() {
+        // 1000 Hz; the clock restarts (a reboot, the demo's loop) after the third pose.
+        let rot: Vec<[Quat; 1]> = (0..5)
+            .map(|i| [Quat::from_rotation_y(0.1 * i as f32)])
+            .collect();
+        let poses: Vec<TimedPose<'_>> = [5_000u64, 6_000, 7_000, 0, 1_000]
+            .iter()
+            .zip(&rot)
+            .enumerate()
+            .map(|(i, (&t_us, r))| TimedPose {
+                t_us,
+                root: Vec3::X * i as f32,
+                local: r,
+            })
+            .collect();
+        assert_eq!(
+            continuous_times(&poses, 1000.0),
+            [5000.0, 6000.0, 7000.0, 8000.0, 9000.0]
+        );
+        let frames = uniform_frames(&poses, 1000.0).unwrap();
+        assert_eq!(frames.len(), 5, "every pose of both segments");
+        for (i, (root, local)) in frames.iter().enumerate() {
+            assert!(
+                (*root - Vec3::X * i as f32).length() < 1e-6,
+                "frame {i}: {root}"
+            );
+            assert!(local[0].angle_between(rot[i][0]) < 1e-5, "frame {i}");
+        }
+    }
 
     #[test]
     fn humanoid_bvh_keeps_every_parent_and_rotation() {
