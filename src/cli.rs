@@ -722,12 +722,7 @@ fn replay_cmd(
                 &name,
             );
         }
-        write_bvh(
-            skel,
-            r.poses.iter().map(|p| (p.t_us, p.root, &p.local[..])),
-            rate,
-            e,
-        )?;
+        write_bvh(skel, &timed_poses(&r), rate, e)?;
     }
     if let Some(o) = out {
         copy_with_poses(&take, &r, o)?;
@@ -736,16 +731,13 @@ fn replay_cmd(
     Ok(())
 }
 
-fn write_bvh<'a>(
+fn write_bvh(
     skel: &crate::skeleton::Skeleton,
-    poses: impl Iterator<Item = (u64, Vec3, &'a [Quat])>,
+    timed: &[TimedPose<'_>],
     rate: f64,
     out: &Path,
 ) -> anyhow::Result<()> {
-    let timed: Vec<TimedPose<'_>> = poses
-        .map(|(t_us, root, local)| TimedPose { t_us, root, local })
-        .collect();
-    let bvh = export::to_bvh(skel, &timed, rate)?;
+    let bvh = export::to_bvh(skel, timed, rate)?;
     std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
     eprintln!(
         "{}: {} frames at {rate} Hz",
@@ -787,10 +779,10 @@ fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::R
             &t.rotations,
         )?;
     }
-    for p in &r.poses {
+    for (p, &host_ns) in r.poses.iter().zip(&r.host_ns) {
         w.write_pose(
             recording::TOPIC_POSE_SOLVED,
-            0,
+            host_ns,
             p.seq,
             p.t_us,
             p.flags,
@@ -809,33 +801,39 @@ type Frame = (Vec3, Vec<Quat>);
 /// foot switches at each frame time (the latest pose at or before it), or `None` when the suit never reported
 /// a contact (it sends no foot byte: contact is then detected from the motion).
 fn take_frames(r: &pipeline::Replayed, rate: f64) -> anyhow::Result<(Vec<Frame>, Option<Vec<u8>>)> {
-    let timed: Vec<TimedPose<'_>> = r
-        .poses
-        .iter()
-        .map(|p| TimedPose {
-            t_us: p.t_us,
-            root: p.root,
-            local: &p.local[..],
-        })
-        .collect();
-    let frames = export::uniform_frames(&timed, rate)?;
-    let t0 = r.poses[0].t_us as f64;
-    let mut k = 0;
-    let feet: Vec<u8> = (0..frames.len())
-        .map(|f| {
-            let t = t0 + f as f64 * 1e6 / rate;
-            while k + 1 < r.poses.len() && r.poses[k + 1].t_us as f64 <= t {
-                k += 1;
-            }
-            r.poses[k].feet
-        })
-        .collect();
+    let timed = timed_poses(r);
+    let timeline = export::timeline(&timed, rate)?;
+    let frames = export::resample(&timed, &timeline);
+    let feet: Vec<u8> = timeline.iter().map(|f| r.poses[f.a].feet).collect();
     let feet = feet.iter().any(|&b| b != 0).then_some(feet);
     Ok((frames, feet))
 }
 
-/// A pose as (seq, suit µs, root, local rotations).
-type PoseRow = (u64, u64, Vec3, [Quat; BONES]);
+/// Re-solved poses for the export timeline (suit clock, host time, restarts).
+fn timed_poses(r: &pipeline::Replayed) -> Vec<TimedPose<'_>> {
+    r.poses
+        .iter()
+        .zip(&r.host_ns)
+        .map(|(p, &host_ns)| TimedPose {
+            t_us: p.t_us,
+            host_ns: Some(host_ns).filter(|&h| h > 0),
+            restart: p.flags & crate::solver::FLAG_GAP != 0,
+            root: p.root,
+            local: &p.local[..],
+        })
+        .collect()
+}
+
+/// A solved pose of a take, recorded or re-solved.
+struct PoseRow {
+    seq: u64,
+    t_us: u64,
+    flags: u32,
+    /// Host time of the sample (the take's log time), ns since the UNIX epoch, if known.
+    host_ns: Option<u64>,
+    root: Vec3,
+    local: [Quat; BONES],
+}
 
 /// The solved poses of a take: recorded ones when present, else re-solved from the raw bytes.
 fn solved_poses(
@@ -862,12 +860,20 @@ fn solved_poses(
         let poses = take
             .solved
             .iter()
-            .map(|p| {
-                let mut a = [Quat::IDENTITY; BONES];
-                for (d, s) in a.iter_mut().zip(&p.rotations) {
+            .enumerate()
+            .map(|(i, p)| {
+                let mut local = [Quat::IDENTITY; BONES];
+                for (d, s) in local.iter_mut().zip(&p.rotations) {
                     *d = *s;
                 }
-                (p.seq, p.t_us, p.root, a)
+                PoseRow {
+                    seq: p.seq,
+                    t_us: p.t_us,
+                    flags: p.flags,
+                    host_ns: take.solved_log_ns.get(i).copied().filter(|&h| h > 0),
+                    root: p.root,
+                    local,
+                }
             })
             .collect();
         return Ok((poses, skel, rate, r));
@@ -879,7 +885,15 @@ fn solved_poses(
     let poses = r
         .poses
         .iter()
-        .map(|p| (p.seq, p.t_us, p.root, p.local))
+        .zip(&r.host_ns)
+        .map(|(p, &host_ns)| PoseRow {
+            seq: p.seq,
+            t_us: p.t_us,
+            flags: p.flags,
+            host_ns: Some(host_ns).filter(|&h| h > 0),
+            root: p.root,
+            local: p.local,
+        })
         .collect();
     let skel = r
         .skeleton
@@ -894,7 +908,17 @@ fn export_cmd(path: &Path, out: &Path) -> anyhow::Result<()> {
     if poses.is_empty() {
         bail!("{}: no poses to export", path.display());
     }
-    write_bvh(&skel, poses.iter().map(|p| (p.1, p.2, &p.3[..])), rate, out)
+    let timed: Vec<TimedPose<'_>> = poses
+        .iter()
+        .map(|p| TimedPose {
+            t_us: p.t_us,
+            host_ns: p.host_ns,
+            restart: p.flags & crate::solver::FLAG_GAP != 0,
+            root: p.root,
+            local: &p.local[..],
+        })
+        .collect();
+    write_bvh(&skel, &timed, rate, out)
 }
 
 fn eval_cmd(path: &Path, json: bool) -> anyhow::Result<()> {
@@ -914,7 +938,8 @@ fn eval_cmd(path: &Path, json: bool) -> anyhow::Result<()> {
         .and_then(|m| m.get("clip_start_seq"))
         .and_then(|v| v.as_u64())
         .unwrap_or(0);
-    let solved: Vec<(u64, Vec3, [Quat; BONES])> = poses.iter().map(|p| (p.0, p.2, p.3)).collect();
+    let solved: Vec<(u64, Vec3, [Quat; BONES])> =
+        poses.iter().map(|p| (p.seq, p.root, p.local)).collect();
     let mut report = eval::evaluate(&solved, &take.truth, &layout, from);
     report.hands = eval::evaluate_hands(&take.hand_truth, &r.gloves);
     if json {

@@ -1,8 +1,15 @@
 //! Export of solved poses as BVH: the performer skeleton with humanoid names, T-pose rest with world-aligned
 //! joint frames, Y up, metres, on a uniform timeline at the take's sample rate.
 //!
-//! The timeline comes from the suit's clock: frame k is at `t0 + k / rate`, and each frame is interpolated from
-//! the poses around it, so a lost sample is filled, never skipped, and motion keeps its speed.
+//! The timeline ([`timeline`]): a take is one or more segments, split where the timeline restarts (a pose flagged
+//! [`crate::solver::FLAG_GAP`]: a reconnect, a suit reboot, a gap beyond `max_fill`; or a suit clock that goes
+//! back). Within a segment the suit's clock places the poses (it is the accurate one); each segment starts at its
+//! host receive time (the take's log times: the earliest `host − suit` offset of its poses), snapped to the frame
+//! grid, so the file is as long as the take really was and every pose sits at its real time within one frame.
+//! Suit clocks of different segments are never subtracted from each other. Frames between two segments hold the
+//! last pose before the gap (no invented motion); within a segment each frame is interpolated from the poses
+//! around it, so a lost sample is filled, never skipped, and motion keeps its speed. Poses without a host time
+//! (takes written without log times) start their segment one frame after the previous one ends.
 
 use crate::bvh::{Bvh, BvhJoint, Channel};
 use crate::skeleton::Skeleton;
@@ -11,54 +18,124 @@ use glam::{Quat, Vec3};
 /// A pose on the take's timeline.
 #[derive(Debug, Clone, Copy)]
 pub struct TimedPose<'a> {
+    /// The suit's clock, µs: meaningful within a segment only.
     pub t_us: u64,
+    /// When the host received the sample, ns since the UNIX epoch (a take's log time), if known.
+    pub host_ns: Option<u64>,
+    /// The timeline restarts at this pose ([`crate::solver::FLAG_GAP`]).
+    pub restart: bool,
     pub root: Vec3,
     pub local: &'a [Quat],
 }
 
-/// Poses resampled onto the uniform timeline `t0 + k / rate` (root lerped, rotations slerped between the
-/// poses around each frame time): (root, local rotations) per frame.
-pub fn uniform_frames(
-    poses: &[TimedPose<'_>],
-    rate_hz: f64,
-) -> anyhow::Result<Vec<(Vec3, Vec<Quat>)>> {
+/// Where one frame of the uniform timeline comes from: `a` blended towards `b` by `s` (indices into the poses;
+/// `a == b` where a pose is held across a gap). `a` is the latest pose at or before the frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameSource {
+    pub a: usize,
+    pub b: usize,
+    pub s: f32,
+}
+
+/// Most values an export may hold (frames × channels), so a bad clock fails instead of filling the disk.
+const MAX_VALUES: f64 = 1e8;
+
+/// The take's uniform timeline at `rate_hz` (frame k at k / rate from the first pose; see the module docs): the
+/// source of each frame.
+pub fn timeline(poses: &[TimedPose<'_>], rate_hz: f64) -> anyhow::Result<Vec<FrameSource>> {
     anyhow::ensure!(!poses.is_empty(), "no poses to export");
     anyhow::ensure!(
         rate_hz > 0.0 && rate_hz.is_finite(),
         "bad sample rate {rate_hz}"
     );
-    let t0 = poses[0].t_us;
-    let t1 = poses[poses.len() - 1].t_us;
     let step_us = 1e6 / rate_hz;
-    let nframes = ((t1 - t0) as f64 / step_us).round() as usize + 1;
-    anyhow::ensure!(
-        nframes.saturating_mul(poses[0].local.len().max(1) * 3) <= 100_000_000,
-        "take too long to export ({nframes} frames)"
-    );
+    // Segment of each pose, and each pose's time on the timeline (µs from frame 0).
+    let mut seg = vec![0usize; poses.len()];
+    let mut at_us = vec![0f64; poses.len()];
+    // Host time (ns) of frame 0, from the first segment that has host times.
+    let mut origin_ns: Option<i128> = None;
+    let mut start = 0usize;
+    let mut next_frame = 0f64;
+    let mut n_seg = 0usize;
+    while start < poses.len() {
+        let end = (start + 1..poses.len())
+            .find(|&i| poses[i].restart || poses[i].t_us < poses[i - 1].t_us)
+            .unwrap_or(poses.len());
+        let part = &poses[start..end];
+        let t_first = part[0].t_us;
+        // The host time of the segment's first sample: its earliest host − suit offset (the least delayed read).
+        let host_start = part
+            .iter()
+            .filter_map(|p| p.host_ns.map(|h| h as i128 - p.t_us as i128 * 1000))
+            .min()
+            .map(|offset| offset + t_first as i128 * 1000);
+        let mut frame = next_frame;
+        if let Some(h) = host_start {
+            let origin = *origin_ns.get_or_insert(h - (next_frame * step_us * 1e3) as i128);
+            frame = frame.max(((h - origin) as f64 / 1e3 / step_us).round());
+        }
+        let start_us = frame * step_us;
+        for (i, p) in part.iter().enumerate() {
+            seg[start + i] = n_seg;
+            at_us[start + i] = start_us + (p.t_us - t_first) as f64;
+        }
+        // The next segment starts a frame after this one's last pose at the earliest (a late host clock, or none).
+        next_frame = (at_us[end - 1] / step_us).floor() + 1.0;
+        anyhow::ensure!(
+            next_frame * poses[0].local.len().max(1) as f64 * 3.0 <= MAX_VALUES,
+            "take too long to export ({next_frame} frames)"
+        );
+        n_seg += 1;
+        start = end;
+    }
+    let nframes = (at_us[poses.len() - 1] / step_us).round() as usize + 1;
     let mut out = Vec::with_capacity(nframes);
     let mut k = 0usize;
     for f in 0..nframes {
-        let t = t0 as f64 + f as f64 * step_us;
-        while k + 1 < poses.len() && (poses[k + 1].t_us as f64) <= t {
+        let t = f as f64 * step_us;
+        while k + 1 < poses.len() && at_us[k + 1] <= t {
             k += 1;
         }
-        let a = &poses[k];
-        let b = &poses[(k + 1).min(poses.len() - 1)];
-        let span = b.t_us.saturating_sub(a.t_us) as f64;
-        let s = if span > 0.0 {
-            ((t - a.t_us as f64) / span).clamp(0.0, 1.0) as f32
+        let b = k + 1;
+        out.push(if b < poses.len() && seg[b] == seg[k] {
+            let span = at_us[b] - at_us[k];
+            let s = if span > 0.0 {
+                ((t - at_us[k]) / span).clamp(0.0, 1.0) as f32
+            } else {
+                0.0
+            };
+            FrameSource { a: k, b, s }
         } else {
-            0.0
-        };
-        let local = a
-            .local
-            .iter()
-            .zip(b.local)
-            .map(|(qa, qb)| qa.slerp(*qb, s).normalize())
-            .collect();
-        out.push((a.root.lerp(b.root, s), local));
+            FrameSource { a: k, b: k, s: 0.0 }
+        });
     }
     Ok(out)
+}
+
+/// The frames of `timeline` (root lerped, rotations slerped between each frame's poses): (root, local rotations).
+pub fn resample(poses: &[TimedPose<'_>], timeline: &[FrameSource]) -> Vec<(Vec3, Vec<Quat>)> {
+    timeline
+        .iter()
+        .map(|f| {
+            let (a, b) = (&poses[f.a], &poses[f.b]);
+            let local = a
+                .local
+                .iter()
+                .zip(b.local)
+                .map(|(qa, qb)| qa.slerp(*qb, f.s).normalize())
+                .collect();
+            (a.root.lerp(b.root, f.s), local)
+        })
+        .collect()
+}
+
+/// Poses resampled onto the take's uniform timeline ([`timeline`], [`resample`]): (root, local rotations) per
+/// frame.
+pub fn uniform_frames(
+    poses: &[TimedPose<'_>],
+    rate_hz: f64,
+) -> anyhow::Result<Vec<(Vec3, Vec<Quat>)>> {
+    Ok(resample(poses, &timeline(poses, rate_hz)?))
 }
 
 /// Bones exported: all joints of the skeleton (fingers included).
@@ -270,6 +347,96 @@ mod tests {
     use super::*;
     use crate::humanoid::{self, Proportions};
 
+    /// Timeline cases at 100 Hz (10 ms frames): each pose is (suit µs, host ms, restart); the frames' sources
+    /// as the pose each frame comes from (`a`, or `a→b` while blending; `=a` marks a held pose).
+    #[test]
+    fn timeline_places_each_segment_at_its_host_time() {
+        type Case = (
+            &'static str,
+            &'static [(u64, Option<u64>, bool)],
+            &'static str,
+        );
+        let cases: &[Case] = &[
+            (
+                "one segment",
+                &[(0, Some(5), false), (10_000, Some(15), false)],
+                "0 1",
+            ),
+            (
+                "lost sample blended",
+                &[(0, None, false), (20_000, None, false)],
+                "0 0→1 1",
+            ),
+            // A reboot: the clock restarts below the previous one; the host says 30 ms later.
+            (
+                "reboot, clock back",
+                &[
+                    (900_000, Some(100), false),
+                    (910_000, Some(110), false),
+                    (5_000, Some(130), true),
+                    (15_000, Some(140), false),
+                ],
+                "0 1 =1 2 3",
+            ),
+            // A reconnect whose suit clock jumped 2000 s ahead: the host time places it, not the clock.
+            (
+                "clock far ahead",
+                &[(0, Some(1000), false), (2_000_000_000, Some(1020), true)],
+                "0 =0 1",
+            ),
+            // The clock goes back without a flag: still a new segment, never a negative span.
+            (
+                "unflagged clock back",
+                &[(50_000, Some(0), false), (10_000, Some(20), false)],
+                "0 =0 1",
+            ),
+            // Without host times a segment starts one frame after the previous one.
+            (
+                "no host times",
+                &[(0, None, false), (7_000_000, None, true)],
+                "0 1",
+            ),
+            // A host time that would overlap the previous segment is pushed after it.
+            (
+                "late host clock",
+                &[
+                    (0, Some(100), false),
+                    (10_000, Some(110), false),
+                    (0, Some(90), true),
+                ],
+                "0 1 2",
+            ),
+        ];
+        let local = [Quat::IDENTITY];
+        for (name, poses, want) in cases {
+            let timed: Vec<TimedPose<'_>> = poses
+                .iter()
+                .map(|&(t_us, host_ms, restart)| TimedPose {
+                    t_us,
+                    host_ns: host_ms.map(|ms| 1_700_000_000_000_000_000 + ms * 1_000_000),
+                    restart,
+                    root: Vec3::ZERO,
+                    local: &local,
+                })
+                .collect();
+            let frames = timeline(&timed, 100.0).unwrap();
+            let got: Vec<String> = frames
+                .iter()
+                .enumerate()
+                .map(|(i, f)| {
+                    if f.s > 0.0 {
+                        format!("{}→{}", f.a, f.b)
+                    } else if i > 0 && frames[i - 1].a == f.a {
+                        format!("={}", f.a)
+                    } else {
+                        f.a.to_string()
+                    }
+                })
+                .collect();
+            assert_eq!(got.join(" "), *want, "{name}");
+        }
+    }
+
     #[test]
     fn humanoid_bvh_keeps_every_parent_and_rotation() {
         let skel = humanoid::skeleton(&Proportions::for_height(1.75));
@@ -284,6 +451,8 @@ mod tests {
         }
         let poses = [TimedPose {
             t_us: 0,
+            host_ns: None,
+            restart: false,
             root: Vec3::new(0.1, 0.9, 0.2),
             local: &local,
         }];

@@ -114,6 +114,9 @@ impl SuitPipeline {
 /// The result of re-solving a take.
 pub struct Replayed {
     pub poses: Vec<SolvedPose>,
+    /// Host time of each pose (ns since the UNIX epoch, from the receive times of the suit's samples, as live
+    /// capture stamps it in a take), at the same index as in `poses`.
+    pub host_ns: Vec<u64>,
     pub descriptor: Option<Descriptor>,
     pub calibration: Option<Calibration>,
     pub skeleton: Option<crate::skeleton::Skeleton>,
@@ -149,11 +152,11 @@ pub fn replay_chunks(
     let mut driver = ExoDriver::new(ReplayTransport::new(chunks), DriverConfig::default());
     let mut pipe = SuitPipeline::new(cfg);
     let mut poses = Vec::new();
+    let mut host_ns = Vec::new();
     let mut reads = 0usize;
     let mut clock = HostClock::default();
     let mut last_rx = 0u64;
     loop {
-        let mut on_pose = |p: &SolvedPose| poses.push(*p);
         let r = driver.poll(Duration::from_millis(1), &mut |ev| {
             match ev {
                 DriverEvent::Raw { rx_time_ns, .. } => {
@@ -164,6 +167,10 @@ pub fn replay_chunks(
                 DriverEvent::Rebooted => clock.reset(),
                 _ => {}
             }
+            let mut on_pose = |p: &SolvedPose| {
+                poses.push(*p);
+                host_ns.push(clock.host_ns(p.t_us).unwrap_or(last_rx));
+            };
             pipe.on_event(&ev, &mut on_pose, &mut |_| {});
         });
         if reads % 4096 == 0 {
@@ -179,6 +186,7 @@ pub fn replay_chunks(
     let stats = *driver.stats();
     Ok(Replayed {
         poses,
+        host_ns,
         descriptor: pipe.descriptor().cloned(),
         calibration: pipe.solver().and_then(|s| s.calibration().cloned()),
         skeleton: pipe.solver().map(|s| s.skeleton().clone()),

@@ -166,7 +166,10 @@ fn expected(ops: &[Op], recovered: bool) -> Take {
             Op::Json("/meta", _, v) => take.meta = Some(v.clone()),
             Op::Json("/events", _, v) => take.events.push(v.clone()),
             Op::Json(topic, ..) => panic!("fixture topic {topic}"),
-            Op::Pose("/pose/solved", _, p) => take.solved.push(p.clone()),
+            Op::Pose("/pose/solved", t, p) => {
+                take.solved.push(p.clone());
+                take.solved_log_ns.push(*t);
+            }
             Op::Pose(_, _, p) => take.truth.push(p.clone()),
         }
     }
@@ -248,6 +251,10 @@ fn assert_take(actual: &Take, expected: &Take) {
     assert_eq!(actual.events, expected.events, "events");
     assert_eq!(actual.solved.len(), expected.solved.len(), "solved count");
     assert_eq!(actual.solved, expected.solved, "solved poses");
+    assert_eq!(
+        actual.solved_log_ns, expected.solved_log_ns,
+        "solved log times"
+    );
     assert_eq!(actual.truth, expected.truth, "truth poses");
     assert!(actual == expected);
 }

@@ -62,8 +62,11 @@ fn replayed() -> Walk {
     let timed: Vec<mocapd::export::TimedPose<'_>> = r
         .poses
         .iter()
-        .map(|p| mocapd::export::TimedPose {
+        .zip(&r.host_ns)
+        .map(|(p, &host_ns)| mocapd::export::TimedPose {
             t_us: p.t_us,
+            host_ns: Some(host_ns),
+            restart: p.flags & mocapd::solver::FLAG_GAP != 0,
             root: p.root,
             local: &p.local[..],
         })

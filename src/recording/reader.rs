@@ -52,6 +52,9 @@ pub struct Take {
     pub meta: Option<serde_json::Value>,
     /// `/pose/solved`, in file order.
     pub solved: Vec<PoseRecord>,
+    /// Each `/pose/solved` message's log time (host time of the sample, ns since the UNIX epoch; 0 when the
+    /// writer did not know it), at the same index as in `solved`.
+    pub solved_log_ns: Vec<u64>,
     /// `/pose/truth`, in file order.
     pub truth: Vec<PoseRecord>,
     /// `/events`, in file order.
@@ -424,6 +427,7 @@ impl Builder {
             Route::Solved => {
                 let value = pose()?;
                 take.solved.push(value);
+                take.solved_log_ns.push(log_time);
             }
             Route::Truth => {
                 let value = pose()?;
