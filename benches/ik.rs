@@ -2,7 +2,7 @@
 //! Pinocchio 4.1's C++ CLIK-DLS, on the same chains and the same targets, in one process.
 //!
 //! Run with `cargo bench --bench ik`. Pinocchio runs as a subprocess, the `clik_pin` binary built by
-//! `sh ../shared/bench-peers/setup_and_run.sh` (looked for in `$PEERS/pinbench/clik_pin`, `$PEERS` defaulting to
+//! `sh benches/peers/setup_and_run.sh` (looked for in `$PEERS/pinbench/clik_pin`, `$PEERS` defaulting to
 //! `/tmp/mocap-peers`); without it the bench says how to install it and runs ours and k's only.
 //!
 //! Chains (from example-robot-data 6.0.0, BSD-3 / BSD-2; constants copied from the URDFs below and checked
@@ -42,7 +42,8 @@
 use glam::{DAffine3, DQuat, DVec3, EulerRot, Vec3};
 use k::nalgebra as na;
 use mocapd::ik::{
-    log6_distance, two_bone, Chain, ChainJoint, Goal, IkParams, IkWorkspace, Motion, Pole, TwoBone,
+    log6_distance, two_bone, Chain, ChainJoint, GlobalParams, Goal, IkParams, IkWorkspace, Motion,
+    Pole, TwoBone,
 };
 use std::hint::black_box;
 use std::process::Command;
@@ -456,6 +457,7 @@ enum Protocol {
     Global,
 }
 
+#[derive(Clone)]
 struct Case {
     seed: Vec<f64>,
     /// The configuration the target came from (its elbow is the two-bone pole).
@@ -463,12 +465,27 @@ struct Case {
     target: DAffine3,
 }
 
+#[derive(Clone)]
 struct Workload {
     chain: &'static str,
     protocol: Protocol,
     tol: f64,
     position_only: bool,
+    /// Ours solves with [`Chain::solve_global`] (random restarts) instead of one local solve; the peers as in
+    /// the plain workload.
+    restarts: bool,
     cases: Vec<Case>,
+}
+
+impl Workload {
+    fn label(&self) -> String {
+        let p = format!("{:?}", self.protocol).to_lowercase();
+        if self.restarts {
+            p + "+rs"
+        } else {
+            p
+        }
+    }
 }
 
 /// clik.cpp's four runs in order, on `chain` plus `extra` joints that Pinocchio's model also draws.
@@ -532,6 +549,7 @@ fn pinbench_workloads(
                 protocol,
                 tol,
                 position_only,
+                restarts: false,
                 cases,
             });
         }
@@ -578,12 +596,34 @@ fn goal_of(w: &Workload, c: &Case) -> Goal {
     }
 }
 
+/// Our global solve's settings: each attempt's cap and the budget over all attempts (FK evaluations);
+/// `IK_GLOBAL_LOCAL` and `IK_GLOBAL_BUDGET` override them (for tuning).
+fn global_params(tol: f64) -> GlobalParams {
+    let env = |k: &str, d: u32| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let d = GlobalParams::default();
+    GlobalParams {
+        local: IkParams {
+            tolerance: tol,
+            max_iterations: env("IK_GLOBAL_LOCAL", d.local.max_iterations),
+            ..d.local
+        },
+        max_iterations: env("IK_GLOBAL_BUDGET", d.max_iterations),
+        ..d
+    }
+}
+
 fn run_ours(chain: &Chain, w: &Workload, ws: &mut IkWorkspace, out: &mut [Vec<f64>]) -> Stats {
     let params = IkParams {
         tolerance: w.tol,
         max_iterations: 200,
         ..IkParams::default()
     };
+    let global = global_params(w.tol);
     let goals: Vec<Goal> = w.cases.iter().map(|c| goal_of(w, c)).collect();
     let mut iters = 0u64;
     let (mut runs, mut elapsed) = (0u32, 0.0f64);
@@ -593,7 +633,11 @@ fn run_ours(chain: &Chain, w: &Workload, ws: &mut IkWorkspace, out: &mut [Vec<f6
         let t = Instant::now();
         for ((c, g), q) in w.cases.iter().zip(&goals).zip(out.iter_mut()) {
             q.copy_from_slice(&c.seed);
-            let r = chain.solve(g, q, &params, ws);
+            let r = if w.restarts {
+                chain.solve_global(g, q, &global, ws).result
+            } else {
+                chain.solve(g, q, &params, ws)
+            };
             iters += r.iterations as u64;
         }
         elapsed += t.elapsed().as_secs_f64();
@@ -756,7 +800,7 @@ fn main() {
     let clik = format!("{peers}/pinbench/clik_pin");
     let have_pin = std::path::Path::new(&clik).exists();
     if !have_pin {
-        println!("Pinocchio peer not installed ({clik} missing): install it with `sh ../shared/bench-peers/setup_and_run.sh` (about 5 minutes; PEERS={peers}); running ours and k's only");
+        println!("Pinocchio peer not installed ({clik} missing): install it with `sh benches/peers/setup_and_run.sh` (about 5 minutes; PEERS={peers}); running ours and k's only");
     }
 
     let panda = our_chain(&PANDA, panda_tip());
@@ -815,6 +859,16 @@ fn main() {
         return;
     }
     workloads.extend(pinbench_workloads("human arm", &human, &[], false));
+    // The global runs again with our random restarts (Chain::solve_global), beside the same peers' figures.
+    let with_restarts: Vec<Workload> = workloads
+        .iter()
+        .filter(|w| w.protocol == Protocol::Global)
+        .map(|w| Workload {
+            restarts: true,
+            ..w.clone()
+        })
+        .collect();
+    workloads.extend(with_restarts);
     workloads.extend(
         pinbench_workloads("arm limb", &limb, &[], true)
             .into_iter()
@@ -901,7 +955,7 @@ fn main() {
                 "{:<5} {:<10} {:<9} {:<6.0e} | {:<22} | {} | {} | {:<22} | {:>8} {:>8.3} {:>8} | {:.1}, {}/{}",
                 pass,
                 w.chain,
-                format!("{:?}", w.protocol).to_lowercase(),
+                w.label(),
                 w.tol,
                 cell(&ours[i]),
                 two[i].map(|t| format!("{:<22}", cell(&t))).unwrap_or_else(na),
@@ -942,7 +996,7 @@ fn main() {
         println!(
             "{:<10} {:<9} {:<6.0e} | success ours {:>7} two-bone {:>7} Pinocchio {:>7} k {:>7} | ours/Pinocchio {:>6}  ours/k {:>6}  two-bone/k {:>6}",
             w.chain,
-            format!("{:?}", w.protocol).to_lowercase(),
+            w.label(),
             w.tol,
             pct(Some(o)),
             pct(t),

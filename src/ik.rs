@@ -3,7 +3,8 @@
 //!
 //! * [`two_bone`]: knee/elbow limbs in closed form (law of cosines, pole plane, soft reach), world space, f32.
 //! * [`Chain`]: a serial chain of revolute and prismatic joints (URDF-shaped), solved by [`Chain::solve`] in
-//!   f64 with an adaptive damping and limits as an active set, into a reusable [`IkWorkspace`].
+//!   f64 with an adaptive damping and limits as an active set, into a reusable [`IkWorkspace`];
+//!   [`Chain::solve_global`] adds seeded random restarts within an iteration budget (goals far from any seed).
 //! * [`SkeletonIk`]: a root-to-end path of our [`crate::skeleton::Skeleton`] as such a chain (ball joints as
 //!   X-Y-Z Euler stages), solved in place on a [`crate::skeleton::Pose`].
 //!
@@ -15,7 +16,8 @@ mod skeleton_ik;
 mod two_bone;
 
 pub use chain::{
-    rotation_vector, Chain, ChainJoint, Goal, IkParams, IkResult, IkWorkspace, Motion,
+    rotation_vector, Chain, ChainJoint, GlobalParams, GlobalResult, Goal, IkParams, IkResult,
+    IkWorkspace, Motion,
 };
 pub use skeleton_ik::{euler_xyz, IkError, SkeletonGoal, SkeletonIk};
 pub use two_bone::{soft_reach, two_bone, Pole, TwoBone, TwoBoneSolution};

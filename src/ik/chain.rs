@@ -13,6 +13,10 @@
 //! are enforced in every step by an active set: a joint whose step would leave its range is placed on the
 //! bound, its contribution is subtracted from the error and the others are solved again, so no iterate is
 //! ever outside the limits.
+//!
+//! [`Chain::solve_global`] is the global solve (for a goal far from any seed, TRAC-IK's protocol): the local solve
+//! from the seed, then from random joint values within the limits until one converges or an iteration budget is
+//! spent, keeping the best iterate. The restarts come from a seeded generator, so a solve is deterministic.
 
 use glam::{DAffine3, DMat3, DVec3};
 
@@ -131,6 +135,56 @@ pub struct IkResult {
     pub success: bool,
 }
 
+/// Settings of [`Chain::solve_global`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GlobalParams {
+    /// Each attempt's local solve (its `max_iterations` caps one attempt).
+    pub local: IkParams,
+    /// Most forward-kinematics evaluations over all attempts: the budget the restarts fit in.
+    pub max_iterations: u32,
+    /// Seed of the restarts' random joint values (the same seed, seed values and goal give the same result).
+    pub seed: u64,
+}
+
+impl Default for GlobalParams {
+    fn default() -> Self {
+        GlobalParams {
+            // Tuned on the TRAC-IK protocol (panda, 1e-5): the fewest iterations in all for full success.
+            local: IkParams {
+                max_iterations: 20,
+                ..IkParams::default()
+            },
+            max_iterations: 2000,
+            seed: 0x6d6f_6361_7064,
+        }
+    }
+}
+
+/// The outcome of a global solve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GlobalResult {
+    /// The best attempt's outcome, with `iterations` counted over all attempts.
+    pub result: IkResult,
+    /// Attempts made (1 = the seed converged, or the budget allowed no restart).
+    pub attempts: u32,
+}
+
+/// SplitMix64: the restarts' generator (small, seeded, no state beyond one word).
+#[derive(Debug, Clone, Copy)]
+struct SplitMix(u64);
+
+impl SplitMix {
+    /// Uniform in [0, 1).
+    fn next_f64(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        (z >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+}
+
 /// Scratch space of a solve, reused across calls: after the first solve on a chain no solve allocates.
 #[derive(Debug, Clone, Default)]
 pub struct IkWorkspace {
@@ -142,6 +196,8 @@ pub struct IkWorkspace {
     trial: Vec<f64>,
     step: Vec<f64>,
     frozen: Vec<bool>,
+    /// The best joint values of a global solve so far.
+    best: Vec<f64>,
 }
 
 impl IkWorkspace {
@@ -160,6 +216,7 @@ impl IkWorkspace {
             self.trial.resize(n, 0.0);
             self.step.resize(n, 0.0);
             self.frozen.resize(n, false);
+            self.best.resize(n, 0.0);
         }
     }
 }
@@ -291,6 +348,7 @@ impl Chain {
             trial,
             step,
             frozen,
+            ..
         } = ws;
         let (pos, axis, jac) = (&mut pos[..n], &mut axis[..n], &mut jac[..n]);
         let (trial, step, frozen) = (&mut trial[..n], &mut step[..n], &mut frozen[..n]);
@@ -334,6 +392,56 @@ impl Chain {
                 // `pos` and `axis` now describe the rejected trial; the Jacobian still belongs to `q`.
                 lambda *= 10.0;
             }
+        }
+    }
+
+    /// A global solve (see the module docs): [`Chain::solve`] from `q`, then from random joint values within the
+    /// limits (uniform; ±π, or ±1 m, where a joint has no bound) until an attempt converges or
+    /// `params.max_iterations` are spent; `q` receives the best iterate (lowest error). Allocates only if `ws` is
+    /// smaller than this chain.
+    pub fn solve_global(
+        &self,
+        goal: &Goal,
+        q: &mut [f64],
+        params: &GlobalParams,
+        ws: &mut IkWorkspace,
+    ) -> GlobalResult {
+        let n = self.dof();
+        ws.reserve(n);
+        let mut rng = SplitMix(params.seed);
+        let mut local = params.local;
+        let mut best = self.solve(goal, q, &local, ws);
+        let mut total = best.iterations + 1;
+        let mut attempts = 1;
+        ws.best[..n].copy_from_slice(q);
+        while !best.success && total < params.max_iterations {
+            for (v, j) in q.iter_mut().zip(&self.joints) {
+                let span = if j.motion == Motion::Revolute {
+                    std::f64::consts::PI
+                } else {
+                    1.0
+                };
+                let lo = j.lower.max(-span);
+                let hi = j.upper.min(span).max(lo);
+                *v = lo + (hi - lo) * rng.next_f64();
+            }
+            local.max_iterations = params
+                .local
+                .max_iterations
+                .min(params.max_iterations - total);
+            let r = self.solve(goal, q, &local, ws);
+            total += r.iterations + 1;
+            attempts += 1;
+            if r.success || r.error < best.error {
+                best = r;
+                ws.best[..n].copy_from_slice(q);
+            }
+        }
+        q.copy_from_slice(&ws.best[..n]);
+        best.iterations = total;
+        GlobalResult {
+            result: best,
+            attempts,
         }
     }
 

@@ -413,6 +413,104 @@ fn dls_converges_on_tracking_targets_within_limits() {
     assert!(ok as f64 >= 0.98 * n as f64, "{ok}/{n}");
 }
 
+/// Global solves from one seed (mid-limits, TRAC-IK's protocol) to random reachable full-pose targets: the rate of
+/// success each setting must reach, every result within the limits, each success a true one, the same result
+/// from the same inputs, and an unreachable goal ending within the budget with its best iterate.
+#[test]
+fn global_solve_reaches_random_targets_from_one_seed_within_limits() {
+    // (tolerance, per-attempt cap, budget, least success over 300 targets)
+    let table: [(f64, u32, u32, f64); 4] = [
+        (1e-4, 20, 2000, 0.995),
+        (1e-5, 20, 2000, 0.995),
+        (1e-5, 50, 5000, 0.995),
+        // One attempt only: the local solve from the seed alone, which the restarts improve on.
+        (1e-5, 200, 201, 0.0),
+    ];
+    let chain = arm7();
+    let mut ws = IkWorkspace::default();
+    let mid: Vec<f64> = chain
+        .joints()
+        .iter()
+        .map(|j| 0.5 * (j.lower + j.upper))
+        .collect();
+    let mut single = 0.0;
+    for (tol, cap, budget, least) in table {
+        let params = GlobalParams {
+            local: IkParams {
+                tolerance: tol,
+                max_iterations: cap,
+                ..IkParams::default()
+            },
+            max_iterations: budget,
+            seed: 42,
+        };
+        let mut rng = Rng(23);
+        let (mut ok, n) = (0, 300);
+        for _ in 0..n {
+            let goal = pose_goal(&chain, &random_q(&chain, &mut rng));
+            let mut q = mid.clone();
+            let r = chain.solve_global(&goal, &mut q, &params, &mut ws);
+            assert!(
+                r.result.iterations <= budget + r.attempts,
+                "{tol} {cap}: over budget"
+            );
+            for (v, j) in q.iter().zip(chain.joints()) {
+                assert!(
+                    *v >= j.lower && *v <= j.upper,
+                    "{v} outside [{}, {}]",
+                    j.lower,
+                    j.upper
+                );
+            }
+            let tip = chain.forward(&q);
+            let e = log6_distance(
+                &tip,
+                &DAffine3::from_mat3_translation(goal.rotation.unwrap(), goal.position),
+            );
+            // A success reports the log6 error of the q returned; a failure the world error norm (no smaller).
+            assert_eq!(r.result.success, e < tol, "{e}");
+            if r.result.success {
+                assert!(
+                    (e - r.result.error).abs() < 1e-9,
+                    "the returned q has the reported error"
+                );
+            }
+            ok += usize::from(r.result.success);
+            let mut again = mid.clone();
+            let r2 = chain.solve_global(&goal, &mut again, &params, &mut ws);
+            assert_eq!((r2, &again), (r, &q), "deterministic");
+        }
+        let rate = ok as f64 / n as f64;
+        if budget == cap + 1 {
+            single = rate;
+        }
+        assert!(
+            rate >= least,
+            "tol {tol}, cap {cap}, budget {budget}: {ok}/{n}"
+        );
+    }
+    assert!(
+        single < 0.99,
+        "the single attempt is too easy to show the restarts: {single}"
+    );
+    // Unreachable: 2 m away. The whole budget goes, and q is the closest iterate found.
+    let far = Goal {
+        position: DVec3::new(2.0, 0.0, 0.0),
+        rotation: None,
+    };
+    let mut q = mid.clone();
+    let params = GlobalParams::default();
+    let r = chain.solve_global(&far, &mut q, &params, &mut ws);
+    assert!(!r.result.success && r.attempts > 1);
+    assert!(r.result.iterations >= params.max_iterations);
+    let d = (chain.forward(&q).translation - far.position).length();
+    assert!(
+        (d - r.result.error).abs() < 1e-9,
+        "{d} vs {}",
+        r.result.error
+    );
+}
+
 #[test]
 fn dls_position_goals_converge_and_unreachable_goals_fail_cleanly() {
     let chain = arm7();
@@ -606,10 +704,13 @@ fn solves_allocate_nothing_after_warm_up() {
         rotation: None,
     };
     ik.solve(&s, &mut pose, &goal, &params, &mut sk_ws);
+    chain.solve_global(&cases[0].0, &mut q, &GlobalParams::default(), &mut ws);
     let before = allocations();
     for (goal, seed) in &cases {
         q.copy_from_slice(seed);
         chain.solve(goal, &mut q, &params, &mut ws);
+        q.copy_from_slice(seed);
+        chain.solve_global(goal, &mut q, &GlobalParams::default(), &mut ws);
     }
     for i in 0..20 {
         let g = SkeletonGoal {
