@@ -49,53 +49,16 @@ use std::hint::black_box;
 use std::process::Command;
 use std::time::Instant;
 
+#[path = "common/glibc_rand.rs"]
+mod glibc_rand;
+use glibc_rand::GlibcRand;
+
 const PASSES: usize = 3;
 /// Our runs are repeated until they span this long (the peers' runs take tens of milliseconds each).
 const MIN_WINDOW_S: f64 = 0.02;
 
 // ---------------------------------------------------------------------------------------------------------
 // The peers' random streams.
-
-/// glibc `rand()` (TYPE_3 additive feedback), as seeded by default (`srand(1)`).
-struct GlibcRand {
-    r: [u32; 34],
-    i: usize,
-}
-
-impl GlibcRand {
-    fn new() -> Self {
-        let mut r = [0i64; 34];
-        r[0] = 1;
-        for i in 1..31 {
-            r[i] = (16807 * r[i - 1]) % 2147483647;
-            if r[i] < 0 {
-                r[i] += 2147483647;
-            }
-        }
-        for i in 31..34 {
-            r[i] = r[i - 31];
-        }
-        let mut g = GlibcRand {
-            r: r.map(|v| v as u32),
-            i: 0,
-        };
-        for _ in 34..344 {
-            g.step();
-        }
-        g
-    }
-    /// Next element of `r[i] = r[i−31] + r[i−3]`, kept in a 34-slot ring.
-    fn step(&mut self) -> u32 {
-        let n = self.r.len();
-        let v = self.r[(self.i + n - 31 + 34) % n].wrapping_add(self.r[(self.i + n - 3 + 34) % n]);
-        self.r[(self.i + 34) % n] = v;
-        self.i += 1;
-        v
-    }
-    fn rand(&mut self) -> i32 {
-        (self.step() >> 1) as i32
-    }
-}
 
 /// `std::mt19937`.
 struct Mt19937 {
@@ -439,7 +402,7 @@ fn check_against_urdf(urdf: &str, end: &str, ours: &Chain, rng: &mut GlibcRand) 
         let q: Vec<f64> = ours
             .joints()
             .iter()
-            .map(|j| j.lower + (j.upper - j.lower) * rng.rand() as f64 / 2147483647.0)
+            .map(|j| rng.uniform(j.lower, j.upper))
             .collect();
         arm.set_joint_positions_unchecked(&q);
         let tk = iso_to_affine(&arm.end_transform());
@@ -521,7 +484,7 @@ fn pinbench_workloads(
             for _ in 0..count {
                 let qs: Vec<f64> = limits
                     .iter()
-                    .map(|&(lo, hi)| lo + ((hi - lo) * rand.rand() as f64) / 2147483647.0)
+                    .map(|&(lo, hi)| rand.uniform(lo, hi))
                     .collect();
                 let (seed, source) = match protocol {
                     Protocol::Tracking => {

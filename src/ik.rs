@@ -5,6 +5,8 @@
 //! * [`Chain`]: a serial chain of revolute and prismatic joints (URDF-shaped), solved by [`Chain::solve`] in
 //!   f64 with an adaptive damping and limits as an active set, into a reusable [`IkWorkspace`];
 //!   [`Chain::solve_global`] adds seeded random restarts within an iteration budget (goals far from any seed).
+//! * [`JointTree`]: forward kinematics of a tree of such joints (a URDF robot or humanoid, Pinocchio's model):
+//!   every joint's world placement in one flat pass over precomputed constants.
 //! * [`SkeletonIk`]: a root-to-end path of our [`crate::skeleton::Skeleton`] as such a chain (ball joints as
 //!   X-Y-Z Euler stages), solved in place on a [`crate::skeleton::Pose`].
 //!
@@ -13,6 +15,7 @@
 
 mod chain;
 mod skeleton_ik;
+mod tree;
 mod two_bone;
 
 pub use chain::{
@@ -20,6 +23,7 @@ pub use chain::{
     IkWorkspace, Motion,
 };
 pub use skeleton_ik::{euler_xyz, IkError, SkeletonGoal, SkeletonIk};
+pub use tree::{JointTree, TreeJoint};
 pub use two_bone::{soft_reach, two_bone, Pole, TwoBone, TwoBoneSolution};
 
 /// `‖log₆(a⁻¹ · b)‖` for two rigid transforms: Pinocchio's CLIK error norm (metres and radians together).
