@@ -16,6 +16,7 @@
 mod chain;
 mod skeleton_ik;
 mod tree;
+mod trig;
 mod two_bone;
 
 pub use chain::{

@@ -6,8 +6,9 @@
 //! humanoid's) mixes two columns of its parent's rotation; one with an origin rotation first takes that constant
 //! product; any other axis uses `origin.rotation · R(axis, θ) = p + c cos θ + s sin θ` with the three matrices
 //! precomputed. [`JointTree::forward`] is one pass over them into a caller-owned slice: no allocation, no branch
-//! beyond the joint's kind.
+//! beyond the joint's kind, `sin` and `cos` from one polynomial evaluation.
 
+use super::trig::sin_cos;
 use super::Motion;
 use glam::{DAffine3, DMat3, DVec3};
 
@@ -44,9 +45,10 @@ enum Kind {
 pub struct JointTree {
     base: DAffine3,
     joints: Vec<TreeJoint>,
-    /// Per joint: the parent's index into the output (`usize::MAX` = the base), the origin translation, the kind.
+    /// Per joint: the parent's index into the output (`usize::MAX` = the base), the origin translation (`None`
+    /// when zero), the kind.
     parent: Vec<usize>,
-    trans: Vec<DVec3>,
+    trans: Vec<Option<DVec3>>,
     kind: Vec<Kind>,
 }
 
@@ -64,7 +66,10 @@ impl JointTree {
             .iter()
             .map(|j| j.parent.unwrap_or(usize::MAX))
             .collect();
-        let trans = joints.iter().map(|j| j.origin.translation).collect();
+        let trans = joints
+            .iter()
+            .map(|j| Some(j.origin.translation).filter(|t| *t != DVec3::ZERO))
+            .collect();
         let kind = joints.iter().map(kind_of).collect();
         JointTree {
             base,
@@ -88,27 +93,32 @@ impl JointTree {
     /// (`q.len() == out.len() == dof()`).
     pub fn forward(&self, q: &[f64], out: &mut [DAffine3]) {
         let n = self.joints.len();
-        assert!(
-            q.len() == n && out.len() == n,
-            "one value and one output per joint"
-        );
+        assert!(q.len() == n && out.len() == n, "one value and one output per joint");
+        // The previous joint's placement stays in registers: in a limb the parent is the joint just computed.
+        let mut prev = self.base;
         for i in 0..n {
             let parent = self.parent[i];
-            let (pr, pt) = if parent == usize::MAX {
-                (self.base.matrix3, self.base.translation)
+            let p = if parent == i.wrapping_sub(1) {
+                prev
+            } else if parent == usize::MAX {
+                self.base
             } else {
-                let p = &out[parent];
-                (p.matrix3, p.translation)
+                out[parent]
             };
-            let t = pt + pr * self.trans[i];
+            let (pr, pt) = (p.matrix3, p.translation);
+            // Joints stacked at one point (a hip's Z, X, Y) have no offset.
+            let t = match self.trans[i] {
+                Some(o) => pt + pr * o,
+                None => pt,
+            };
             let v = q[i];
-            out[i] = match self.kind[i] {
+            prev = match self.kind[i] {
                 Kind::Basis { axis, sign, rot } => {
                     let r = match rot {
                         Some(o) => pr * o,
                         None => pr,
                     };
-                    let (s, c) = (sign * v).sin_cos();
+                    let (s, c) = sin_cos(sign * v);
                     let (x, y, z) = (r.x_axis, r.y_axis, r.z_axis);
                     let m = match axis {
                         0 => DMat3::from_cols(x, y * c + z * s, z * c - y * s),
@@ -121,7 +131,7 @@ impl JointTree {
                     }
                 }
                 Kind::General { p, c, s } => {
-                    let (sn, cs) = v.sin_cos();
+                    let (sn, cs) = sin_cos(v);
                     DAffine3 {
                         matrix3: pr * (p + c * cs + s * sn),
                         translation: t,
@@ -132,6 +142,7 @@ impl JointTree {
                     translation: t + pr * (axis * v),
                 },
             };
+            out[i] = prev;
         }
     }
 }
