@@ -289,7 +289,7 @@ impl Chain {
         for (pre, &v) in self.pre.iter().zip(q) {
             let p = t + r * pre.trans;
             if pre.revolute {
-                let (s, c) = v.sin_cos();
+                let (s, c) = super::trig::sin_cos(v);
                 r *= pre.p + pre.c * c + pre.s * s;
                 t = p;
             } else {
@@ -313,7 +313,7 @@ impl Chain {
             pos[i] = p;
             axis[i] = z;
             if pre.revolute {
-                let (s, c) = v.sin_cos();
+                let (s, c) = super::trig::sin_cos(v);
                 r *= pre.p + pre.c * c + pre.s * s;
                 t = p;
             } else {
