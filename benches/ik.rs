@@ -23,6 +23,10 @@
 //! * tracking: seed q₀ = q, target = FK(clamp(q + N(0, 0.05))) — the mocap case, seed = previous q;
 //! * global (TRAC-IK protocol): seed = mid-limits, target = FK(q).
 //!
+//! The global runs are solved twice by ours: once with one local solve (`global`, like the peers), once with
+//! [`Chain::solve_global`] (`global+rs`: seeded random restarts within an iteration budget, the same seed and
+//! targets; the peers' figures beside it are the same runs').
+//!
 //! Targets are full poses (position and rotation) except for the limb. Success means
 //! `‖log₆(FK(q)⁻¹ · target)‖ < tol`, Pinocchio's criterion, checked here on every returned q (ours and k's)
 //! with one FK; k is configured with tol/√2 on distance and on angle (so that it may meet the joint norm) and
