@@ -842,3 +842,83 @@ fn skeleton_ik_maps_revolute_prismatic_and_fixed_joints_like_forward_kinematics(
         assert_eq!(pose.rotations[2], Quat::IDENTITY);
     }
 }
+
+/// `JointTree` places every joint as `Chain` does, for each kind of joint (coordinate axes with and without an
+/// origin rotation, a tilted axis, prismatic), and a branch off the middle of the chain as its own chain does.
+#[test]
+fn joint_tree_matches_chain_forward_kinematics() {
+    let mut rng = Rng(31);
+    let tilted = DVec3::new(0.3, -0.5, 0.8).normalize();
+    let table: [(DVec3, Motion, bool); 7] = [
+        (DVec3::Z, Motion::Revolute, false),
+        (-DVec3::X, Motion::Revolute, true),
+        (DVec3::Y, Motion::Revolute, false),
+        (tilted, Motion::Revolute, true),
+        (DVec3::X, Motion::Prismatic, true),
+        (-DVec3::Y, Motion::Revolute, true),
+        (tilted, Motion::Prismatic, false),
+    ];
+    let joints: Vec<ChainJoint> = table
+        .iter()
+        .map(|&(axis, motion, rotated)| {
+            let rot = if rotated {
+                DQuat::from_euler(
+                    glam::EulerRot::ZYX,
+                    rng.range(-3.0, 3.0),
+                    rng.range(-1.5, 1.5),
+                    rng.range(-3.0, 3.0),
+                )
+            } else {
+                DQuat::IDENTITY
+            };
+            ChainJoint {
+                origin: DAffine3::from_rotation_translation(
+                    rot,
+                    DVec3::new(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3), 0.0),
+                ),
+                axis,
+                motion,
+                lower: -3.0,
+                upper: 3.0,
+            }
+        })
+        .collect();
+    let base = DAffine3::from_translation(DVec3::new(0.1, 1.0, -0.2));
+    // Joints 0..7 in a chain, then 7 and 8: copies of joints 5 and 6 hanging off joint 3.
+    let mut tree: Vec<TreeJoint> = joints
+        .iter()
+        .enumerate()
+        .map(|(i, j)| TreeJoint {
+            parent: i.checked_sub(1),
+            origin: j.origin,
+            axis: j.axis,
+            motion: j.motion,
+        })
+        .collect();
+    tree.push(TreeJoint {
+        parent: Some(3),
+        ..tree[5]
+    });
+    tree.push(TreeJoint {
+        parent: Some(7),
+        ..tree[6]
+    });
+    let tree = JointTree::new(base, tree);
+    let branch: Vec<ChainJoint> = [0, 1, 2, 3, 5, 6].iter().map(|&i| joints[i]).collect();
+    let mut out = vec![DAffine3::IDENTITY; tree.dof()];
+    for _ in 0..50 {
+        let q: Vec<f64> = (0..tree.dof()).map(|_| rng.range(-3.0, 3.0)).collect();
+        tree.forward(&q, &mut out);
+        for n in 1..=joints.len() {
+            let c = Chain::new(base, joints[..n].to_vec(), DAffine3::IDENTITY);
+            let e = log6_distance(&c.forward(&q[..n]), &out[n - 1]);
+            assert!(e < 1e-12, "joint {}: {e}", n - 1);
+        }
+        let c = Chain::new(base, branch.clone(), DAffine3::IDENTITY);
+        let qb = [q[0], q[1], q[2], q[3], q[7], q[8]];
+        assert!(
+            log6_distance(&c.forward(&qb), &out[8]) < 1e-12,
+            "the branch"
+        );
+    }
+}

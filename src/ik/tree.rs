@@ -24,21 +24,21 @@ pub struct TreeJoint {
     pub motion: Motion,
 }
 
-/// How a joint's rotation is applied (chosen once, at construction).
+/// How a joint's rotation is applied (chosen once, at construction). Small, so the per-joint loop reads little:
+/// the constant matrices are in [`JointTree::mats`], at index `m`.
 #[derive(Debug, Clone, Copy)]
 enum Kind {
-    /// Revolute about a coordinate axis (0, 1, 2 = X, Y, Z; `sign` −1 for a negative axis); `rot` is the origin's
-    /// rotation, `None` when it is the identity.
-    Basis {
-        axis: u8,
-        sign: f64,
-        rot: Option<DMat3>,
-    },
-    /// Revolute about any axis: `origin.rotation · R(axis, θ) = p + c cos θ + s sin θ`.
-    General { p: DMat3, c: DMat3, s: DMat3 },
-    /// Prismatic: origin rotation, axis in the parent's frame.
-    Prismatic { rot: DMat3, axis: DVec3 },
+    /// Revolute about a coordinate axis (0, 1, 2 = X, Y, Z; `sign` −1 for a negative axis), after the origin's
+    /// rotation `mats[m]` (`NONE` when it is the identity).
+    Basis { axis: u8, sign: f64, m: u32 },
+    /// Revolute about any axis: `origin.rotation · R(axis, θ) = p + c cos θ + s sin θ`, `mats[m..m + 3]` = p, c, s.
+    General { m: u32 },
+    /// Prismatic: origin rotation `mats[m]`, axis in the parent's frame.
+    Prismatic { m: u32, axis: DVec3 },
 }
+
+/// No origin rotation.
+const NONE: u32 = u32::MAX;
 
 /// A tree of joints with precomputed forward-kinematics constants.
 #[derive(Debug, Clone)]
@@ -50,6 +50,7 @@ pub struct JointTree {
     parent: Vec<usize>,
     trans: Vec<Option<DVec3>>,
     kind: Vec<Kind>,
+    mats: Vec<DMat3>,
 }
 
 impl JointTree {
@@ -70,13 +71,15 @@ impl JointTree {
             .iter()
             .map(|j| Some(j.origin.translation).filter(|t| *t != DVec3::ZERO))
             .collect();
-        let kind = joints.iter().map(kind_of).collect();
+        let mut mats = Vec::new();
+        let kind = joints.iter().map(|j| kind_of(j, &mut mats)).collect();
         JointTree {
             base,
             joints,
             parent,
             trans,
             kind,
+            mats,
         }
     }
 
@@ -93,7 +96,10 @@ impl JointTree {
     /// (`q.len() == out.len() == dof()`).
     pub fn forward(&self, q: &[f64], out: &mut [DAffine3]) {
         let n = self.joints.len();
-        assert!(q.len() == n && out.len() == n, "one value and one output per joint");
+        assert!(
+            q.len() == n && out.len() == n,
+            "one value and one output per joint"
+        );
         // The previous joint's placement stays in registers: in a limb the parent is the joint just computed.
         let mut prev = self.base;
         for i in 0..n {
@@ -113,10 +119,11 @@ impl JointTree {
             };
             let v = q[i];
             prev = match self.kind[i] {
-                Kind::Basis { axis, sign, rot } => {
-                    let r = match rot {
-                        Some(o) => pr * o,
-                        None => pr,
+                Kind::Basis { axis, sign, m } => {
+                    let r = if m == NONE {
+                        pr
+                    } else {
+                        pr * self.mats[m as usize]
                     };
                     let (s, c) = sin_cos(sign * v);
                     let (x, y, z) = (r.x_axis, r.y_axis, r.z_axis);
@@ -130,15 +137,18 @@ impl JointTree {
                         translation: t,
                     }
                 }
-                Kind::General { p, c, s } => {
+                Kind::General { m } => {
+                    let [p, c, s] = &self.mats[m as usize..m as usize + 3] else {
+                        unreachable!("three matrices per general joint")
+                    };
                     let (sn, cs) = sin_cos(v);
                     DAffine3 {
-                        matrix3: pr * (p + c * cs + s * sn),
+                        matrix3: pr * (*p + *c * cs + *s * sn),
                         translation: t,
                     }
                 }
-                Kind::Prismatic { rot, axis } => DAffine3 {
-                    matrix3: pr * rot,
+                Kind::Prismatic { m, axis } => DAffine3 {
+                    matrix3: pr * self.mats[m as usize],
                     translation: t + pr * (axis * v),
                 },
             };
@@ -147,12 +157,16 @@ impl JointTree {
     }
 }
 
-fn kind_of(j: &TreeJoint) -> Kind {
+fn kind_of(j: &TreeJoint, mats: &mut Vec<DMat3>) -> Kind {
     let a = j.axis.normalize();
     let ro = j.origin.matrix3;
+    let mut push = |ms: &[DMat3]| {
+        mats.extend_from_slice(ms);
+        (mats.len() - ms.len()) as u32
+    };
     if j.motion == Motion::Prismatic {
         return Kind::Prismatic {
-            rot: ro,
+            m: push(&[ro]),
             axis: ro * a,
         };
     }
@@ -160,14 +174,13 @@ fn kind_of(j: &TreeJoint) -> Kind {
         .to_cols_array()
         .iter()
         .all(|v| v.abs() < 1e-15);
-    let rot = (!identity).then_some(ro);
     for (k, e) in [DVec3::X, DVec3::Y, DVec3::Z].into_iter().enumerate() {
         for sign in [1.0, -1.0] {
             if (a - e * sign).length() < 1e-15 {
                 return Kind::Basis {
                     axis: k as u8,
                     sign,
-                    rot,
+                    m: if identity { NONE } else { push(&[ro]) },
                 };
             }
         }
@@ -180,8 +193,6 @@ fn kind_of(j: &TreeJoint) -> Kind {
         DVec3::new(a.y, -a.x, 0.0),
     );
     Kind::General {
-        p,
-        c: ro - p,
-        s: ro * skew,
+        m: push(&[p, ro - p, ro * skew]),
     }
 }
