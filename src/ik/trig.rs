@@ -10,8 +10,7 @@ const PIO2_LO: f64 = 6.077100506506192e-11;
 /// `(sin x, cos x)`.
 #[inline]
 pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
-    // Written so that NaN fails the test too.
-    if !(x.abs() < 1e5) {
+    if x.is_nan() || x.abs() >= 1e5 {
         return x.sin_cos();
     }
     let k = (x * std::f64::consts::FRAC_2_PI).round();
