@@ -25,6 +25,10 @@
 //! * tracking: seed q₀ = q, target = FK(clamp(q + N(0, 0.05))) — the mocap case, seed = previous q;
 //! * global (TRAC-IK protocol): seed = mid-limits, target = FK(q).
 //!
+//! The global runs are solved twice by ours: once with one local solve (`global`, like the peers), once with
+//! [`Chain::solve_global`] (`global+rs`: seeded random restarts within an iteration budget, the same seed and
+//! targets; the peers' figures beside it are the same runs').
+//!
 //! Targets are full poses (position and rotation) except for the limb. Success means
 //! `‖log₆(FK(q)⁻¹ · target)‖ < tol`, Pinocchio's criterion, checked here on every returned q (ours and k's)
 //! with one FK; k is configured with tol/√2 on distance and on angle (so that it may meet the joint norm) and
@@ -44,11 +48,16 @@
 use glam::{DAffine3, DQuat, DVec3, EulerRot, Vec3};
 use k::nalgebra as na;
 use mocapd::ik::{
-    log6_distance, two_bone, Chain, ChainJoint, Goal, IkParams, IkWorkspace, Motion, Pole, TwoBone,
+    log6_distance, two_bone, Chain, ChainJoint, GlobalParams, Goal, IkParams, IkWorkspace, Motion,
+    Pole, TwoBone,
 };
 use std::hint::black_box;
 use std::process::Command;
 use std::time::Instant;
+
+#[path = "common/glibc_rand.rs"]
+mod glibc_rand;
+use glibc_rand::GlibcRand;
 
 const PASSES: usize = 3;
 /// Our runs are repeated until they span this long (the peers' runs take tens of milliseconds each).
@@ -56,47 +65,6 @@ const MIN_WINDOW_S: f64 = 0.02;
 
 // ---------------------------------------------------------------------------------------------------------
 // The peers' random streams.
-
-/// glibc `rand()` (TYPE_3 additive feedback), as seeded by default (`srand(1)`).
-struct GlibcRand {
-    r: [u32; 34],
-    i: usize,
-}
-
-impl GlibcRand {
-    fn new() -> Self {
-        let mut r = [0i64; 34];
-        r[0] = 1;
-        for i in 1..31 {
-            r[i] = (16807 * r[i - 1]) % 2147483647;
-            if r[i] < 0 {
-                r[i] += 2147483647;
-            }
-        }
-        for i in 31..34 {
-            r[i] = r[i - 31];
-        }
-        let mut g = GlibcRand {
-            r: r.map(|v| v as u32),
-            i: 0,
-        };
-        for _ in 34..344 {
-            g.step();
-        }
-        g
-    }
-    /// Next element of `r[i] = r[i−31] + r[i−3]`, kept in a 34-slot ring.
-    fn step(&mut self) -> u32 {
-        let n = self.r.len();
-        let v = self.r[(self.i + n - 31 + 34) % n].wrapping_add(self.r[(self.i + n - 3 + 34) % n]);
-        self.r[(self.i + 34) % n] = v;
-        self.i += 1;
-        v
-    }
-    fn rand(&mut self) -> i32 {
-        (self.step() >> 1) as i32
-    }
-}
 
 /// `std::mt19937`.
 struct Mt19937 {
@@ -440,7 +408,7 @@ fn check_against_urdf(urdf: &str, end: &str, ours: &Chain, rng: &mut GlibcRand) 
         let q: Vec<f64> = ours
             .joints()
             .iter()
-            .map(|j| j.lower + (j.upper - j.lower) * rng.rand() as f64 / 2147483647.0)
+            .map(|j| rng.uniform(j.lower, j.upper))
             .collect();
         arm.set_joint_positions_unchecked(&q);
         let tk = iso_to_affine(&arm.end_transform());
@@ -458,6 +426,7 @@ enum Protocol {
     Global,
 }
 
+#[derive(Clone)]
 struct Case {
     seed: Vec<f64>,
     /// The configuration the target came from (its elbow is the two-bone pole).
@@ -465,12 +434,27 @@ struct Case {
     target: DAffine3,
 }
 
+#[derive(Clone)]
 struct Workload {
     chain: &'static str,
     protocol: Protocol,
     tol: f64,
     position_only: bool,
+    /// Ours solves with [`Chain::solve_global`] (random restarts) instead of one local solve; the peers as in
+    /// the plain workload.
+    restarts: bool,
     cases: Vec<Case>,
+}
+
+impl Workload {
+    fn label(&self) -> String {
+        let p = format!("{:?}", self.protocol).to_lowercase();
+        if self.restarts {
+            p + "+rs"
+        } else {
+            p
+        }
+    }
 }
 
 /// clik.cpp's four runs in order, on `chain` plus `extra` joints that Pinocchio's model also draws.
@@ -506,7 +490,7 @@ fn pinbench_workloads(
             for _ in 0..count {
                 let qs: Vec<f64> = limits
                     .iter()
-                    .map(|&(lo, hi)| lo + ((hi - lo) * rand.rand() as f64) / 2147483647.0)
+                    .map(|&(lo, hi)| rand.uniform(lo, hi))
                     .collect();
                 let (seed, source) = match protocol {
                     Protocol::Tracking => {
@@ -534,6 +518,7 @@ fn pinbench_workloads(
                 protocol,
                 tol,
                 position_only,
+                restarts: false,
                 cases,
             });
         }
@@ -580,12 +565,34 @@ fn goal_of(w: &Workload, c: &Case) -> Goal {
     }
 }
 
+/// Our global solve's settings: each attempt's cap and the budget over all attempts (FK evaluations);
+/// `IK_GLOBAL_LOCAL` and `IK_GLOBAL_BUDGET` override them (for tuning).
+fn global_params(tol: f64) -> GlobalParams {
+    let env = |k: &str, d: u32| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let d = GlobalParams::default();
+    GlobalParams {
+        local: IkParams {
+            tolerance: tol,
+            max_iterations: env("IK_GLOBAL_LOCAL", d.local.max_iterations),
+            ..d.local
+        },
+        max_iterations: env("IK_GLOBAL_BUDGET", d.max_iterations),
+        ..d
+    }
+}
+
 fn run_ours(chain: &Chain, w: &Workload, ws: &mut IkWorkspace, out: &mut [Vec<f64>]) -> Stats {
     let params = IkParams {
         tolerance: w.tol,
         max_iterations: 200,
         ..IkParams::default()
     };
+    let global = global_params(w.tol);
     let goals: Vec<Goal> = w.cases.iter().map(|c| goal_of(w, c)).collect();
     let mut iters = 0u64;
     let (mut runs, mut elapsed) = (0u32, 0.0f64);
@@ -595,7 +602,11 @@ fn run_ours(chain: &Chain, w: &Workload, ws: &mut IkWorkspace, out: &mut [Vec<f6
         let t = Instant::now();
         for ((c, g), q) in w.cases.iter().zip(&goals).zip(out.iter_mut()) {
             q.copy_from_slice(&c.seed);
-            let r = chain.solve(g, q, &params, ws);
+            let r = if w.restarts {
+                chain.solve_global(g, q, &global, ws).result
+            } else {
+                chain.solve(g, q, &params, ws)
+            };
             iters += r.iterations as u64;
         }
         elapsed += t.elapsed().as_secs_f64();
@@ -838,6 +849,16 @@ fn main() {
         return;
     }
     workloads.extend(pinbench_workloads("human arm", &human, &[], false));
+    // The global runs again with our random restarts (Chain::solve_global), beside the same peers' figures.
+    let with_restarts: Vec<Workload> = workloads
+        .iter()
+        .filter(|w| w.protocol == Protocol::Global)
+        .map(|w| Workload {
+            restarts: true,
+            ..w.clone()
+        })
+        .collect();
+    workloads.extend(with_restarts);
     workloads.extend(
         pinbench_workloads("arm limb", &limb, &[], true)
             .into_iter()
@@ -924,7 +945,7 @@ fn main() {
                 "{:<5} {:<10} {:<9} {:<6.0e} | {:<22} | {} | {} | {:<22} | {:>8} {:>8.3} {:>8} | {:.1}, {}/{}",
                 pass,
                 w.chain,
-                format!("{:?}", w.protocol).to_lowercase(),
+                w.label(),
                 w.tol,
                 cell(&ours[i]),
                 two[i].map(|t| format!("{:<22}", cell(&t))).unwrap_or_else(na),
@@ -965,7 +986,7 @@ fn main() {
         println!(
             "{:<10} {:<9} {:<6.0e} | success ours {:>7} two-bone {:>7} Pinocchio {:>7} k {:>7} | ours/Pinocchio {:>6}  ours/k {:>6}  two-bone/k {:>6}",
             w.chain,
-            format!("{:?}", w.protocol).to_lowercase(),
+            w.label(),
             w.tol,
             pct(Some(o)),
             pct(t),

@@ -413,6 +413,104 @@ fn dls_converges_on_tracking_targets_within_limits() {
     assert!(ok as f64 >= 0.98 * n as f64, "{ok}/{n}");
 }
 
+/// Global solves from one seed (mid-limits, TRAC-IK's protocol) to random reachable full-pose targets: the rate of
+/// success each setting must reach, every result within the limits, each success a true one, the same result
+/// from the same inputs, and an unreachable goal ending within the budget with its best iterate.
+#[test]
+fn global_solve_reaches_random_targets_from_one_seed_within_limits() {
+    // (tolerance, per-attempt cap, budget, least success over 300 targets)
+    let table: [(f64, u32, u32, f64); 4] = [
+        (1e-4, 20, 2000, 0.995),
+        (1e-5, 20, 2000, 0.995),
+        (1e-5, 50, 5000, 0.995),
+        // One attempt only: the local solve from the seed alone, which the restarts improve on.
+        (1e-5, 200, 201, 0.0),
+    ];
+    let chain = arm7();
+    let mut ws = IkWorkspace::default();
+    let mid: Vec<f64> = chain
+        .joints()
+        .iter()
+        .map(|j| 0.5 * (j.lower + j.upper))
+        .collect();
+    let mut single = 0.0;
+    for (tol, cap, budget, least) in table {
+        let params = GlobalParams {
+            local: IkParams {
+                tolerance: tol,
+                max_iterations: cap,
+                ..IkParams::default()
+            },
+            max_iterations: budget,
+            seed: 42,
+        };
+        let mut rng = Rng(23);
+        let (mut ok, n) = (0, 300);
+        for _ in 0..n {
+            let goal = pose_goal(&chain, &random_q(&chain, &mut rng));
+            let mut q = mid.clone();
+            let r = chain.solve_global(&goal, &mut q, &params, &mut ws);
+            assert!(
+                r.result.iterations <= budget + r.attempts,
+                "{tol} {cap}: over budget"
+            );
+            for (v, j) in q.iter().zip(chain.joints()) {
+                assert!(
+                    *v >= j.lower && *v <= j.upper,
+                    "{v} outside [{}, {}]",
+                    j.lower,
+                    j.upper
+                );
+            }
+            let tip = chain.forward(&q);
+            let e = log6_distance(
+                &tip,
+                &DAffine3::from_mat3_translation(goal.rotation.unwrap(), goal.position),
+            );
+            // A success reports the log6 error of the q returned; a failure the world error norm (no smaller).
+            assert_eq!(r.result.success, e < tol, "{e}");
+            if r.result.success {
+                assert!(
+                    (e - r.result.error).abs() < 1e-9,
+                    "the returned q has the reported error"
+                );
+            }
+            ok += usize::from(r.result.success);
+            let mut again = mid.clone();
+            let r2 = chain.solve_global(&goal, &mut again, &params, &mut ws);
+            assert_eq!((r2, &again), (r, &q), "deterministic");
+        }
+        let rate = ok as f64 / n as f64;
+        if budget == cap + 1 {
+            single = rate;
+        }
+        assert!(
+            rate >= least,
+            "tol {tol}, cap {cap}, budget {budget}: {ok}/{n}"
+        );
+    }
+    assert!(
+        single < 0.99,
+        "the single attempt is too easy to show the restarts: {single}"
+    );
+    // Unreachable: 2 m away. The whole budget goes, and q is the closest iterate found.
+    let far = Goal {
+        position: DVec3::new(2.0, 0.0, 0.0),
+        rotation: None,
+    };
+    let mut q = mid.clone();
+    let params = GlobalParams::default();
+    let r = chain.solve_global(&far, &mut q, &params, &mut ws);
+    assert!(!r.result.success && r.attempts > 1);
+    assert!(r.result.iterations >= params.max_iterations);
+    let d = (chain.forward(&q).translation - far.position).length();
+    assert!(
+        (d - r.result.error).abs() < 1e-9,
+        "{d} vs {}",
+        r.result.error
+    );
+}
+
 #[test]
 fn dls_position_goals_converge_and_unreachable_goals_fail_cleanly() {
     let chain = arm7();
@@ -606,10 +704,13 @@ fn solves_allocate_nothing_after_warm_up() {
         rotation: None,
     };
     ik.solve(&s, &mut pose, &goal, &params, &mut sk_ws);
+    chain.solve_global(&cases[0].0, &mut q, &GlobalParams::default(), &mut ws);
     let before = allocations();
     for (goal, seed) in &cases {
         q.copy_from_slice(seed);
         chain.solve(goal, &mut q, &params, &mut ws);
+        q.copy_from_slice(seed);
+        chain.solve_global(goal, &mut q, &GlobalParams::default(), &mut ws);
     }
     for i in 0..20 {
         let g = SkeletonGoal {
@@ -739,5 +840,85 @@ fn skeleton_ik_maps_revolute_prismatic_and_fixed_joints_like_forward_kinematics(
         let d = pose.translations[2].length();
         assert!((-1e-6..=0.3 + 1e-6).contains(&d));
         assert_eq!(pose.rotations[2], Quat::IDENTITY);
+    }
+}
+
+/// `JointTree` places every joint as `Chain` does, for each kind of joint (coordinate axes with and without an
+/// origin rotation, a tilted axis, prismatic), and a branch off the middle of the chain as its own chain does.
+#[test]
+fn joint_tree_matches_chain_forward_kinematics() {
+    let mut rng = Rng(31);
+    let tilted = DVec3::new(0.3, -0.5, 0.8).normalize();
+    let table: [(DVec3, Motion, bool); 7] = [
+        (DVec3::Z, Motion::Revolute, false),
+        (-DVec3::X, Motion::Revolute, true),
+        (DVec3::Y, Motion::Revolute, false),
+        (tilted, Motion::Revolute, true),
+        (DVec3::X, Motion::Prismatic, true),
+        (-DVec3::Y, Motion::Revolute, true),
+        (tilted, Motion::Prismatic, false),
+    ];
+    let joints: Vec<ChainJoint> = table
+        .iter()
+        .map(|&(axis, motion, rotated)| {
+            let rot = if rotated {
+                DQuat::from_euler(
+                    glam::EulerRot::ZYX,
+                    rng.range(-3.0, 3.0),
+                    rng.range(-1.5, 1.5),
+                    rng.range(-3.0, 3.0),
+                )
+            } else {
+                DQuat::IDENTITY
+            };
+            ChainJoint {
+                origin: DAffine3::from_rotation_translation(
+                    rot,
+                    DVec3::new(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3), 0.0),
+                ),
+                axis,
+                motion,
+                lower: -3.0,
+                upper: 3.0,
+            }
+        })
+        .collect();
+    let base = DAffine3::from_translation(DVec3::new(0.1, 1.0, -0.2));
+    // Joints 0..7 in a chain, then 7 and 8: copies of joints 5 and 6 hanging off joint 3.
+    let mut tree: Vec<TreeJoint> = joints
+        .iter()
+        .enumerate()
+        .map(|(i, j)| TreeJoint {
+            parent: i.checked_sub(1),
+            origin: j.origin,
+            axis: j.axis,
+            motion: j.motion,
+        })
+        .collect();
+    tree.push(TreeJoint {
+        parent: Some(3),
+        ..tree[5]
+    });
+    tree.push(TreeJoint {
+        parent: Some(7),
+        ..tree[6]
+    });
+    let tree = JointTree::new(base, tree);
+    let branch: Vec<ChainJoint> = [0, 1, 2, 3, 5, 6].iter().map(|&i| joints[i]).collect();
+    let mut out = vec![DAffine3::IDENTITY; tree.dof()];
+    for _ in 0..50 {
+        let q: Vec<f64> = (0..tree.dof()).map(|_| rng.range(-3.0, 3.0)).collect();
+        tree.forward(&q, &mut out);
+        for n in 1..=joints.len() {
+            let c = Chain::new(base, joints[..n].to_vec(), DAffine3::IDENTITY);
+            let e = log6_distance(&c.forward(&q[..n]), &out[n - 1]);
+            assert!(e < 1e-12, "joint {}: {e}", n - 1);
+        }
+        let c = Chain::new(base, branch.clone(), DAffine3::IDENTITY);
+        let qb = [q[0], q[1], q[2], q[3], q[7], q[8]];
+        assert!(
+            log6_distance(&c.forward(&qb), &out[8]) < 1e-12,
+            "the branch"
+        );
     }
 }
