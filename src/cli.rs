@@ -32,7 +32,7 @@ pub enum Command {
     /// Re-solve a take from its recorded raw bytes (same decoder and solver as live).
     Replay {
         take: PathBuf,
-        /// Write the re-solved poses as BVH (with --character: on the character, as .glb, .gltf or .bvh).
+        /// Write the re-solved poses as BVH or FBX (with --character: on the character, as .glb, .gltf, .bvh or .fbx).
         #[arg(long)]
         export: Option<PathBuf>,
         /// Retarget the exported poses onto this character (glTF/GLB or BVH).
@@ -48,7 +48,7 @@ pub enum Command {
         #[arg(long)]
         calibration: Option<PathBuf>,
     },
-    /// The recorded poses as BVH (performer skeleton, humanoid names, Y up, metres, uniform timeline).
+    /// The recorded poses as BVH or FBX by OUT's extension (performer skeleton, humanoid names, Y up, metres, uniform timeline).
     Export {
         take: PathBuf,
         #[arg(long)]
@@ -74,7 +74,7 @@ pub enum Command {
         /// The target character: glTF/GLB (skinned) or BVH.
         #[arg(long)]
         character: PathBuf,
-        /// Output: .glb or .gltf (the character with the animation added) or .bvh (its skeleton).
+        /// Output: .glb or .gltf (the character with the animation added), .bvh (its skeleton) or .fbx.
         #[arg(long)]
         out: PathBuf,
         /// Bone mapping overrides (TOML: [bones] LeftUpperArm = "joint", [pose] ...).
@@ -205,7 +205,7 @@ pub struct LiveCharacterArgs {
     /// Bone mapping overrides for --character (TOML).
     #[arg(long, requires = "character")]
     pub map: Option<PathBuf>,
-    /// At the end, write the live-retargeted take on the character (.glb, .gltf or .bvh).
+    /// At the end, write the live-retargeted take on the character (.glb, .gltf, .bvh or .fbx).
     #[arg(long, requires = "character")]
     pub export: Option<PathBuf>,
 }
@@ -382,6 +382,9 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
                 cfg.apply_run(&mut args, given)
                     .with_context(|| format!("{}", path.display()))?;
             }
+            if let Some(r) = &args.record {
+                crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
+            }
             crate::live::run(&args)
         }
         Command::Devices => crate::live::devices(),
@@ -390,7 +393,10 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             out,
             glove_full_scale,
             step_timeout,
-        } => crate::live::calibrate_cmd(&glove, glove_full_scale, step_timeout, &out),
+        } => {
+            crate::outfile::check(&out, crate::outfile::CALIBRATION, "--out")?;
+            crate::live::calibrate_cmd(&glove, glove_full_scale, step_timeout, &out)
+        }
         Command::Demo {
             seconds,
             mut record,
@@ -413,6 +419,9 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
                 sinks.web = None;
             } else if !sinks.any() {
                 sinks.fill_defaults();
+            }
+            if let Some(r) = &record {
+                crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
             }
             if let (None, Some(dir)) = (&record, &record_dir) {
                 record = Some(crate::live::new_take_in(dir)?);
@@ -501,6 +510,7 @@ fn synth_cmd(
             g.clip
         );
     }
+    crate::outfile::check(out, crate::outfile::TAKE, "--out")?;
     synth::write_take(&s, out, &command)?;
     let bytes: usize = s.chunks.iter().map(|c| c.1.len()).sum();
     eprintln!(
@@ -670,6 +680,12 @@ fn replay_cmd(
     calibration: Option<&Path>,
 ) -> anyhow::Result<()> {
     // Every input is read before the replay starts, so a bad one fails with nothing else printed.
+    if let (None, Some(e)) = (character, export) {
+        crate::outfile::check(e, crate::outfile::TAKE_EXPORT, "--export")?;
+    }
+    if let Some(o) = out {
+        crate::outfile::check(o, crate::outfile::TAKE, "--out")?;
+    }
     let calibration = load_calibration(calibration)?;
     let loaded = match (character, export) {
         (Some((c, map)), Some(e)) => {
@@ -746,7 +762,15 @@ fn write_bvh<'a>(
         .map(|(t_us, root, local)| TimedPose { t_us, root, local })
         .collect();
     let bvh = export::to_bvh(skel, &timed, rate)?;
-    std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
+    if crate::outfile::check(out, crate::outfile::TAKE_EXPORT, "the export")? == "fbx" {
+        let name = out
+            .file_stem()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        crate::fbx::write(&bvh, &crate::fbx::FbxOptions::metres(), &name, out)?;
+    } else {
+        std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
+    }
     eprintln!(
         "{}: {} frames at {rate} Hz",
         out.display(),
@@ -889,6 +913,7 @@ fn solved_poses(
 }
 
 fn export_cmd(path: &Path, out: &Path) -> anyhow::Result<()> {
+    crate::outfile::check(out, crate::outfile::TAKE_EXPORT, "--out")?;
     let take = Take::open(path)?;
     let (poses, skel, rate, _) = solved_poses(&take, path)?;
     if poses.is_empty() {

@@ -1017,20 +1017,13 @@ pub fn retarget_clip(
     out
 }
 
-/// Checks that `out` names a character take format (.glb, .gltf or .bvh); returns the extension.
+/// Checks that `out` names a character take format (.glb, .gltf, .bvh or .fbx); returns the extension.
 pub fn check_output(out: &std::path::Path) -> anyhow::Result<String> {
-    let ext = out
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase())
-        .unwrap_or_default();
-    if !matches!(ext.as_str(), "glb" | "gltf" | "bvh") {
-        anyhow::bail!("{}: the output must be .glb, .gltf or .bvh", out.display());
-    }
-    Ok(ext)
+    crate::outfile::check(out, crate::outfile::CHARACTER_EXPORT, "the export").map(str::to_owned)
 }
 
 /// Writes character poses (uniform timeline, `frame_time` seconds apart) as the character's glTF with the
-/// animation added (.glb, .gltf) or as BVH on its skeleton (.bvh), by the extension of `out`.
+/// animation added (.glb, .gltf), as BVH on its skeleton (.bvh) or as FBX (.fbx), by the extension of `out`.
 pub fn write_character_take(
     c: &Character,
     poses: &[CharacterPose],
@@ -1038,7 +1031,11 @@ pub fn write_character_take(
     name: &str,
     out: &std::path::Path,
 ) -> anyhow::Result<()> {
-    if check_output(out)? == "bvh" {
+    let format = check_output(out)?;
+    if format == "fbx" {
+        let (bvh, _) = crate::export::character_bvh(c, poses, frame_time)?;
+        crate::fbx::write(&bvh, &crate::fbx::FbxOptions::character(c), name, out)?;
+    } else if format == "bvh" {
         let (bvh, info) = crate::export::character_bvh(c, poses, frame_time)?;
         std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
         if !info.dropped.is_empty() {

@@ -711,11 +711,12 @@ fn retarget_command_writes_glb_and_bvh_and_prints_the_report() {
     // A wrong output extension is refused before anything is written.
     let o = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .args(["retarget", &clip, "--character", &figure, "--out"])
-        .arg(d.join("jj.fbx"))
+        .arg(d.join("jj.obj"))
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains(".glb, .gltf or .bvh"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains(".glb, .gltf, .bvh or .fbx"));
+    assert!(!d.join("jj.obj").exists());
     let _ = std::fs::remove_dir_all(d);
 }
 

@@ -1,0 +1,397 @@
+//! FBX exports opened by the tools that will open them: Blender's own importer (PyPI `bpy`) and ufbx (PyPI
+//! `ufbx`), for every command that writes FBX. Each must see our joints, hierarchy, frame count and rate, and the
+//! joints' world positions at sampled frames must match our BVH export of the same take within 1 mm.
+
+use mocapd::bvh::Bvh;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// Where `.ci/install-checkers` put the FBX readers, or `None` when `MOCAPD_SKIP_CHECKERS=1`.
+fn checkers() -> Option<PathBuf> {
+    if std::env::var("MOCAPD_SKIP_CHECKERS").as_deref() == Ok("1") {
+        eprintln!("third-party FBX readers skipped (MOCAPD_SKIP_CHECKERS=1)");
+        return None;
+    }
+    let dir = std::env::var_os("MOCAPD_CHECKERS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("target/checkers"));
+    assert!(
+        dir.join("fbx-py/bpy").is_dir() && dir.join("fbx-py/ufbx").is_dir(),
+        "FBX readers (bpy, ufbx) are not installed in {}: run .ci/install-checkers (or set MOCAPD_SKIP_CHECKERS=1)",
+        dir.display()
+    );
+    Some(dir)
+}
+
+fn repo(p: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(p)
+        .to_string_lossy()
+        .into_owned()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mocapd-fbx-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn mocapd(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn ok(args: &[&str]) {
+    let o = mocapd(args);
+    assert!(
+        o.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// Runs a checker script over one file, sampling `frames`; its one report.
+fn check(dir: &Path, script: &str, frames: &[usize], file: &Path) -> Value {
+    let python = std::env::var("MOCAPD_PYTHON").unwrap_or_else(|_| "python3".into());
+    let list: Vec<String> = frames.iter().map(|f| f.to_string()).collect();
+    let out = Command::new(python)
+        .env("PYTHONPATH", dir.join("fbx-py"))
+        .arg(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("tests/checkers")
+                .join(script),
+        )
+        .arg(list.join(","))
+        .arg(file)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {script}: {e}"));
+    assert!(
+        out.status.success(),
+        "{script} failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "{script} printed bad JSON ({e}): {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    });
+    let r = v[0].clone();
+    assert!(
+        r.get("error").is_none(),
+        "{script}: {}: {}",
+        file.display(),
+        r["error"]
+    );
+    r
+}
+
+/// The reference BVH's joints as (name, parent name), in file order.
+fn hierarchy(bvh: &Bvh) -> Vec<(String, Option<String>)> {
+    bvh.joints
+        .iter()
+        .map(|j| (j.name.clone(), j.parent.map(|p| bvh.joints[p].name.clone())))
+        .collect()
+}
+
+fn reported_hierarchy(r: &Value) -> Vec<(String, Option<String>)> {
+    r["bones"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| {
+            (
+                b["name"].as_str().unwrap().to_owned(),
+                b["parent"].as_str().map(str::to_owned),
+            )
+        })
+        .collect()
+}
+
+/// The largest distance (m) between the reader's joint positions and the BVH's at the sampled frames, with
+/// `to_ours` mapping the reader's world frame onto ours.
+fn max_error(
+    r: &Value,
+    bvh: &Bvh,
+    frames: &[usize],
+    to_ours: impl Fn([f64; 3]) -> [f64; 3],
+) -> f64 {
+    let mut worst = 0.0f64;
+    let mut pose = Vec::new();
+    for &f in frames {
+        bvh.world_pose(f, &mut pose);
+        let at = &r["positions"][f.to_string()];
+        for (j, (_, p)) in bvh.joints.iter().zip(&pose) {
+            let v = at[&j.name]
+                .as_array()
+                .unwrap_or_else(|| panic!("frame {f}: no {}", j.name));
+            let q = to_ours([
+                v[0].as_f64().unwrap(),
+                v[1].as_f64().unwrap(),
+                v[2].as_f64().unwrap(),
+            ]);
+            let d = ((q[0] - p.x as f64).powi(2)
+                + (q[1] - p.y as f64).powi(2)
+                + (q[2] - p.z as f64).powi(2))
+            .sqrt();
+            worst = worst.max(d);
+        }
+    }
+    worst
+}
+
+/// Checks one FBX against the BVH exported from the same take with both readers.
+fn check_fbx(dir: &Path, fbx: &Path, bvh: &Path) {
+    let reference = Bvh::from_path(bvh).unwrap();
+    let n = reference.num_frames();
+    assert!(n > 10, "{}", bvh.display());
+    let frames = [0, n / 3, 2 * n / 3, n - 1];
+    let rate = 1.0 / reference.frame_time;
+
+    let b = check(dir, "fbx_blender.py", &frames, fbx);
+    assert_eq!(b["armatures"], 1, "{}", fbx.display());
+    assert_eq!(
+        reported_hierarchy(&b),
+        hierarchy(&reference),
+        "{}: Blender's bones",
+        fbx.display()
+    );
+    assert!(
+        (b["fps"].as_f64().unwrap() - rate).abs() < 1e-3,
+        "{}: fps {}",
+        fbx.display(),
+        b["fps"]
+    );
+    assert_eq!(
+        b["key_counts"],
+        serde_json::json!([n]),
+        "{}: keys per curve",
+        fbx.display()
+    );
+    let last = b["last_key"].as_f64().unwrap() - b["first_key"].as_f64().unwrap();
+    // Blender keeps the rate as an integer fps and a float32 fps_base: a span off by float32 precision.
+    let span_tol = 1e-3 + 1e-5 * (n - 1) as f64;
+    assert!(
+        (last - (n - 1) as f64).abs() < span_tol,
+        "{}: key span {last}",
+        fbx.display()
+    );
+    // Blender is Z up: the importer turns the file's Y-up frame by +90° about X, (x, y, z) -> (x, -z, y).
+    let e = max_error(&b, &reference, &frames, |[x, y, z]| [x, z, -y]);
+    eprintln!(
+        "{}: Blender {}: {} bones, {n} frames at {} fps, max joint position error {:.4} mm",
+        fbx.display(),
+        b["blender"],
+        reference.joints.len(),
+        b["fps"],
+        e * 1e3
+    );
+    assert!(
+        e < 1e-3,
+        "{}: Blender's joints {:.3} mm from the BVH's",
+        fbx.display(),
+        e * 1e3
+    );
+
+    let u = check(dir, "fbx_ufbx.py", &frames, fbx);
+    // ufbx lists nodes breadth-first: the same (name, parent) pairs in another order.
+    let (mut got, mut want) = (reported_hierarchy(&u), hierarchy(&reference));
+    got.sort();
+    want.sort();
+    assert_eq!(got, want, "{}: ufbx's skeleton", fbx.display());
+    assert!(
+        (u["fps"].as_f64().unwrap() - rate).abs() < 1e-3,
+        "{}",
+        fbx.display()
+    );
+    assert_eq!(u["unit_meters"].as_f64().unwrap(), 1.0, "{}", fbx.display());
+    assert_eq!(
+        u["axes"],
+        serde_json::json!(["POSITIVE_X", "POSITIVE_Y", "POSITIVE_Z"]),
+        "{}",
+        fbx.display()
+    );
+    assert_eq!(
+        u["stacks"].as_array().unwrap().len(),
+        1,
+        "{}",
+        fbx.display()
+    );
+    let end = u["stacks"][0]["end"].as_f64().unwrap();
+    assert!(
+        (end - (n - 1) as f64 / rate).abs() < 1e-6,
+        "{}: stack end {end}",
+        fbx.display()
+    );
+    assert_eq!(u["keys"], serde_json::json!([n]), "{}", fbx.display());
+    let e = max_error(&u, &reference, &frames, |p| p);
+    eprintln!(
+        "{}: ufbx {}: max joint position error {:.4} mm",
+        fbx.display(),
+        u["ufbx"],
+        e * 1e3
+    );
+    assert!(
+        e < 1e-3,
+        "{}: ufbx's joints {:.3} mm from the BVH's",
+        fbx.display(),
+        e * 1e3
+    );
+}
+
+#[test]
+fn export_and_replay_fbx_open_in_blender_and_ufbx() {
+    let Some(dir) = checkers() else { return };
+    let d = tmp("take");
+    let p = |f: &str| d.join(f).to_string_lossy().into_owned();
+    let walk = repo("recordings/exo1-walk.mcap");
+    ok(&["export", &walk, "--out", &p("walk.fbx")]);
+    ok(&["export", &walk, "--out", &p("walk.bvh")]);
+    check_fbx(&dir, &d.join("walk.fbx"), &d.join("walk.bvh"));
+    let wave = repo("recordings/exo1-wave.mcap");
+    ok(&["replay", &wave, "--export", &p("wave.fbx")]);
+    ok(&["replay", &wave, "--export", &p("wave.bvh")]);
+    check_fbx(&dir, &d.join("wave.fbx"), &d.join("wave.bvh"));
+    let _ = std::fs::remove_dir_all(d);
+}
+
+#[test]
+fn character_fbx_opens_in_blender_and_ufbx() {
+    let Some(dir) = checkers() else { return };
+    let d = tmp("character");
+    let p = |f: &str| d.join(f).to_string_lossy().into_owned();
+    let clip = repo("tests/data/motion/cmu_max_131_03_mj_hop.bvh");
+    let figure = repo("tests/data/characters/RiggedFigure.glb");
+    for out in ["fig.fbx", "fig.bvh"] {
+        ok(&["retarget", &clip, "--character", &figure, "--out", &p(out)]);
+    }
+    check_fbx(&dir, &d.join("fig.fbx"), &d.join("fig.bvh"));
+    let hop = repo("recordings/exo1-hop.mcap");
+    let cesium = repo("tests/data/characters/CesiumMan.glb");
+    for out in ["cesium.fbx", "cesium.bvh"] {
+        ok(&["replay", &hop, "--character", &cesium, "--export", &p(out)]);
+    }
+    check_fbx(&dir, &d.join("cesium.fbx"), &d.join("cesium.bvh"));
+    let _ = std::fs::remove_dir_all(d);
+}
+
+/// Every command that writes a file refuses an extension naming a format it does not write: one line, exit 1,
+/// nothing written.
+#[test]
+fn outputs_with_a_foreign_extension_are_refused() {
+    let d = tmp("ext");
+    let p = |f: &str| d.join(f).to_string_lossy().into_owned();
+    let walk = repo("recordings/exo1-walk.mcap");
+    let clip = repo("tests/data/motion/cmu_max_131_03_mj_hop.bvh");
+    let figure = repo("tests/data/characters/RiggedFigure.glb");
+    let cases: Vec<(Vec<String>, &str, &str)> = vec![
+        (
+            vec!["export".into(), walk.clone(), "--out".into(), p("a.glb")],
+            "a.glb",
+            ".bvh or .fbx",
+        ),
+        (
+            vec!["export".into(), walk.clone(), "--out".into(), p("a.txt")],
+            "a.txt",
+            ".bvh or .fbx",
+        ),
+        (
+            vec!["replay".into(), walk.clone(), "--export".into(), p("b.obj")],
+            "b.obj",
+            ".bvh or .fbx",
+        ),
+        (
+            vec!["replay".into(), walk.clone(), "--out".into(), p("c.bvh")],
+            "c.bvh",
+            ".mcap",
+        ),
+        (
+            vec![
+                "replay".into(),
+                walk.clone(),
+                "--character".into(),
+                figure.clone(),
+                "--export".into(),
+                p("d.usd"),
+            ],
+            "d.usd",
+            ".glb, .gltf, .bvh or .fbx",
+        ),
+        (
+            vec![
+                "retarget".into(),
+                clip.clone(),
+                "--character".into(),
+                figure.clone(),
+                "--out".into(),
+                p("e.dae"),
+            ],
+            "e.dae",
+            ".glb, .gltf, .bvh or .fbx",
+        ),
+        (
+            vec!["synth".into(), clip.clone(), "--out".into(), p("f.bvh")],
+            "f.bvh",
+            ".mcap",
+        ),
+        (
+            vec![
+                "calibrate".into(),
+                "--glove".into(),
+                "5dt14:/nonexistent".into(),
+                "--out".into(),
+                p("g.toml"),
+            ],
+            "g.toml",
+            ".json",
+        ),
+        (
+            vec![
+                "run".into(),
+                "--exo".into(),
+                "/nonexistent".into(),
+                "--record".into(),
+                p("h.bvh"),
+            ],
+            "h.bvh",
+            ".mcap",
+        ),
+        (
+            vec![
+                "demo".into(),
+                "--no-sinks".into(),
+                "--record".into(),
+                p("i.json"),
+            ],
+            "i.json",
+            ".mcap",
+        ),
+        (
+            vec![
+                "demo".into(),
+                "--no-sinks".into(),
+                "--character".into(),
+                figure.clone(),
+                "--export".into(),
+                p("j.abc"),
+            ],
+            "j.abc",
+            ".glb, .gltf, .bvh or .fbx",
+        ),
+    ];
+    for (args, file, formats) in cases {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = mocapd(&a);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{a:?}: {e}");
+        assert_eq!(e.trim().lines().count(), 1, "{a:?}: one line: {e}");
+        assert!(e.contains(file) && e.contains(formats), "{a:?}: {e}");
+        assert!(!d.join(file).exists(), "{a:?} wrote {file}");
+    }
+    let _ = std::fs::remove_dir_all(d);
+}
