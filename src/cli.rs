@@ -139,7 +139,7 @@ pub enum Command {
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
         /// Stream to no sink (by default the demo turns every sink on at its default target).
-        #[arg(long, conflicts_with_all = ["vmc", "web"])]
+        #[arg(long, conflicts_with_all = ["vmc", "web", "rokoko", "vrchat"])]
         no_sinks: bool,
         /// The recording the virtual suit plays (default: the bundled walk).
         #[arg(long)]
@@ -168,6 +168,22 @@ pub struct SinkArgs {
     /// Token clients must present (query `?token=` or header `Authorization: Bearer`); required when --web listens beyond loopback.
     #[arg(long, value_name = "TOKEN")]
     pub web_token: Option<String>,
+    /// Stream Rokoko Studio Live JSON (v3, LZ4 frames over UDP) to HOST:PORT (default 127.0.0.1:14043): Rokoko's
+    /// Unreal, Unity, Blender, Maya and Cinema 4D plugins and Warudo receive it as if from Rokoko Studio.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sinks::rokoko::DEFAULT_TARGET)]
+    pub rokoko: Option<String>,
+    /// Rokoko frames per second (at most 100: Blender's receiver reads at most 100 a second).
+    #[arg(long, value_name = "HZ", default_value_t = crate::sinks::rokoko::DEFAULT_RATE_HZ)]
+    pub rokoko_rate: f32,
+    /// Send VRChat OSC trackers (hips, chest, ankles, knees, elbows, head) to HOST:PORT (default 127.0.0.1:9000).
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sinks::vrchat::DEFAULT_TARGET)]
+    pub vrchat: Option<String>,
+    /// VRChat tracker updates per second.
+    #[arg(long, value_name = "HZ", default_value_t = crate::sinks::vrchat::DEFAULT_RATE_HZ)]
+    pub vrchat_rate: f32,
+    /// The performer's name for the sinks that carry one (the Rokoko actor): the config's `[performer] name`.
+    #[arg(skip)]
+    pub performer: Option<String>,
 }
 
 impl SinkArgs {
@@ -175,6 +191,8 @@ impl SinkArgs {
     pub fn all_defaults() -> Self {
         let mut s = SinkArgs {
             vmc_rate: crate::sinks::vmc::DEFAULT_RATE_HZ,
+            rokoko_rate: crate::sinks::rokoko::DEFAULT_RATE_HZ,
+            vrchat_rate: crate::sinks::vrchat::DEFAULT_RATE_HZ,
             ..SinkArgs::default()
         };
         s.fill_defaults();
@@ -187,11 +205,23 @@ impl SinkArgs {
             .get_or_insert_with(|| crate::sinks::vmc::DEFAULT_TARGET.into());
         self.web
             .get_or_insert_with(|| crate::sinks::web::DEFAULT_LISTEN.into());
+        self.rokoko
+            .get_or_insert_with(|| crate::sinks::rokoko::DEFAULT_TARGET.into());
+        self.vrchat
+            .get_or_insert_with(|| crate::sinks::vrchat::DEFAULT_TARGET.into());
     }
 
     /// Whether any sink is on.
     pub fn any(&self) -> bool {
-        self.vmc.is_some() || self.web.is_some()
+        self.vmc.is_some() || self.web.is_some() || self.rokoko.is_some() || self.vrchat.is_some()
+    }
+
+    /// Turns every sink off (`--no-sinks`).
+    pub fn clear(&mut self) {
+        self.vmc = None;
+        self.web = None;
+        self.rokoko = None;
+        self.vrchat = None;
     }
 }
 
@@ -415,8 +445,7 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
                 record_dir = record_dir.or_else(|| cfg.recording.folder.clone());
             }
             if no_sinks {
-                sinks.vmc = None;
-                sinks.web = None;
+                sinks.clear();
             } else if !sinks.any() {
                 sinks.fill_defaults();
             }

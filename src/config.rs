@@ -82,6 +82,26 @@ pub struct CharacterSection {
 pub struct SinksSection {
     pub vmc: Option<VmcSection>,
     pub web: Option<WebSection>,
+    pub rokoko: Option<RokokoSection>,
+    pub vrchat: Option<VrchatSection>,
+}
+
+/// `[sinks.rokoko]` (`--rokoko`, `--rokoko-rate`).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RokokoSection {
+    pub target: Option<String>,
+    #[serde(default, deserialize_with = "rokoko_rate_hz")]
+    pub rate: Option<f32>,
+}
+
+/// `[sinks.vrchat]` (`--vrchat`, `--vrchat-rate`).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VrchatSection {
+    pub target: Option<String>,
+    #[serde(default, deserialize_with = "rate_hz")]
+    pub rate: Option<f32>,
 }
 
 /// `[sinks.vmc]` (`--vmc`, `--vmc-rate`).
@@ -119,6 +139,17 @@ fn rate_hz<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f32>, D::Error> {
         Err(serde::de::Error::custom(format!(
             "{r} is not a rate: give 0 < HZ <= 1000"
         )))
+    }
+}
+
+/// A Rokoko rate: as [`rate_hz`], at most 100 (Blender's receiver reads at most 100 datagrams a second).
+fn rokoko_rate_hz<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f32>, D::Error> {
+    let r = rate_hz(d)?;
+    match r {
+        Some(v) if v > crate::sinks::rokoko::MAX_RATE_HZ => Err(serde::de::Error::custom(format!(
+            "{v}: give 0 < HZ <= 100 (Blender's receiver reads at most 100 datagrams a second)"
+        ))),
+        _ => Ok(r),
     }
 }
 
@@ -259,6 +290,33 @@ impl StudioConfig {
             if args.web_token.is_none() {
                 args.web_token = w.token.clone();
             }
+        }
+        if let Some(r) = &self.sinks.rokoko {
+            if args.rokoko.is_none() {
+                args.rokoko = Some(
+                    r.target
+                        .clone()
+                        .unwrap_or_else(|| crate::sinks::rokoko::DEFAULT_TARGET.into()),
+                );
+            }
+            if let (Some(rate), false) = (r.rate, given.has("rokoko_rate")) {
+                args.rokoko_rate = rate;
+            }
+        }
+        if let Some(v) = &self.sinks.vrchat {
+            if args.vrchat.is_none() {
+                args.vrchat = Some(
+                    v.target
+                        .clone()
+                        .unwrap_or_else(|| crate::sinks::vrchat::DEFAULT_TARGET.into()),
+                );
+            }
+            if let (Some(rate), false) = (v.rate, given.has("vrchat_rate")) {
+                args.vrchat_rate = rate;
+            }
+        }
+        if args.performer.is_none() {
+            args.performer = self.performer.name.clone();
         }
     }
 }

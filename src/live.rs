@@ -1314,6 +1314,30 @@ fn start_sinks_inner(
         );
         sinks.spawn(w, SINK_QUEUE)?;
     }
+    if let Some(target) = &args.rokoko {
+        let cfg = crate::sinks::rokoko::RokokoConfig::new(
+            target,
+            args.rokoko_rate,
+            args.performer.as_deref(),
+        )?;
+        eprintln!(
+            "rokoko: Rokoko Studio Live to {} at {} Hz, actor {:?} (Rokoko's Unreal/Unity/Blender plugins, Warudo)",
+            cfg.target, cfg.rate_hz, cfg.actor
+        );
+        let feed = sinks.feed_or_new();
+        let s = crate::sinks::rokoko::RokokoSender::new(cfg, Some(feed))?;
+        sinks.spawn(s, SINK_QUEUE)?;
+    }
+    if let Some(target) = &args.vrchat {
+        let cfg = crate::sinks::vrchat::VrchatConfig::new(target, args.vrchat_rate)?;
+        eprintln!(
+            "vrchat: OSC trackers to {} at {} Hz (VRChat: Action Menu > Options > OSC > Enabled)",
+            cfg.target, cfg.rate_hz
+        );
+        let feed = sinks.feed_or_new();
+        let s = crate::sinks::vrchat::VrchatSender::new(cfg, Some(feed))?;
+        sinks.spawn(s, SINK_QUEUE)?;
+    }
     Ok(sinks)
 }
 
@@ -1548,6 +1572,7 @@ pub fn demo(
         sink_stats: sinks.stats(),
         feed: sinks.feed(),
         record_dir,
+        performer: sink_args.performer.clone(),
         ..CaptureOptions::default()
     };
     let report = capture_with_gloves(

@@ -6,8 +6,11 @@
 //! sees the newest poses. Queue messages are `SolvedPose` values (fixed size, `Copy`) in a preallocated
 //! crossbeam ring: the per-pose path allocates nothing, takes no lock and does not log.
 
+pub mod body;
 pub mod feed;
+pub mod rokoko;
 pub mod vmc;
+pub mod vrchat;
 pub mod web;
 
 use crate::solver::SolvedPose;

@@ -208,3 +208,33 @@ fn the_shipped_example_parses() {
     assert_eq!(web.listen.as_deref(), Some("127.0.0.1:8765"));
     assert!(c.recording.record);
 }
+
+#[test]
+fn rokoko_and_vrchat_tables_turn_their_sinks_on_and_carry_the_performer() {
+    let c = StudioConfig::parse(
+        "[performer]\nname = \"Ana\"\n[sinks.rokoko]\nrate = 90\n[sinks.vrchat]\ntarget = \"127.0.0.1:9100\"\n",
+    )
+    .unwrap();
+    let (mut args, given) = run_args(&["mocapd", "run", "--exo", "/dev/x"]);
+    c.apply_run(&mut args, &given).unwrap();
+    assert_eq!(
+        args.sinks.rokoko.as_deref(),
+        Some(crate::sinks::rokoko::DEFAULT_TARGET)
+    );
+    assert_eq!(args.sinks.rokoko_rate, 90.0);
+    assert_eq!(args.sinks.vrchat.as_deref(), Some("127.0.0.1:9100"));
+    assert_eq!(
+        args.sinks.vrchat_rate,
+        crate::sinks::vrchat::DEFAULT_RATE_HZ
+    );
+    assert_eq!(args.sinks.performer.as_deref(), Some("Ana"));
+    assert_eq!(args.performer.as_deref(), Some("Ana"));
+    // A flag beats the file.
+    let (mut args, given) = run_args(&["mocapd", "run", "--exo", "/dev/x", "--rokoko-rate", "30"]);
+    c.apply_run(&mut args, &given).unwrap();
+    assert_eq!(args.sinks.rokoko_rate, 30.0);
+    // Faster than Blender's receiver reads: refused, on one line naming the key.
+    let e = StudioConfig::parse("[sinks.rokoko]\nrate = 120\n").unwrap_err();
+    assert!(e.starts_with(":2: [sinks.rokoko] rate: "), "{e}");
+    assert!(e.contains("100"), "{e}");
+}
