@@ -8,7 +8,10 @@
 //! child → parent, one `AnimationStack` with one `AnimationLayer`, and per animated channel group an
 //! `AnimationCurveNode` (`Lcl Rotation` in Euler degrees in the model's `RotationOrder`, `Lcl Translation` for
 //! joints with position channels) with one linear `AnimationCurve` per axis, a key per frame at FBX time
-//! (46 186 158 000 ticks per second).
+//! (46 186 158 000 ticks per second). A glTF character's skinned meshes come along: a `Mesh` `Model` with its
+//! `Geometry` (vertices at the bind pose in the world frame, triangles), a `Skin` deformer and a `Cluster` per
+//! weighted joint (vertex indexes, weights, `TransformLink` = the joint's bind-pose world rotation and
+//! translation, the skeleton's joints carrying no scale; `Transform` its inverse).
 
 use crate::bvh::{Bvh, Channel};
 use anyhow::Context;
@@ -21,11 +24,35 @@ use std::path::Path;
 /// FBX time units per second.
 pub const TICKS_PER_SECOND: i64 = 46_186_158_000;
 
-/// What the file declares about its numbers.
-#[derive(Debug, Clone, PartialEq)]
+/// What the file declares about its numbers, and the meshes it carries.
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct FbxOptions {
     /// Centimetres per file unit (`UnitScaleFactor`): 100 for metres.
     pub unit_scale_factor: f64,
+    /// Skinned meshes bound to the skeleton's joints.
+    pub meshes: Vec<FbxMesh>,
+}
+
+/// A skinned triangle mesh in the file's world frame at the bind pose.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FbxMesh {
+    pub name: String,
+    /// Vertex positions at the bind pose (world frame, file units).
+    pub positions: Vec<glam::Vec3>,
+    pub triangles: Vec<[u32; 3]>,
+    /// One cluster per joint that moves vertices.
+    pub clusters: Vec<FbxCluster>,
+}
+
+/// The vertices one joint moves, and that joint's world transform at the bind pose (`TransformLink`: rotation
+/// and translation, in the frame of the exported skeleton, whose joints carry no scale).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FbxCluster {
+    /// The joint: index into the exported BVH's joints.
+    pub joint: usize,
+    pub vertices: Vec<i32>,
+    pub weights: Vec<f64>,
+    pub link: glam::DMat4,
 }
 
 impl FbxOptions {
@@ -33,6 +60,7 @@ impl FbxOptions {
     pub fn metres() -> Self {
         FbxOptions {
             unit_scale_factor: 100.0,
+            meshes: Vec::new(),
         }
     }
 
@@ -50,11 +78,158 @@ impl FbxOptions {
             if hi - lo > 10.0 {
                 return FbxOptions {
                     unit_scale_factor: 1.0,
+                    meshes: Vec::new(),
                 };
             }
         }
         FbxOptions::metres()
     }
+
+    /// A glTF character's units with its skinned meshes bound to `bvh`'s joints (the character's skeleton as
+    /// [`crate::export::character_bvh`] writes it); weights on joints the BVH left out are dropped (and named).
+    pub fn character_with_meshes(
+        c: &crate::character::Character,
+        bvh: &Bvh,
+    ) -> anyhow::Result<(Self, Vec<String>)> {
+        let mut o = FbxOptions::character(c);
+        let (meshes, unbound) = gltf_meshes(c, bvh)?;
+        o.meshes = meshes;
+        Ok((o, unbound))
+    }
+}
+
+/// The skinned meshes of a glTF character (every node with a mesh and one of the character's skins), their
+/// vertices at the bind pose in the character's world frame; weights by joint name onto `bvh`'s joints.
+fn gltf_meshes(
+    c: &crate::character::Character,
+    bvh: &Bvh,
+) -> anyhow::Result<(Vec<FbxMesh>, Vec<String>)> {
+    use glam::{DMat4, Mat4};
+    let crate::character::CharacterSource::Gltf {
+        document,
+        buffers,
+        skins,
+        ..
+    } = &c.source
+    else {
+        return Ok((Vec::new(), Vec::new()));
+    };
+    let root: gltf::json::Root =
+        serde_json::from_value(document.clone()).context("the character's glTF document")?;
+    let doc = gltf::Document::from_json_without_validation(root);
+    let get = |b: gltf::Buffer<'_>| buffers.get(b.index()).map(|v| v.as_slice());
+    let bvh_joint = |name: &str| bvh.joints.iter().position(|j| j.name == name);
+    let mut meshes = Vec::new();
+    let mut unbound = Vec::new();
+    for node in doc.nodes() {
+        let (Some(mesh), Some(skin)) = (node.mesh(), node.skin()) else {
+            continue;
+        };
+        if !skins.contains(&skin.index()) {
+            continue;
+        }
+        let joints: Vec<usize> = skin.joints().map(|j| j.index()).collect();
+        let ibms: Vec<Mat4> = match skin.reader(get).read_inverse_bind_matrices() {
+            Some(r) => r.map(|m| Mat4::from_cols_array_2d(&m)).collect(),
+            None => vec![Mat4::IDENTITY; joints.len()],
+        };
+        // Per skin joint: the character joint (by node) and its bind-pose world matrix.
+        let chars: Vec<Option<usize>> = joints
+            .iter()
+            .map(|n| c.joints.iter().position(|j| j.node == Some(*n)))
+            .collect();
+        let mut m = FbxMesh {
+            name: mesh
+                .name()
+                .map(str::to_owned)
+                .unwrap_or_else(|| format!("mesh{}", mesh.index())),
+            ..FbxMesh::default()
+        };
+        // Per BVH joint: (vertices, weights).
+        let mut per_joint: Vec<(Vec<i32>, Vec<f64>)> =
+            vec![(Vec::new(), Vec::new()); bvh.joints.len()];
+        for prim in mesh.primitives() {
+            if prim.mode() != gltf::mesh::Mode::Triangles {
+                continue;
+            }
+            let r = prim.reader(get);
+            let (Some(pos), Some(js), Some(ws)) =
+                (r.read_positions(), r.read_joints(0), r.read_weights(0))
+            else {
+                continue;
+            };
+            let base = m.positions.len() as u32;
+            let pos: Vec<glam::Vec3> = pos.map(glam::Vec3::from).collect();
+            let js: Vec<[u16; 4]> = js.into_u16().collect();
+            let ws: Vec<[f32; 4]> = ws.into_f32().collect();
+            anyhow::ensure!(
+                js.len() == pos.len() && ws.len() == pos.len(),
+                "{}: joints/weights per vertex",
+                m.name
+            );
+            for (v, p) in pos.iter().enumerate() {
+                // The vertex at the bind pose: sum of w * (joint's bind world * its inverse bind matrix) * p.
+                let mut at = glam::Vec3::ZERO;
+                let mut total = 0.0;
+                for k in 0..4 {
+                    let (j, w) = (js[v][k] as usize, ws[v][k]);
+                    if w <= 0.0 {
+                        continue;
+                    }
+                    let Some(Some(cj)) = chars.get(j) else {
+                        continue;
+                    };
+                    let ibm = ibms.get(j).copied().unwrap_or(Mat4::IDENTITY);
+                    at += (c.joints[*cj].bind_world * ibm).transform_point3(*p) * w;
+                    total += w;
+                    match bvh_joint(&c.joints[*cj].name) {
+                        Some(b) => {
+                            per_joint[b].0.push((base as usize + v) as i32);
+                            per_joint[b].1.push(w as f64);
+                        }
+                        None => {
+                            if !unbound.contains(&c.joints[*cj].name) {
+                                unbound.push(c.joints[*cj].name.clone());
+                            }
+                        }
+                    }
+                }
+                m.positions.push(if total > 0.0 { at / total } else { *p });
+            }
+            let n = pos.len() as u32;
+            let idx: Vec<u32> = match r.read_indices() {
+                Some(i) => i.into_u32().collect(),
+                None => (0..n).collect(),
+            };
+            for t in idx.chunks_exact(3) {
+                if t.iter().all(|&i| i < n) {
+                    m.triangles.push([base + t[0], base + t[1], base + t[2]]);
+                }
+            }
+        }
+        for (b, (vertices, weights)) in per_joint.into_iter().enumerate() {
+            if vertices.is_empty() {
+                continue;
+            }
+            let name = &bvh.joints[b].name;
+            let cj = c
+                .joints
+                .iter()
+                .position(|j| &j.name == name)
+                .expect("a character joint");
+            let (_, r, t) = c.joints[cj].bind_world.to_scale_rotation_translation();
+            m.clusters.push(FbxCluster {
+                joint: b,
+                vertices,
+                weights,
+                link: DMat4::from_rotation_translation(r.as_dquat(), t.as_dvec3()),
+            });
+        }
+        if !m.triangles.is_empty() {
+            meshes.push(m);
+        }
+    }
+    Ok((meshes, unbound))
 }
 
 /// Writes `bvh` as binary FBX to `out` (take name `name`).
@@ -164,24 +339,19 @@ fn leaf(
 }
 
 fn p(w: &mut W, name: &str, ty: &str, label: &str, flags: &str, v: Pv<'_>) -> R {
-    let mut a = w.new_node("P")?;
-    a.append_string_direct(name)?;
-    a.append_string_direct(ty)?;
-    a.append_string_direct(label)?;
-    a.append_string_direct(flags)?;
-    match v {
-        Pv::I(x) => a.append_i32(x)?,
-        Pv::L(x) => a.append_i64(x)?,
-        Pv::D(x) => a.append_f64(x)?,
-        Pv::D3(x) => {
-            for c in x {
-                a.append_f64(c)?;
-            }
+    leaf(w, "P", |a| {
+        a.append_string_direct(name)?;
+        a.append_string_direct(ty)?;
+        a.append_string_direct(label)?;
+        a.append_string_direct(flags)?;
+        match v {
+            Pv::I(x) => a.append_i32(x),
+            Pv::L(x) => a.append_i64(x),
+            Pv::D(x) => a.append_f64(x),
+            Pv::D3(x) => x.iter().try_for_each(|c| a.append_f64(*c)),
+            Pv::S(s) => a.append_string_direct(s),
         }
-        Pv::S(s) => a.append_string_direct(s)?,
-    }
-    drop(a);
-    w.close_node()
+    })
 }
 
 fn open(w: &mut W, name: &str) -> R {
@@ -226,6 +396,10 @@ const ID_MODEL: i64 = 1_000_000;
 const ID_ATTR: i64 = 2_000_000;
 const ID_CURVE_NODE: i64 = 3_000_000;
 const ID_CURVE: i64 = 4_000_000;
+const ID_MESH_MODEL: i64 = 5_000_000;
+const ID_GEOMETRY: i64 = 5_100_000;
+const ID_SKIN: i64 = 5_200_000;
+const ID_CLUSTER: i64 = 6_000_000;
 
 #[allow(clippy::too_many_arguments)]
 fn write_scene(
@@ -335,9 +509,13 @@ fn write_scene(
 
     open(&mut w, "Definitions")?;
     leaf(&mut w, "Version", |a| a.append_i32(100))?;
-    let defs: [(&str, usize); 7] = [
+    let nm = opts.meshes.len();
+    let nclusters: usize = opts.meshes.iter().map(|m| m.clusters.len()).sum();
+    let defs: [(&str, usize); 9] = [
         ("GlobalSettings", 1),
-        ("Model", nj),
+        ("Model", nj + nm),
+        ("Geometry", nm),
+        ("Deformer", nm + nclusters),
         ("NodeAttribute", nj),
         ("AnimationStack", 1),
         ("AnimationLayer", 1),
@@ -421,6 +599,9 @@ fn write_scene(
         leaf(&mut w, "Culling", |a| a.append_string_direct("CullingOff"))?;
         w.close_node()?;
     }
+    for (k, mesh) in opts.meshes.iter().enumerate() {
+        write_mesh(&mut w, k, mesh)?;
+    }
     {
         let mut a = w.new_node("AnimationStack")?;
         a.append_i64(ID_STACK)?;
@@ -494,20 +675,28 @@ fn write_scene(
 
     open(&mut w, "Connections")?;
     let c = |w: &mut W, kind: &str, child: i64, parent: i64, prop: Option<&str>| -> R {
-        let mut a = w.new_node("C")?;
-        a.append_string_direct(kind)?;
-        a.append_i64(child)?;
-        a.append_i64(parent)?;
-        if let Some(p) = prop {
-            a.append_string_direct(p)?;
-        }
-        drop(a);
-        w.close_node()
+        leaf(w, "C", |a| {
+            a.append_string_direct(kind)?;
+            a.append_i64(child)?;
+            a.append_i64(parent)?;
+            prop.map_or(Ok(()), |p| a.append_string_direct(p))
+        })
     };
     for (j, joint) in bvh.joints.iter().enumerate() {
         let parent = joint.parent.map_or(0, |p| ID_MODEL + p as i64);
         c(&mut w, "OO", ID_MODEL + j as i64, parent, None)?;
         c(&mut w, "OO", ID_ATTR + j as i64, ID_MODEL + j as i64, None)?;
+    }
+    for (k, mesh) in opts.meshes.iter().enumerate() {
+        let k = k as i64;
+        c(&mut w, "OO", ID_MESH_MODEL + k, 0, None)?;
+        c(&mut w, "OO", ID_GEOMETRY + k, ID_MESH_MODEL + k, None)?;
+        c(&mut w, "OO", ID_SKIN + k, ID_GEOMETRY + k, None)?;
+        for (i, cl) in mesh.clusters.iter().enumerate() {
+            let id = cluster_id(k as usize, i);
+            c(&mut w, "OO", id, ID_SKIN + k, None)?;
+            c(&mut w, "OO", ID_MODEL + cl.joint as i64, id, None)?;
+        }
     }
     c(&mut w, "OO", ID_LAYER, ID_STACK, None)?;
     for (g, &(j, is_t)) in groups.iter().enumerate() {
@@ -551,6 +740,90 @@ fn write_scene(
 
     let cursor = w.finalize(&FbxFooter::default())?;
     Ok(cursor.into_inner())
+}
+
+fn cluster_id(mesh: usize, cluster: usize) -> i64 {
+    ID_CLUSTER + (mesh * 10_000 + cluster) as i64
+}
+
+fn matrix(m: &glam::DMat4) -> [f64; 16] {
+    m.to_cols_array()
+}
+
+/// A mesh's Model, Geometry, Skin deformer and Clusters.
+fn write_mesh(w: &mut W, k: usize, mesh: &FbxMesh) -> R {
+    let zlib = Some(ArrayAttributeEncoding::Zlib);
+    let kid = k as i64;
+    {
+        let mut a = w.new_node("Geometry")?;
+        a.append_i64(ID_GEOMETRY + kid)?;
+        a.append_string_direct(&fbx_name(&mesh.name, "Geometry"))?;
+        a.append_string_direct("Mesh")?;
+    }
+    leaf(w, "GeometryVersion", |a| a.append_i32(124))?;
+    leaf(w, "Vertices", |a| {
+        a.append_arr_f64_from_iter(
+            zlib,
+            mesh.positions.iter().flat_map(|p| p.as_dvec3().to_array()),
+        )
+    })?;
+    // The last index of each polygon is stored as its bitwise complement.
+    leaf(w, "PolygonVertexIndex", |a| {
+        a.append_arr_i32_from_iter(
+            zlib,
+            mesh.triangles
+                .iter()
+                .flat_map(|t| [t[0] as i32, t[1] as i32, !(t[2] as i32)]),
+        )
+    })?;
+    w.close_node()?;
+    {
+        let mut a = w.new_node("Model")?;
+        a.append_i64(ID_MESH_MODEL + kid)?;
+        a.append_string_direct(&fbx_name(&mesh.name, "Model"))?;
+        a.append_string_direct("Mesh")?;
+    }
+    leaf(w, "Version", |a| a.append_i32(232))?;
+    open(w, "Properties70")?;
+    p(w, "DefaultAttributeIndex", "int", "Integer", "", Pv::I(0))?;
+    w.close_node()?;
+    leaf(w, "Shading", |a| a.append_bool(true))?;
+    leaf(w, "Culling", |a| a.append_string_direct("CullingOff"))?;
+    w.close_node()?;
+    {
+        let mut a = w.new_node("Deformer")?;
+        a.append_i64(ID_SKIN + kid)?;
+        a.append_string_direct(&fbx_name(&mesh.name, "Deformer"))?;
+        a.append_string_direct("Skin")?;
+    }
+    leaf(w, "Version", |a| a.append_i32(101))?;
+    leaf(w, "Link_DeformAcuracy", |a| a.append_f64(50.0))?;
+    w.close_node()?;
+    for (i, cl) in mesh.clusters.iter().enumerate() {
+        {
+            let mut a = w.new_node("Deformer")?;
+            a.append_i64(cluster_id(k, i))?;
+            a.append_string_direct(&fbx_name("", "SubDeformer"))?;
+            a.append_string_direct("Cluster")?;
+        }
+        leaf(w, "Version", |a| a.append_i32(100))?;
+        leaf(w, "Indexes", |a| {
+            a.append_arr_i32_from_iter(zlib, cl.vertices.iter().copied())
+        })?;
+        leaf(w, "Weights", |a| {
+            a.append_arr_f64_from_iter(zlib, cl.weights.iter().copied())
+        })?;
+        // Transform: the mesh's bind-pose world (the identity: vertices are in the world) in the joint's frame.
+        let t = cl.link.inverse();
+        leaf(w, "Transform", |a| {
+            a.append_arr_f64_from_iter(None, matrix(&t))
+        })?;
+        leaf(w, "TransformLink", |a| {
+            a.append_arr_f64_from_iter(None, matrix(&cl.link))
+        })?;
+        w.close_node()?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

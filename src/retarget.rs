@@ -1034,7 +1034,15 @@ pub fn write_character_take(
     let format = check_output(out)?;
     if format == "fbx" {
         let (bvh, _) = crate::export::character_bvh(c, poses, frame_time)?;
-        crate::fbx::write(&bvh, &crate::fbx::FbxOptions::character(c), name, out)?;
+        let (opts, unbound) = crate::fbx::FbxOptions::character_with_meshes(c, &bvh)?;
+        if !unbound.is_empty() {
+            eprintln!(
+                "{}: skin weights on joints outside the exported skeleton left out: {}",
+                out.display(),
+                unbound.join(", ")
+            );
+        }
+        crate::fbx::write(&bvh, &opts, name, out)?;
     } else if format == "bvh" {
         let (bvh, info) = crate::export::character_bvh(c, poses, frame_time)?;
         std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;

@@ -260,6 +260,181 @@ fn export_and_replay_fbx_open_in_blender_and_ufbx() {
     let _ = std::fs::remove_dir_all(d);
 }
 
+/// The character's skinned mesh in Blender: its vertices and faces, a vertex group per weighted joint, an
+/// armature modifier, and every 25th vertex as Blender's armature deforms it at the sampled frames against glTF
+/// skinning of the original GLB (its vertices, joints, weights and inverse bind matrices, read here with the
+/// `gltf` crate) driven by the joints' world transforms in our BVH export of the same take.
+fn check_skin(dir: &Path, fbx: &Path, bvh: &Path, glb: &Path) {
+    use glam::{Mat4, Vec3};
+    let reference = Bvh::from_path(bvh).unwrap();
+    let n = reference.num_frames();
+    let frames = [0, n / 2, n - 1];
+    let b = check(dir, "fbx_blender.py", &frames, fbx);
+    let meshes = b["meshes"].as_array().unwrap();
+    let g = gltf::Gltf::from_slice(&std::fs::read(glb).unwrap()).unwrap();
+    let blob = g.blob.clone().unwrap();
+    let character = mocapd::character::Character::load(glb).unwrap();
+    let skinned: Vec<gltf::Node<'_>> = g
+        .nodes()
+        .filter(|n| n.mesh().is_some() && n.skin().is_some())
+        .collect();
+    assert_eq!(
+        meshes.len(),
+        skinned.len(),
+        "{}: one mesh per skinned node",
+        fbx.display()
+    );
+    // ufbx reads the same meshes and a skin deformer per mesh with a cluster per vertex group.
+    let u = check(dir, "fbx_ufbx.py", &frames, fbx);
+    assert_eq!(
+        u["meshes"].as_array().unwrap().len(),
+        meshes.len(),
+        "{}",
+        fbx.display()
+    );
+    for (um, bm) in u["meshes"].as_array().unwrap().iter().zip(meshes) {
+        assert_eq!(um["vertices"], bm["vertices"], "{}", fbx.display());
+        assert_eq!(um["faces"], bm["polygons"], "{}", fbx.display());
+    }
+    let clusters: Vec<usize> = meshes
+        .iter()
+        .map(|m| m["groups"].as_array().unwrap().len())
+        .collect();
+    assert_eq!(
+        u["skin_clusters"],
+        serde_json::json!(clusters),
+        "{}",
+        fbx.display()
+    );
+    let mut pose = Vec::new();
+    let mut worst = 0.0f32;
+    for (node, m) in skinned.iter().zip(meshes) {
+        let skin = node.skin().unwrap();
+        let names: Vec<String> = skin
+            .joints()
+            .map(|j| {
+                let cj = character
+                    .joints
+                    .iter()
+                    .find(|c| c.node == Some(j.index()))
+                    .expect("joint");
+                cj.name.clone()
+            })
+            .collect();
+        let scale: Vec<f32> = skin
+            .joints()
+            .map(|j| {
+                let cj = character
+                    .joints
+                    .iter()
+                    .find(|c| c.node == Some(j.index()))
+                    .unwrap();
+                let (s, _, _) = cj.bind_world.to_scale_rotation_translation();
+                (s.x + s.y + s.z) / 3.0
+            })
+            .collect();
+        let get = |_: gltf::Buffer<'_>| Some(blob.as_slice());
+        let ibm: Vec<Mat4> = skin
+            .reader(get)
+            .read_inverse_bind_matrices()
+            .unwrap()
+            .map(|m| Mat4::from_cols_array_2d(&m))
+            .collect();
+        let (mut verts, mut tris) = (Vec::new(), 0usize);
+        for prim in node.mesh().unwrap().primitives() {
+            let r = prim.reader(get);
+            let pos: Vec<Vec3> = r.read_positions().unwrap().map(Vec3::from).collect();
+            let js: Vec<[u16; 4]> = r.read_joints(0).unwrap().into_u16().collect();
+            let ws: Vec<[f32; 4]> = r.read_weights(0).unwrap().into_f32().collect();
+            tris += r
+                .read_indices()
+                .map(|i| i.into_u32().count())
+                .unwrap_or(pos.len())
+                / 3;
+            for i in 0..pos.len() {
+                verts.push((pos[i], js[i], ws[i]));
+            }
+        }
+        assert_eq!(
+            m["vertices"].as_u64().unwrap() as usize,
+            verts.len(),
+            "{}",
+            fbx.display()
+        );
+        assert_eq!(
+            m["polygons"].as_u64().unwrap() as usize,
+            tris,
+            "{}",
+            fbx.display()
+        );
+        assert_eq!(
+            m["armature"],
+            serde_json::json!(["Armature"]),
+            "{}",
+            fbx.display()
+        );
+        let mut groups: Vec<String> = names.clone();
+        groups.sort();
+        groups.dedup();
+        let got: Vec<String> = m["groups"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap().to_owned())
+            .collect();
+        assert!(
+            got.iter().all(|g| groups.contains(g)),
+            "{}: groups {got:?}",
+            fbx.display()
+        );
+        for &f in &frames {
+            reference.world_pose(f, &mut pose);
+            let world = |name: &str| {
+                let k = reference
+                    .joints
+                    .iter()
+                    .position(|j| j.name == name)
+                    .unwrap();
+                Mat4::from_rotation_translation(pose[k].0, pose[k].1)
+            };
+            let deformed = m["deformed"][f.to_string()].as_array().unwrap();
+            for (k, v) in deformed.iter().enumerate() {
+                let (p, js, ws) = verts[k * 25];
+                let mut want = Vec3::ZERO;
+                for i in 0..4 {
+                    if ws[i] > 0.0 {
+                        let j = js[i] as usize;
+                        want +=
+                            (world(&names[j]) * Mat4::from_scale(Vec3::splat(scale[j])) * ibm[j])
+                                .transform_point3(p)
+                                * ws[i];
+                    }
+                }
+                let a: Vec<f32> = v
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap() as f32)
+                    .collect();
+                // Blender's Z-up world back to ours: (x, y, z) -> (x, z, -y).
+                let got = Vec3::new(a[0], a[2], -a[1]);
+                worst = worst.max((got - want).length());
+            }
+        }
+    }
+    eprintln!(
+        "{}: Blender's skinned mesh, max vertex error {:.4} mm",
+        fbx.display(),
+        worst * 1e3
+    );
+    assert!(
+        worst < 1e-3,
+        "{}: deformed vertices {:.3} mm from glTF skinning",
+        fbx.display(),
+        worst * 1e3
+    );
+}
+
 #[test]
 fn character_fbx_opens_in_blender_and_ufbx() {
     let Some(dir) = checkers() else { return };
@@ -277,6 +452,18 @@ fn character_fbx_opens_in_blender_and_ufbx() {
         ok(&["replay", &hop, "--character", &cesium, "--export", &p(out)]);
     }
     check_fbx(&dir, &d.join("cesium.fbx"), &d.join("cesium.bvh"));
+    check_skin(
+        &dir,
+        &d.join("cesium.fbx"),
+        &d.join("cesium.bvh"),
+        Path::new(&cesium),
+    );
+    check_skin(
+        &dir,
+        &d.join("fig.fbx"),
+        &d.join("fig.bvh"),
+        Path::new(&figure),
+    );
     let _ = std::fs::remove_dir_all(d);
 }
 

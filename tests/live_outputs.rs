@@ -418,3 +418,44 @@ fn rokoko_and_vrchat_with_nobody_listening_never_cost_a_sample() {
     }
     let _ = std::fs::remove_dir_all(d);
 }
+
+/// `demo` without sink flags turns the new sinks on at their default targets and says where; `--no-sinks`
+/// contradicts their flags.
+#[test]
+fn demo_defaults_include_rokoko_and_vrchat() {
+    let d = tmp("defaults");
+    let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["demo", "--seconds", "1.5", "--record", "a.mcap"])
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{e}");
+    assert!(
+        e.contains("rokoko: Rokoko Studio Live to 127.0.0.1:14043 at 60 Hz"),
+        "{e}"
+    );
+    assert!(
+        e.contains("vrchat: OSC trackers to 127.0.0.1:9000 at 60 Hz"),
+        "{e}"
+    );
+    for flag in ["--rokoko", "--vrchat"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+            .args(["demo", "--no-sinks", flag])
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "--no-sinks {flag}");
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+        .args(["demo", "--rokoko", "--rokoko-rate", "150", "--seconds", "1"])
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{e}");
+    assert!(
+        e.trim().lines().count() == 1 && e.contains("at most 100 datagrams"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(d);
+}

@@ -6,7 +6,8 @@ Usage: fbx_blender.py FRAMES FILE...   (FRAMES: comma-separated 0-based frame in
 Per file, what Blender made of it: the armature's bones (name, parent), the scene's frame rate
 (render.fps / fps_base, which the importer sets from the file's TimeMode/CustomFrameRate), the action's key count
 per F-curve (one key per exported frame) and its first key's frame, and the world position (Blender's Z-up world,
-metres) of every bone's head at each sampled frame, counted from the first key. The Rust test
+metres) of every bone's head at each sampled frame, counted from the first key; per mesh its vertex and polygon
+counts, vertex groups, armature modifier and every 25th vertex as the armature deforms it at those frames. The Rust test
 (tests/fbx.rs) compares them with our BVH export of the same take. A failure is reported as `error`.
 bpy is found on PYTHONPATH ($MOCAPD_CHECKERS/fbx-py, installed by .ci/install-checkers).
 """
@@ -38,6 +39,18 @@ def report(path, frames):
         last = max(fc.keyframe_points[-1].co[0] for fc in action.fcurves) if action else 0.0
         r["first_key"] = first
         r["last_key"] = last
+        meshes = [o for o in scene.objects if o.type == "MESH"]
+        r["meshes"] = [
+            {
+                "name": o.name,
+                "vertices": len(o.data.vertices),
+                "polygons": len(o.data.polygons),
+                "groups": sorted(g.name for g in o.vertex_groups),
+                "armature": [m.object.name for m in o.modifiers if m.type == "ARMATURE" and m.object],
+                "deformed": {},
+            }
+            for o in meshes
+        ]
         positions = {}
         for f in frames:
             scene.frame_set(int(round(first)) + f)
@@ -45,6 +58,13 @@ def report(path, frames):
             positions[str(f)] = {
                 pb.name: list(arm.matrix_world @ pb.head) for pb in arm.pose.bones
             }
+            # Every 25th vertex of each mesh as the armature modifier deforms it (world frame).
+            deps = bpy.context.evaluated_depsgraph_get()
+            for o, m in zip(meshes, r["meshes"]):
+                ev = o.evaluated_get(deps)
+                me = ev.to_mesh()
+                m["deformed"][str(f)] = [list(ev.matrix_world @ me.vertices[i].co) for i in range(0, len(me.vertices), 25)]
+                ev.to_mesh_clear()
         r["positions"] = positions
     except Exception as e:  # noqa: BLE001 - every failure is a finding to report
         r["error"] = f"{type(e).__name__}: {e}"

@@ -6,7 +6,7 @@ Usage: fbx_ufbx.py FRAMES FILE...   (FRAMES: comma-separated 0-based frame indic
 Per file: the skeleton nodes (name, parent), the file's settings as ufbx reads them (frames per second, metres
 per unit, axes), the animation stacks with their time span, and the world position of every skeleton node at
 each sampled frame (time = frame / fps) from ufbx's own evaluation of the animation, in the file's own axes
-(metres). A failure is reported as `error`. ufbx is found on PYTHONPATH ($MOCAPD_CHECKERS/fbx-py).
+(metres); each mesh's vertex and face counts and each skin deformer's cluster count. A failure is reported as `error`. ufbx is found on PYTHONPATH ($MOCAPD_CHECKERS/fbx-py).
 """
 
 import json
@@ -45,6 +45,13 @@ def report(path, frames):
         r["axes"] = [st.axes.right.name, st.axes.up.name, st.axes.front.name]
         r["stacks"] = [{"name": s.name, "begin": s.time_begin, "end": s.time_end} for s in scene.anim_stacks]
         r["curves"] = len(scene.anim_curves)
+        meshes, skins = scene.meshes, scene.skin_deformers
+        ms = [meshes[i] for i in range(len(meshes))]
+        ss = [skins[i] for i in range(len(skins))]
+        cs = [s.clusters for s in ss]
+        KEEP.extend([meshes, skins, ms, ss, cs])
+        r["meshes"] = [{"vertices": m.num_vertices, "faces": m.num_faces} for m in ms]
+        r["skin_clusters"] = [len(c) for c in cs]
         r["keys"] = sorted({len(c.keyframes) for c in scene.anim_curves})
         positions = {}
         for f in frames:
