@@ -107,7 +107,8 @@ pub const STATUS_SCHEMA: &str = r##"{
     "devices": { "type": "array", "items": { "type": "object" } },
     "sinks": { "type": "array", "items": { "type": "object" } },
     "recording": { "type": ["string", "null"] },
-    "recorder_drops": { "type": "integer" }
+    "recorder_drops": { "type": "integer" },
+    "performer": { "type": ["string", "null"] }
   }
 }"##;
 

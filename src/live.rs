@@ -751,6 +751,7 @@ impl Session<'_> {
             last_take: self.takes.last().map(|t| t.path.display().to_string()),
             calibration: self.calibration.as_ref().map(|c| c.source.clone()),
             message: self.message.clone(),
+            performer: self.opts.performer.clone(),
         }
     }
 

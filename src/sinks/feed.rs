@@ -153,6 +153,8 @@ pub struct LiveStatus {
     pub calibration: Option<String>,
     /// What the last control action did.
     pub message: String,
+    /// The performer's name (`[performer] name`), if given.
+    pub performer: Option<String>,
 }
 
 /// The shared state between one capture and its live sinks.
