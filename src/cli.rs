@@ -32,7 +32,7 @@ pub enum Command {
     /// Re-solve a take from its recorded raw bytes (same decoder and solver as live).
     Replay {
         take: PathBuf,
-        /// Write the re-solved poses as BVH (with --character: on the character, as .glb, .gltf or .bvh).
+        /// Write the re-solved poses as BVH or FBX (with --character: on the character, as .glb, .gltf, .bvh or .fbx).
         #[arg(long)]
         export: Option<PathBuf>,
         /// Retarget the exported poses onto this character (glTF/GLB or BVH).
@@ -48,7 +48,7 @@ pub enum Command {
         #[arg(long)]
         calibration: Option<PathBuf>,
     },
-    /// The recorded poses as BVH (performer skeleton, humanoid names, Y up, metres, uniform timeline).
+    /// The recorded poses as BVH or FBX by OUT's extension (performer skeleton, humanoid names, Y up, metres, uniform timeline).
     Export {
         take: PathBuf,
         #[arg(long)]
@@ -74,7 +74,7 @@ pub enum Command {
         /// The target character: glTF/GLB (skinned) or BVH.
         #[arg(long)]
         character: PathBuf,
-        /// Output: .glb or .gltf (the character with the animation added) or .bvh (its skeleton).
+        /// Output: .glb or .gltf (the character with the animation added), .bvh (its skeleton) or .fbx.
         #[arg(long)]
         out: PathBuf,
         /// Bone mapping overrides (TOML: [bones] LeftUpperArm = "joint", [pose] ...).
@@ -139,7 +139,7 @@ pub enum Command {
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
         /// Stream to no sink (by default the demo turns every sink on at its default target).
-        #[arg(long, conflicts_with_all = ["vmc", "web"])]
+        #[arg(long, conflicts_with_all = ["vmc", "web", "rokoko", "vrchat"])]
         no_sinks: bool,
         /// The recording the virtual suit plays (default: the bundled walk).
         #[arg(long)]
@@ -168,6 +168,22 @@ pub struct SinkArgs {
     /// Token clients must present (query `?token=` or header `Authorization: Bearer`); required when --web listens beyond loopback.
     #[arg(long, value_name = "TOKEN")]
     pub web_token: Option<String>,
+    /// Stream Rokoko Studio Live JSON (v3, LZ4 frames over UDP) to HOST:PORT (default 127.0.0.1:14043): Rokoko's
+    /// Unreal, Unity, Blender, Maya and Cinema 4D plugins and Warudo receive it as if from Rokoko Studio.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sinks::rokoko::DEFAULT_TARGET)]
+    pub rokoko: Option<String>,
+    /// Rokoko frames per second (at most 100: Blender's receiver reads at most 100 a second).
+    #[arg(long, value_name = "HZ", default_value_t = crate::sinks::rokoko::DEFAULT_RATE_HZ)]
+    pub rokoko_rate: f32,
+    /// Send VRChat OSC trackers (hips, chest, ankles, knees, elbows, head) to HOST:PORT (default 127.0.0.1:9000).
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sinks::vrchat::DEFAULT_TARGET)]
+    pub vrchat: Option<String>,
+    /// VRChat tracker updates per second.
+    #[arg(long, value_name = "HZ", default_value_t = crate::sinks::vrchat::DEFAULT_RATE_HZ)]
+    pub vrchat_rate: f32,
+    /// The performer's name for the sinks that carry one (the Rokoko actor): the config's `[performer] name`.
+    #[arg(skip)]
+    pub performer: Option<String>,
 }
 
 impl SinkArgs {
@@ -175,6 +191,8 @@ impl SinkArgs {
     pub fn all_defaults() -> Self {
         let mut s = SinkArgs {
             vmc_rate: crate::sinks::vmc::DEFAULT_RATE_HZ,
+            rokoko_rate: crate::sinks::rokoko::DEFAULT_RATE_HZ,
+            vrchat_rate: crate::sinks::vrchat::DEFAULT_RATE_HZ,
             ..SinkArgs::default()
         };
         s.fill_defaults();
@@ -187,11 +205,23 @@ impl SinkArgs {
             .get_or_insert_with(|| crate::sinks::vmc::DEFAULT_TARGET.into());
         self.web
             .get_or_insert_with(|| crate::sinks::web::DEFAULT_LISTEN.into());
+        self.rokoko
+            .get_or_insert_with(|| crate::sinks::rokoko::DEFAULT_TARGET.into());
+        self.vrchat
+            .get_or_insert_with(|| crate::sinks::vrchat::DEFAULT_TARGET.into());
     }
 
     /// Whether any sink is on.
     pub fn any(&self) -> bool {
-        self.vmc.is_some() || self.web.is_some()
+        self.vmc.is_some() || self.web.is_some() || self.rokoko.is_some() || self.vrchat.is_some()
+    }
+
+    /// Turns every sink off (`--no-sinks`).
+    pub fn clear(&mut self) {
+        self.vmc = None;
+        self.web = None;
+        self.rokoko = None;
+        self.vrchat = None;
     }
 }
 
@@ -205,7 +235,7 @@ pub struct LiveCharacterArgs {
     /// Bone mapping overrides for --character (TOML).
     #[arg(long, requires = "character")]
     pub map: Option<PathBuf>,
-    /// At the end, write the live-retargeted take on the character (.glb, .gltf or .bvh).
+    /// At the end, write the live-retargeted take on the character (.glb, .gltf, .bvh or .fbx).
     #[arg(long, requires = "character")]
     pub export: Option<PathBuf>,
 }
@@ -382,6 +412,9 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
                 cfg.apply_run(&mut args, given)
                     .with_context(|| format!("{}", path.display()))?;
             }
+            if let Some(r) = &args.record {
+                crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
+            }
             crate::live::run(&args)
         }
         Command::Devices => crate::live::devices(),
@@ -390,7 +423,10 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             out,
             glove_full_scale,
             step_timeout,
-        } => crate::live::calibrate_cmd(&glove, glove_full_scale, step_timeout, &out),
+        } => {
+            crate::outfile::check(&out, crate::outfile::CALIBRATION, "--out")?;
+            crate::live::calibrate_cmd(&glove, glove_full_scale, step_timeout, &out)
+        }
         Command::Demo {
             seconds,
             mut record,
@@ -409,10 +445,12 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
                 record_dir = record_dir.or_else(|| cfg.recording.folder.clone());
             }
             if no_sinks {
-                sinks.vmc = None;
-                sinks.web = None;
+                sinks.clear();
             } else if !sinks.any() {
                 sinks.fill_defaults();
+            }
+            if let Some(r) = &record {
+                crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
             }
             if let (None, Some(dir)) = (&record, &record_dir) {
                 record = Some(crate::live::new_take_in(dir)?);
@@ -501,6 +539,7 @@ fn synth_cmd(
             g.clip
         );
     }
+    crate::outfile::check(out, crate::outfile::TAKE, "--out")?;
     synth::write_take(&s, out, &command)?;
     let bytes: usize = s.chunks.iter().map(|c| c.1.len()).sum();
     eprintln!(
@@ -670,6 +709,12 @@ fn replay_cmd(
     calibration: Option<&Path>,
 ) -> anyhow::Result<()> {
     // Every input is read before the replay starts, so a bad one fails with nothing else printed.
+    if let (None, Some(e)) = (character, export) {
+        crate::outfile::check(e, crate::outfile::TAKE_EXPORT, "--export")?;
+    }
+    if let Some(o) = out {
+        crate::outfile::check(o, crate::outfile::TAKE, "--out")?;
+    }
     let calibration = load_calibration(calibration)?;
     let loaded = match (character, export) {
         (Some((c, map)), Some(e)) => {
@@ -738,7 +783,15 @@ fn write_bvh(
     out: &Path,
 ) -> anyhow::Result<()> {
     let bvh = export::to_bvh(skel, timed, rate)?;
-    std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
+    if crate::outfile::check(out, crate::outfile::TAKE_EXPORT, "the export")? == "fbx" {
+        let name = out
+            .file_stem()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        crate::fbx::write(&bvh, &crate::fbx::FbxOptions::metres(), &name, out)?;
+    } else {
+        std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
+    }
     eprintln!(
         "{}: {} frames at {rate} Hz",
         out.display(),
@@ -903,6 +956,7 @@ fn solved_poses(
 }
 
 fn export_cmd(path: &Path, out: &Path) -> anyhow::Result<()> {
+    crate::outfile::check(out, crate::outfile::TAKE_EXPORT, "--out")?;
     let take = Take::open(path)?;
     let (poses, skel, rate, _) = solved_poses(&take, path)?;
     if poses.is_empty() {
