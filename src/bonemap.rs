@@ -32,6 +32,11 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
+mod names;
+mod structure;
+mod vrm;
+pub use names::{read as read_name, tokens as name_tokens, NameInfo, Part};
+
 /// Humanoid bone → skeleton joint.
 pub type JointMap = [Option<usize>; 55];
 
@@ -277,12 +282,15 @@ fn spine_chain(parents: &[Option<usize>], from: usize, to: usize) -> Vec<usize> 
 /// How a humanoid bone got its joint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MappedBy {
-    /// The body's structure plus keywords.
+    /// The tree's structure and rest pose (the joint's name says nothing that fits).
     Structure,
     /// A finger, eye or jaw keyword under the hand or head.
     Keyword,
-    /// The joint has the bone's HumanBodyBones name.
+    /// The joint's name (its side and part tokens, or its HumanBodyBones name) fits the bone the structure
+    /// gave it.
     Name,
+    /// The file's own humanoid mapping (VRM 0.x `VRM`, VRM 1.0 `VRMC_vrm`).
+    Extension,
     /// The mapping file.
     File,
 }
@@ -293,7 +301,8 @@ impl MappedBy {
             MappedBy::Structure => "structure",
             MappedBy::Keyword => "keyword",
             MappedBy::Name => "name",
-            MappedBy::File => "file",
+            MappedBy::Extension => "file extension",
+            MappedBy::File => "map file",
         }
     }
 }
@@ -328,7 +337,34 @@ pub struct BoneMap {
     /// The joint whose translation carries the root motion: the hips, or the lowest joint above the hips and
     /// both legs when the legs do not hang from the hips.
     pub root_motion: usize,
+    /// Core bones the rig has no joint for (shoulders, neck: the limb hangs straight from the chest).
+    pub absent: Vec<usize>,
+    /// The character's facing frame (+X its left, +Y up, +Z forward) in its world, from the mapped sides.
+    pub facing: Quat,
 }
+
+/// The core body bones: a mapping without one of them is an error (unless the rig has no joint there, see
+/// [`BoneMap::absent`], or `--partial` asks for it).
+pub const CORE: [usize; 18] = [
+    idx::HIPS,
+    idx::SPINE,
+    idx::NECK,
+    idx::HEAD,
+    idx::L_SHOULDER,
+    idx::L_UPPER_ARM,
+    idx::L_LOWER_ARM,
+    idx::L_HAND,
+    idx::R_SHOULDER,
+    idx::R_UPPER_ARM,
+    idx::R_LOWER_ARM,
+    idx::R_HAND,
+    idx::L_UPPER_LEG,
+    idx::L_LOWER_LEG,
+    idx::L_FOOT,
+    idx::R_UPPER_LEG,
+    idx::R_LOWER_LEG,
+    idx::R_FOOT,
+];
 
 /// The mapping file (see the module doc).
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -389,44 +425,79 @@ impl MappingFile {
 }
 
 impl BoneMap {
-    /// Maps the humanoid onto a character automatically, then applies the mapping file if given.
+    /// Maps the humanoid onto a character automatically, then applies the mapping file if given: a VRM
+    /// humanoid extension exactly as it is, else the structure with names settling the chains, else (a tree
+    /// the structure does not recognise) keywords and exact names.
     pub fn new(c: &Character, file: Option<&MappingFile>) -> anyhow::Result<BoneMap> {
         let names: Vec<&str> = c.joints.iter().map(|j| j.name.as_str()).collect();
         let parents: Vec<Option<usize>> = c.joints.iter().map(|j| j.parent).collect();
-        // Bind positions in the character's facing frame (+X its left), for side fallbacks.
-        let facing = crate::retarget::facing_from_bind(c);
-        let positions: Vec<Vec3> = c
-            .joints
-            .iter()
-            .map(|j| facing.inverse() * j.bind_position())
-            .collect();
         let mut bones: JointMap = [None; 55];
         let mut how: [Option<MappedBy>; 55] = [None; 55];
         let mut chains = Vec::new();
-        if let Ok(m) = map_body(&names, &parents, Some(&positions)) {
-            for b in 0..55 {
-                if m[b].is_some() {
-                    bones[b] = m[b];
-                    how[b] = Some(MappedBy::Structure);
-                }
+        let extension = vrm::human_bones(c)?;
+        let world: Vec<Vec3> = c.joints.iter().map(|j| j.bind_position()).collect();
+        let deforming: Vec<bool> = c.joints.iter().map(|j| j.skinned).collect();
+        let found = match extension {
+            Some(_) => None,
+            None => structure::map(&names, &parents, &world, &deforming),
+        };
+        if let Some(ext) = &extension {
+            for &(b, j) in ext {
+                bones[b] = Some(j);
+                how[b] = Some(MappedBy::Extension);
             }
-            // Chains with another count than the humanoid's.
-            if let (Some(h), Some(branch)) = (m[idx::HIPS], branch_of(&m)) {
-                let spine = spine_chain(&parents, h, branch);
-                if !spine.is_empty() && spine.len() != 3 {
-                    chains.push(Chain {
-                        bones: vec![idx::SPINE, idx::CHEST, idx::UPPER_CHEST],
-                        joints: spine,
+        } else if let Some(f) = &found {
+            for b in 0..55 {
+                if let Some(j) = f.bones[b] {
+                    bones[b] = Some(j);
+                    how[b] = Some(if f.by_name[b] {
+                        MappedBy::Name
+                    } else {
+                        MappedBy::Structure
                     });
                 }
-                if let Some(head) = m[idx::HEAD] {
-                    let mut neck = spine_chain(&parents, branch, head);
-                    neck.pop();
-                    if neck.len() > 1 {
+            }
+            if !f.spine.is_empty() && f.spine.len() != 3 {
+                chains.push(Chain {
+                    bones: vec![idx::SPINE, idx::CHEST, idx::UPPER_CHEST],
+                    joints: f.spine.clone(),
+                });
+            }
+            if f.neck.len() > 1 {
+                chains.push(Chain {
+                    bones: vec![idx::NECK],
+                    joints: f.neck.clone(),
+                });
+            }
+        } else {
+            // Bind positions in the character's facing frame (+X its left), for side fallbacks.
+            let facing = crate::retarget::facing_from_bind(c);
+            let positions: Vec<Vec3> = world.iter().map(|p| facing.inverse() * *p).collect();
+            if let Ok(m) = map_body(&names, &parents, Some(&positions)) {
+                for b in 0..55 {
+                    if m[b].is_some() {
+                        bones[b] = m[b];
+                        how[b] = Some(MappedBy::Structure);
+                    }
+                }
+                // Chains with another count than the humanoid's.
+                if let (Some(h), Some(branch)) = (m[idx::HIPS], branch_of(&m)) {
+                    let spine = spine_chain(&parents, h, branch);
+                    if !spine.is_empty() && spine.len() != 3 {
                         chains.push(Chain {
-                            bones: vec![idx::NECK],
-                            joints: neck,
+                            bones: vec![idx::SPINE, idx::CHEST, idx::UPPER_CHEST],
+                            joints: spine,
                         });
+                    }
+                    if let Some(head) = m[idx::HEAD] {
+                        let mut neck = spine_chain(&parents, branch, head);
+                        neck.pop();
+                        if neck.len() > 1 {
+                            chains.push(Chain {
+                                bones: vec![idx::NECK],
+                                joints: neck,
+                            });
+                        }
                     }
                 }
             }
@@ -454,9 +525,24 @@ impl BoneMap {
             ("Ring", &["ring"]),
             ("Little", &["pinky", "little", "pinkie"]),
         ];
-        for (side, hand) in [("Left", idx::L_HAND), ("Right", idx::R_HAND)] {
-            let Some(h) = bones[hand] else { continue };
-            let below = descendants(h);
+        let by_extension = extension.is_some();
+        for (side, hand, first_finger) in [("Left", idx::L_HAND, 25), ("Right", idx::R_HAND, 40)] {
+            let Some(h) = bones[hand].filter(|_| !by_extension) else {
+                continue;
+            };
+            if bones[first_finger..first_finger + 15]
+                .iter()
+                .any(|b| b.is_some())
+            {
+                continue;
+            }
+            let below: Vec<usize> = descendants(h)
+                .into_iter()
+                .filter(|&j| {
+                    let i = names::read(&c.joints[j].name);
+                    !(i.metacarpal && i.part != Some(names::Part::Thumb))
+                })
+                .collect();
             for (finger, words) in fingers {
                 let Some(first) = below
                     .iter()
@@ -479,7 +565,7 @@ impl BoneMap {
                 }
             }
         }
-        if let Some(head) = bones[idx::HEAD] {
+        if let Some(head) = bones[idx::HEAD].filter(|_| !by_extension) {
             let below = descendants(head);
             for (b, words, side) in [
                 ("LeftEye", &["eye"][..], Side::Left),
@@ -502,7 +588,7 @@ impl BoneMap {
         }
         // Exact HumanBodyBones names fill what is left.
         for (b, name) in BONES.iter().enumerate() {
-            if bones[b].is_some() {
+            if bones[b].is_some() || by_extension {
                 continue;
             }
             if let Some(j) = (0..c.len())
@@ -581,25 +667,93 @@ impl BoneMap {
                     .unwrap_or(&root_motion);
             }
         }
+        // Shoulders and a neck the rig has no joint for: the upper arm (the head) hangs straight from the
+        // chest, skipping only helpers.
+        let kept_parent = |j: usize| {
+            let mut a = c.joints[j].parent;
+            while let Some(p) = a {
+                let i = names::read(&c.joints[p].name);
+                if c.joints[p].skinned && !i.helper {
+                    return Some(p);
+                }
+                a = c.joints[p].parent;
+            }
+            None
+        };
+        let torso: Vec<usize> = [idx::HIPS, idx::SPINE, idx::CHEST, idx::UPPER_CHEST]
+            .iter()
+            .filter_map(|&b| bones[b])
+            .chain(
+                chains
+                    .iter()
+                    .filter(|ch| ch.bones.contains(&idx::SPINE))
+                    .flat_map(|ch| ch.joints.iter().copied()),
+            )
+            .collect();
+        let mut absent = Vec::new();
+        for (gap, below) in [
+            (idx::L_SHOULDER, idx::L_UPPER_ARM),
+            (idx::R_SHOULDER, idx::R_UPPER_ARM),
+            (idx::NECK, idx::HEAD),
+        ] {
+            let in_chain = chains.iter().any(|ch| ch.bones.contains(&gap));
+            if bones[gap].is_none() && !in_chain {
+                if let Some(p) = bones[below].and_then(kept_parent) {
+                    if torso.contains(&p) {
+                        absent.push(gap);
+                    }
+                }
+            }
+        }
+        let facing = crate::retarget::facing_from_map(c, &bones);
         Ok(BoneMap {
             bones,
             how,
             chains,
             pose,
             root_motion,
+            absent,
+            facing,
         })
+    }
+
+    /// Core body bones (see [`CORE`]) neither mapped, nor in a chain, nor absent from the rig.
+    pub fn missing_core(&self) -> Vec<&'static str> {
+        CORE.iter()
+            .filter(|&&b| {
+                self.bones[b].is_none()
+                    && !self.absent.contains(&b)
+                    && !self.chains.iter().any(|ch| ch.bones.contains(&b))
+            })
+            .map(|&b| BONES[b])
+            .collect()
+    }
+
+    /// An error naming the core bones that did not map, unless `partial` accepts them.
+    pub fn require_core(&self, c: &Character, partial: bool) -> anyhow::Result<()> {
+        let missing = self.missing_core();
+        if !missing.is_empty() && !partial {
+            bail!(
+                "{}: core bones not mapped: {} (map them with --map MAP.toml, or pass --partial to retarget what mapped)",
+                c.name,
+                missing.join(", ")
+            );
+        }
+        Ok(())
     }
 
     /// What mapped, what did not.
     pub fn report(&self, c: &Character) -> MappingReport {
+        let absent_or_chained = |b: usize| {
+            self.absent.contains(&b) || self.chains.iter().any(|ch| ch.bones.contains(&b))
+        };
         let mut mapped = Vec::new();
         let mut unfilled = Vec::new();
         for (b, name) in BONES.iter().enumerate() {
             match (self.bones[b], self.how[b]) {
                 (Some(j), Some(h)) => mapped.push((name.to_string(), c.joints[j].name.clone(), h)),
                 _ => {
-                    let in_chain = self.chains.iter().any(|ch| ch.bones.contains(&b));
-                    if !in_chain {
+                    if !absent_or_chained(b) {
                         unfilled.push(name.to_string());
                     }
                 }
@@ -608,6 +762,7 @@ impl BoneMap {
         let driven = |j: usize| {
             self.bones.contains(&Some(j)) || self.chains.iter().any(|ch| ch.joints.contains(&j))
         };
+
         let unmapped = (0..c.len())
             .filter(|&j| !driven(j))
             .map(|j| c.joints[j].name.clone())
@@ -627,6 +782,8 @@ impl BoneMap {
             .collect();
         MappingReport {
             character: c.name.clone(),
+            absent: self.absent.iter().map(|&b| BONES[b].to_string()).collect(),
+            missing_core: self.missing_core().iter().map(|b| b.to_string()).collect(),
             mapped,
             chains,
             unmapped_joints: unmapped,
@@ -652,6 +809,10 @@ pub struct MappingReport {
     pub unmapped_joints: Vec<String>,
     /// Humanoid bones with no character joint (their motion is not transferred).
     pub unfilled_bones: Vec<String>,
+    /// Core bones the rig has no joint for (the limb hangs straight from the chest).
+    pub absent: Vec<String>,
+    /// Core bones that did not map (an error unless `--partial`).
+    pub missing_core: Vec<String>,
 }
 
 impl MappingReport {
@@ -671,6 +832,20 @@ impl MappingReport {
         }
         for (b, j) in &self.chains {
             let _ = writeln!(s, "  {:<24} <- spread over {}", b.join("+"), j.join(", "));
+        }
+        if !self.absent.is_empty() {
+            let _ = writeln!(
+                s,
+                "  no joint in the rig (the parent carries it): {}",
+                self.absent.join(", ")
+            );
+        }
+        if !self.missing_core.is_empty() {
+            let _ = writeln!(
+                s,
+                "  core bones NOT mapped: {}",
+                self.missing_core.join(", ")
+            );
         }
         if !self.unfilled_bones.is_empty() {
             let _ = writeln!(s, "  unfilled: {}", self.unfilled_bones.join(", "));

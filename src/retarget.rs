@@ -251,16 +251,44 @@ pub struct Retargeter {
 /// The character's facing: the rotation from humanoid axes (left +X, up +Y, forward +Z) to its world, from
 /// which side its named joints are on (up is +Y); snapped to the nearest axis when within 10°.
 pub fn facing_from_bind(c: &Character) -> Quat {
+    let sides = c
+        .joints
+        .iter()
+        .map(|j| (side_of(&j.name), j.bind_position()));
+    facing_between(sides)
+}
+
+/// The character's facing from its mapped limbs (left bones against right ones), or from the joint names
+/// when no limb is mapped on both sides.
+pub fn facing_from_map(c: &Character, bones: &crate::bonemap::JointMap) -> Quat {
+    let side = |b: usize| match b {
+        9..=12 | 17..=20 | 25..=39 => Side::Left,
+        13..=16 | 21..=24 | 40..=54 => Side::Right,
+        _ => Side::None,
+    };
+    let mapped: Vec<(Side, Vec3)> = (0..55)
+        .filter_map(|b| bones[b].map(|j| (side(b), c.joints[j].bind_position())))
+        .collect();
+    let both =
+        mapped.iter().any(|m| m.0 == Side::Left) && mapped.iter().any(|m| m.0 == Side::Right);
+    if both {
+        facing_between(mapped.into_iter())
+    } else {
+        facing_from_bind(c)
+    }
+}
+
+fn facing_between(sides: impl Iterator<Item = (Side, Vec3)>) -> Quat {
     let (mut l, mut r) = (Vec3::ZERO, Vec3::ZERO);
     let (mut nl, mut nr) = (0, 0);
-    for j in &c.joints {
-        match side_of(&j.name) {
+    for (s, p) in sides {
+        match s {
             Side::Left => {
-                l += j.bind_position();
+                l += p;
                 nl += 1;
             }
             Side::Right => {
-                r += j.bind_position();
+                r += p;
                 nr += 1;
             }
             Side::None => {}
@@ -318,7 +346,7 @@ impl Retargeter {
         let c = character;
         let n = c.len();
         let hips = map.bones[idx::HIPS].context("no hips joint mapped")?;
-        let facing = facing_from_bind(c);
+        let facing = map.facing;
         // Source T-pose heads (hips at the origin).
         let mut head = [Vec3::ZERO; 55];
         for (b, j) in source.joints().iter().enumerate() {
