@@ -41,6 +41,10 @@ pub enum Command {
         /// Bone mapping overrides for --character (TOML).
         #[arg(long, requires = "character")]
         map: Option<PathBuf>,
+        /// Retarget even if core body bones (hips, spine, neck, head, shoulders, arms, hands, legs, feet)
+        /// did not map; without it that is an error.
+        #[arg(long, requires = "character")]
+        partial: bool,
         /// Write a copy of the take with the re-solved poses and calibration added.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -67,6 +71,10 @@ pub enum Command {
         /// Bone mapping overrides for --character (TOML).
         #[arg(long, requires = "character")]
         map: Option<PathBuf>,
+        /// Retarget even if core body bones (hips, spine, neck, head, shoulders, arms, hands, legs, feet)
+        /// did not map; without it that is an error.
+        #[arg(long, requires = "character")]
+        partial: bool,
     },
     /// Retarget a motion clip onto a character and export it on the character's own skeleton.
     Retarget {
@@ -80,6 +88,10 @@ pub enum Command {
         /// Bone mapping overrides (TOML: [bones] LeftUpperArm = "joint", [pose] ...).
         #[arg(long)]
         map: Option<PathBuf>,
+        /// Retarget even if core body bones (hips, spine, neck, head, shoulders, arms, hands, legs, feet)
+        /// did not map; without it that is an error.
+        #[arg(long)]
+        partial: bool,
     },
     /// Write the byte stream a suit would send if its wearer performed MOTION.
     Synth {
@@ -208,6 +220,9 @@ pub struct LiveCharacterArgs {
     /// At the end, write the live-retargeted take on the character (.glb, .gltf or .bvh).
     #[arg(long, requires = "character")]
     pub export: Option<PathBuf>,
+    /// Retarget even if core body bones did not map; without it that is an error.
+    #[arg(long)]
+    pub partial: bool,
 }
 
 impl LiveCharacterArgs {
@@ -225,6 +240,7 @@ impl LiveCharacterArgs {
             character: character.clone(),
             map: self.map.clone(),
             export: self.export.clone(),
+            partial: self.partial,
             performer,
             expected_poses,
             quiet,
@@ -348,12 +364,13 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             export,
             character,
             map,
+            partial,
             out,
             calibration,
         } => replay_cmd(
             &take,
             export.as_deref(),
-            character.as_deref().map(|c| (c, map.as_deref())),
+            character.as_deref().map(|c| (c, map.as_deref(), partial)),
             out.as_deref(),
             calibration.as_deref(),
         ),
@@ -362,7 +379,8 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             character,
             out,
             map,
-        } => retarget_cmd(&motion, &character, &out, map.as_deref()),
+            partial,
+        } => retarget_cmd(&motion, &character, &out, map.as_deref(), partial),
         Command::Export { take, out } => export_cmd(&take, &out),
         Command::Eval {
             take,
@@ -375,7 +393,8 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             json,
             character: Some(character),
             map,
-        } => eval_character_cmd(&take, &character, map.as_deref(), json),
+            partial,
+        } => eval_character_cmd(&take, &character, map.as_deref(), partial, json),
         Command::Run(mut args) => {
             if let Some(path) = args.config.clone() {
                 let cfg = crate::config::StudioConfig::load(&path)?;
@@ -665,16 +684,16 @@ fn progress_bar(len: u64, msg: &'static str) -> indicatif::ProgressBar {
 fn replay_cmd(
     path: &Path,
     export: Option<&Path>,
-    character: Option<(&Path, Option<&Path>)>,
+    character: Option<(&Path, Option<&Path>, bool)>,
     out: Option<&Path>,
     calibration: Option<&Path>,
 ) -> anyhow::Result<()> {
     // Every input is read before the replay starts, so a bad one fails with nothing else printed.
     let calibration = load_calibration(calibration)?;
     let loaded = match (character, export) {
-        (Some((c, map)), Some(e)) => {
+        (Some((c, map, partial)), Some(e)) => {
             crate::retarget::check_output(e)?;
-            Some(load_character(c, map)?)
+            Some(load_character(c, map, partial)?)
         }
         _ => None,
     };
@@ -931,9 +950,10 @@ fn eval_character_cmd(
     path: &Path,
     character: &Path,
     map: Option<&Path>,
+    partial: bool,
     json: bool,
 ) -> anyhow::Result<()> {
-    let (c, bm) = load_character(character, map)?;
+    let (c, bm) = load_character(character, map, partial)?;
     let take = Take::open(path)?;
     let r = resolve(&take, None).with_context(|| format!("{}", path.display()))?;
     if r.poses.is_empty() {
@@ -961,10 +981,12 @@ fn eval_character_cmd(
     Ok(())
 }
 
-/// Loads a character and maps the humanoid onto it (with the mapping file, if any).
+/// Loads a character and maps the humanoid onto it (with the mapping file, if any); core bones that did not
+/// map are an error unless `partial`.
 fn load_character(
     character: &Path,
     map: Option<&Path>,
+    partial: bool,
 ) -> anyhow::Result<(crate::character::Character, crate::bonemap::BoneMap)> {
     let c = crate::character::Character::load(character)?;
     let file = map.map(crate::bonemap::MappingFile::load).transpose()?;
@@ -976,6 +998,8 @@ fn load_character(
         ),
         None => format!("mapping the humanoid onto {}", character.display()),
     })?;
+    bm.require_core(&c, partial)
+        .with_context(|| format!("{}", character.display()))?;
     Ok((c, bm))
 }
 
@@ -1032,6 +1056,7 @@ fn retarget_cmd(
     character: &Path,
     out: &Path,
     map: Option<&Path>,
+    partial: bool,
 ) -> anyhow::Result<()> {
     let bvh = Bvh::from_path(motion)?;
     let name = motion
@@ -1048,7 +1073,7 @@ fn retarget_cmd(
         })
         .collect();
     crate::retarget::check_output(out)?;
-    let loaded = load_character(character, map)?;
+    let loaded = load_character(character, map, partial)?;
     retarget_and_write(
         &m.skeleton,
         &frames,

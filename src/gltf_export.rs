@@ -38,9 +38,13 @@ pub fn write(
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .as_deref()
     {
-        Some("glb") => true,
+        // A VRM file is a GLB whose extensions (kept as read) say it is VRM.
+        Some("glb" | "vrm") => true,
         Some("gltf") => false,
-        _ => bail!("{}: the glTF exporter writes .glb or .gltf", out.display()),
+        _ => bail!(
+            "{}: the glTF exporter writes .glb, .gltf or .vrm",
+            out.display()
+        ),
     };
     let (bytes, info) = to_bytes(c, poses, frame_time, name, glb)?;
     std::fs::write(out, &bytes).with_context(|| format!("writing {}", out.display()))?;

@@ -1051,8 +1051,11 @@ pub fn check_output(out: &std::path::Path) -> anyhow::Result<String> {
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
-    if !matches!(ext.as_str(), "glb" | "gltf" | "bvh") {
-        anyhow::bail!("{}: the output must be .glb, .gltf or .bvh", out.display());
+    if !matches!(ext.as_str(), "glb" | "gltf" | "vrm" | "bvh") {
+        anyhow::bail!(
+            "{}: the output must be .glb, .gltf or .bvh (or .vrm, written as GLB)",
+            out.display()
+        );
     }
     Ok(ext)
 }

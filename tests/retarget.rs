@@ -16,8 +16,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-const CHARACTERS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/characters");
-const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/motion");
+const CHARACTERS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/characters");
+const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 const HUMANOIDS: [&str; 3] = [
     "RiggedFigure.glb",
     "CesiumMan.glb",
@@ -199,7 +199,10 @@ fn mapping_finds_the_humanoid_across_conventions() {
     }
     let r = m.report(&c);
     assert_eq!(r.unmapped_joints, ["Root"], "{}", r.to_text());
-    assert!(r.mapped.iter().any(|(_, _, h)| *h == MappedBy::Keyword));
+    assert!(r
+        .mapped
+        .iter()
+        .any(|(b, _, h)| b == "LeftThumbProximal" && *h == MappedBy::Name));
 
     // BVH characters: CMU (LeftHip = upper leg, LeftShoulder = upper arm) and Bandai (_L/_R).
     let cmu = Character::load(Path::new(&format!("{MOTION}/cmu_max_jumping_jacks.bvh"))).unwrap();

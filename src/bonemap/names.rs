@@ -48,9 +48,11 @@ pub struct NameInfo {
     pub part: Option<Part>,
     /// The last number in the name (not a rig prefix's, like `Bip01`).
     pub index: Option<u32>,
-    /// Twist and roll bones, IK and pole targets, controls, props, sockets, secondary (hair, cloth) and
-    /// adjustment bones: never a humanoid bone.
+    /// IK and pole targets, controls, props, sockets, secondary (hair, cloth) and adjustment bones: never a
+    /// humanoid bone.
     pub helper: bool,
+    /// Twist and roll bones: helpers when they are leaves (Character Creator's `NeckTwist01` is its neck).
+    pub twist: bool,
     /// An end marker (`_End`, `Nub`, `Tip`, `HeadTop`): a leaf that only gives the last bone its length.
     pub end: bool,
     /// A metacarpal or palm joint between the hand and a finger.
@@ -132,8 +134,6 @@ fn pair(a: &str, b: &str) -> Option<Part> {
 }
 
 const HELPER: &[&str] = &[
-    "twist",
-    "roll",
     "pole",
     "target",
     "ik",
@@ -169,6 +169,7 @@ pub fn read(name: &str) -> NameInfo {
         part: None,
         index: None,
         helper: false,
+        twist: false,
         end: false,
         metacarpal: false,
     };
@@ -182,6 +183,9 @@ pub fn read(name: &str) -> NameInfo {
         }
         if HELPER.contains(&w) {
             info.helper = true;
+        }
+        if w == "twist" || w == "roll" {
+            info.twist = true;
         }
         if END.contains(&w) {
             info.end = true;
@@ -325,7 +329,7 @@ mod tests {
             let i = read(n);
             assert_eq!((i.side, i.part), (side, Some(part)), "{n}");
         }
-        assert!(read("upperarm_twist_01_l").helper);
+        assert!(read("upperarm_twist_01_l").twist);
         assert!(read("knee_pole.L").helper);
         assert!(read("HeadTop_End").end);
         assert!(read("index_metacarpal_l").metacarpal);

@@ -118,6 +118,7 @@ pub fn map(
             });
             deforming[j]
                 && !i.helper
+                && !(i.twist && real_kids[j] == 0)
                 && !serial
                 && !(i.metacarpal && i.part != Some(Part::Thumb))
                 && !(i.end && real_kids[j] == 0)
@@ -156,8 +157,10 @@ pub fn map(
         height,
         parent,
     };
+    // The shallowest few joints with two long branches (a bounded search on hostile trees).
     (0..n)
-        .filter(|&p| t.keep[p] && t.forks(p))
+        .filter(|&p| t.keep[p] && t.kids[p].iter().filter(|&&k| t.height[k] >= 3).count() >= 2)
+        .take(16)
         .find_map(|p| body(&t, p))
 }
 
@@ -170,11 +173,24 @@ fn body(t: &Tree<'_>, p: usize) -> Option<Found> {
         if t.height[s] < 3 {
             continue;
         }
-        let legs: Vec<usize> = t.kids[p]
-            .iter()
-            .copied()
-            .filter(|&k| k != s && t.height[k] >= 3)
-            .collect();
+        // Legs hang from the fork, or from a pelvis joint beside the spine (Character Creator's
+        // CC_Base_Hip → CC_Base_Pelvis → thighs).
+        let mut legs: Vec<usize> = Vec::new();
+        for &k in &t.kids[p] {
+            if k == s || t.height[k] < 3 {
+                continue;
+            }
+            let long: Vec<usize> = t.kids[k]
+                .iter()
+                .copied()
+                .filter(|&g| t.height[g] >= 3)
+                .collect();
+            if long.len() >= 2 {
+                legs.extend(long);
+            } else {
+                legs.push(k);
+            }
+        }
         if legs.len() < 2 {
             continue;
         }

@@ -30,6 +30,8 @@ pub struct LiveRetargetOptions {
     pub map: Option<PathBuf>,
     /// Write the retargeted take here at the end (.glb, .gltf or .bvh).
     pub export: Option<PathBuf>,
+    /// Retarget even if core body bones did not map (else that is an error).
+    pub partial: bool,
     /// The performer's proportions, when known before the capture (a stored calibration, the demo's take).
     pub performer: Option<Proportions>,
     /// Poses expected (sizes the buffers once).
@@ -92,6 +94,8 @@ impl LiveRetarget {
         let file = opts.map.as_deref().map(MappingFile::load).transpose()?;
         let map = BoneMap::new(&character, file.as_ref())
             .with_context(|| format!("mapping the humanoid onto {}", opts.character.display()))?;
+        map.require_core(&character, opts.partial)
+            .with_context(|| format!("{}", opts.character.display()))?;
         if !opts.quiet {
             eprint!("{}", map.report(&character).to_text());
         }
