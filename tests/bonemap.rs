@@ -352,16 +352,6 @@ fn part<'a>(v: &'a Vocab, base: &'a str) -> (String, Option<u32>) {
 fn names_map_every_convention_with_helpers_in_the_way() {
     // Each convention names a role (base without side, side "l"/"r"/"", the full role).
     type Namer = Box<dyn Fn(&str, &str, &str) -> String>;
-    let helper = |base: &str| -> Option<(&'static str, String)> {
-        // (kind, the limb it belongs to)
-        for (suffix, kind) in [("_twist", "twist"), ("_seg", "seg")] {
-            if let Some(limb) = base.strip_suffix(suffix) {
-                return Some((kind, limb.to_string()));
-            }
-        }
-        (base == "pole").then(|| ("pole", "knee".to_string()))
-    };
-    let _ = helper;
     let conventions: Vec<(&str, Namer)> = vec![
         (
             "UpperArmL (suffix, no separator)",
@@ -707,7 +697,7 @@ fn names_map_every_convention_with_helpers_in_the_way() {
         ),
         (
             "arm_joint_L_2 (numbered)",
-            Box::new(|b: &str, s: &str, role: &str| {
+            Box::new(|b: &str, s: &str, _role: &str| {
                 let sd = s.to_uppercase();
                 let (chain, k) = match b {
                     "root" => return "root".into(),
@@ -843,4 +833,371 @@ fn named(base: &str, v: &Vocab, f: &dyn Fn(&str) -> String) -> String {
         Some(k) => f(&format!("{}{}{k}", v[8], cap(&p))),
         None => f(&p),
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// VRM: the file's own humanoid mapping; quality on every humanoid
+
+use mocapd::retarget::{
+    CharacterIk, CharacterPose, QualityMeter, QualityReport, RetargetInput, Retargeter,
+};
+use serde_json::{json, Value};
+use std::path::PathBuf;
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mocapd-bonemap-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn glb_split(b: &[u8]) -> (Value, Vec<u8>) {
+    let jl = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
+    let json: Value = serde_json::from_slice(&b[20..20 + jl]).unwrap();
+    let rest = &b[20 + jl..];
+    let bl = u32::from_le_bytes(rest[0..4].try_into().unwrap()) as usize;
+    (json, rest[8..8 + bl].to_vec())
+}
+
+fn glb_join(json: &Value, bin: &[u8]) -> Vec<u8> {
+    let mut j = serde_json::to_vec(json).unwrap();
+    while j.len() % 4 != 0 {
+        j.push(b' ');
+    }
+    let mut bin = bin.to_vec();
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let mut v = Vec::new();
+    v.extend_from_slice(b"glTF");
+    v.extend_from_slice(&2u32.to_le_bytes());
+    v.extend_from_slice(&((12 + 8 + j.len() + 8 + bin.len()) as u32).to_le_bytes());
+    v.extend_from_slice(&(j.len() as u32).to_le_bytes());
+    v.extend_from_slice(b"JSON");
+    v.extend_from_slice(&j);
+    v.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    v.extend_from_slice(b"BIN\0");
+    v.extend_from_slice(&bin);
+    v
+}
+
+/// The CC0 Quaternius Soldier as a VRM file (`version` 0: the `VRM` extension, facing -Z as VRM 0.x
+/// models do; 1: `VRMC_vrm`): every node renamed `n<index>` so that only the extension can map it.
+fn soldier_vrm(version: u32, dir: &Path) -> PathBuf {
+    let path = format!("{}/characters/quaternius_modular_women_Soldier.glb", DATA);
+    let c = load(&path);
+    let named = BoneMap::new(&c, None).unwrap();
+    let (mut json, bin) = glb_split(&std::fs::read(&path).unwrap());
+    for (i, n) in json["nodes"].as_array_mut().unwrap().iter_mut().enumerate() {
+        n["name"] = json!(format!("n{i}"));
+    }
+    let lower = |b: &str| {
+        let mut s = b.to_string();
+        s[..1].make_ascii_lowercase();
+        s
+    };
+    let bones: Vec<(String, usize)> = (0..55)
+        .filter_map(|b| {
+            let node = c.joints[named.bones[b]?].node.unwrap();
+            let mut name = lower(BONES[b]);
+            if version == 1 {
+                for (from, to) in [
+                    ("ThumbProximal", "ThumbMetacarpal"),
+                    ("ThumbIntermediate", "ThumbProximal"),
+                ] {
+                    if name.ends_with(from) {
+                        name = name.replace(from, to);
+                        break;
+                    }
+                }
+            }
+            Some((name, node))
+        })
+        .collect();
+    let used = if version == 0 { "VRM" } else { "VRMC_vrm" };
+    json["extensionsUsed"] = json!([used]);
+    if version == 0 {
+        json["extensions"] = json!({"VRM": {
+            "exporterVersion": "mocapd test",
+            "specVersion": "0.0",
+            "meta": {"title": "Soldier (Quaternius, CC0)", "author": "Quaternius", "licenseName": "CC0"},
+            "humanoid": {"humanBones": bones.iter().map(|(b, n)| json!({"bone": b, "node": n})).collect::<Vec<_>>()}
+        }});
+        // VRM 0.x models face -Z.
+        json["nodes"][0]["rotation"] = json!([0.0, 1.0, 0.0, 0.0]);
+    } else {
+        let map: serde_json::Map<String, Value> = bones
+            .iter()
+            .map(|(b, n)| (b.clone(), json!({"node": n})))
+            .collect();
+        json["extensions"] = json!({"VRMC_vrm": {
+            "specVersion": "1.0",
+            "meta": {"name": "Soldier (Quaternius, CC0)", "authors": ["Quaternius"],
+                     "licenseUrl": "https://creativecommons.org/publicdomain/zero/1.0/"},
+            "humanoid": {"humanBones": map}
+        }});
+    }
+    let out = dir.join(format!("soldier-vrm{version}.vrm"));
+    std::fs::write(&out, glb_join(&json, &bin)).unwrap();
+    out
+}
+
+const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data");
+
+#[test]
+fn vrm_files_map_from_their_extension_exactly() {
+    let d = tmp("vrm-map");
+    let soldier = load(&format!(
+        "{DATA}/characters/quaternius_modular_women_Soldier.glb"
+    ));
+    let named = BoneMap::new(&soldier, None).unwrap();
+    for version in [0, 1] {
+        let c = load(soldier_vrm(version, &d).to_str().unwrap());
+        let m = BoneMap::new(&c, None).unwrap();
+        let text = m.report(&c).to_text();
+        assert!(text.contains("(file extension)"), "{text}");
+        assert!(m.missing_core().is_empty(), "VRM {version}: {text}");
+        for b in 0..55 {
+            assert_eq!(
+                m.bones[b], named.bones[b],
+                "VRM {version}: {}\n{text}",
+                BONES[b]
+            );
+            if m.bones[b].is_some() {
+                assert_eq!(
+                    m.how[b],
+                    Some(MappedBy::Extension),
+                    "VRM {version}: {}",
+                    BONES[b]
+                );
+            }
+        }
+        // The renamed joints alone say nothing: the extension did it (no names, no keyword fingers).
+        assert!(c.joints.iter().all(|j| j.name.starts_with('n')));
+        // Facing from the mapped sides: VRM 0.x faces -Z.
+        let fwd = m.facing * Vec3::Z;
+        let want = if version == 0 { -1.0 } else { 1.0 };
+        assert!((fwd.z - want).abs() < 1e-3, "VRM {version}: facing {fwd}");
+    }
+    // A humanBones node that is no joint of the skin is an error naming it.
+    let p = soldier_vrm(1, &d);
+    let (mut json, bin) = glb_split(&std::fs::read(&p).unwrap());
+    json["extensions"]["VRMC_vrm"]["humanoid"]["humanBones"]["head"]["node"] = json!(53);
+    std::fs::write(&p, glb_join(&json, &bin)).unwrap();
+    let e = BoneMap::new(&load(p.to_str().unwrap()), None).unwrap_err();
+    assert!(format!("{e:#}").contains("head"), "{e:#}");
+    let _ = std::fs::remove_dir_all(d);
+}
+
+/// A walk to retarget: the performer skeleton, frames (root, local rotations), the suit's foot switches.
+struct Walk {
+    name: &'static str,
+    skeleton: mocapd::skeleton::Skeleton,
+    frames: Vec<(Vec3, [glam::Quat; 55])>,
+    feet: Option<Vec<u8>>,
+    dt: f64,
+}
+
+/// The CMU walk clip, and the bundled EXO-1 walk take re-solved from its bytes with its foot switches.
+fn walks() -> &'static [Walk] {
+    static W: std::sync::OnceLock<Vec<Walk>> = std::sync::OnceLock::new();
+    W.get_or_init(|| {
+        let bvh = mocapd::bvh::Bvh::from_path(Path::new(&format!(
+            "{MOTION_DIR}/cmu_max_131_01_mj_walk.bvh"
+        )))
+        .unwrap();
+        let m = mocapd::motion::from_bvh(&bvh, "walk", mocapd::motion::Hinges::default()).unwrap();
+        let mut l = [glam::Quat::IDENTITY; 55];
+        let frames = (0..m.frames())
+            .map(|f| {
+                m.local(f, &mut l);
+                (m.root[f], l)
+            })
+            .collect();
+        let clip = Walk {
+            name: "CMU walk",
+            skeleton: m.skeleton.clone(),
+            frames,
+            feet: None,
+            dt: m.frame_time,
+        };
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/exo1-walk.mcap");
+        let take = mocapd::recording::Take::open(&path).unwrap();
+        let r = mocapd::cli::resolve(&take, None).unwrap();
+        let rate = 240.0;
+        let timed: Vec<mocapd::export::TimedPose<'_>> = r
+            .poses
+            .iter()
+            .map(|p| mocapd::export::TimedPose {
+                t_us: p.t_us,
+                root: p.root,
+                local: &p.local[..],
+            })
+            .collect();
+        let uniform = mocapd::export::uniform_frames(&timed, rate).unwrap();
+        let t0 = r.poses[0].t_us as f64;
+        let mut k = 0;
+        let feet = (0..uniform.len())
+            .map(|f| {
+                let t = t0 + f as f64 * 1e6 / rate;
+                while k + 1 < r.poses.len() && r.poses[k + 1].t_us as f64 <= t {
+                    k += 1;
+                }
+                r.poses[k].feet
+            })
+            .collect();
+        let frames = uniform
+            .into_iter()
+            .map(|(root, l)| {
+                let mut a = [glam::Quat::IDENTITY; 55];
+                a.copy_from_slice(&l);
+                (root, a)
+            })
+            .collect();
+        let take = Walk {
+            name: "exo1-walk take",
+            skeleton: r.skeleton.unwrap(),
+            frames,
+            feet: Some(feet),
+            dt: 1.0 / rate,
+        };
+        vec![clip, take]
+    })
+}
+
+/// A walk retargeted onto a character through the IK stage, measured.
+fn walk_onto(w: &Walk, c: &Character) -> (QualityReport, Vec<CharacterPose>) {
+    let map = BoneMap::new(c, None).unwrap();
+    let mut r = Retargeter::new(&w.skeleton, c, &map).unwrap();
+    let mut ik = CharacterIk::new(&r);
+    let mut meter = QualityMeter::new(&r, w.frames.len());
+    let mut poses = Vec::new();
+    for (f, (root, local)) in w.frames.iter().enumerate() {
+        let mut p = CharacterPose {
+            local: Vec::new(),
+            translated_joint: 0,
+            translation: Vec3::ZERO,
+        };
+        let input = RetargetInput {
+            root: *root,
+            local,
+            feet: w.feet.as_ref().map(|b| b[f]),
+            dt: w.dt as f32,
+        };
+        r.step(&input, &mut p, Some(&mut ik));
+        meter.push(&r, &input, &p);
+        poses.push(p);
+    }
+    (meter.report(Some(ik.stats())), poses)
+}
+
+const MOTION_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
+
+/// Where `.ci/install-checkers` put the checkers, or `None` when `MOCAPD_SKIP_CHECKERS=1`.
+fn checkers() -> Option<PathBuf> {
+    if std::env::var("MOCAPD_SKIP_CHECKERS").as_deref() == Ok("1") {
+        eprintln!("glTF-Validator skipped (MOCAPD_SKIP_CHECKERS=1)");
+        return None;
+    }
+    let dir = std::env::var_os("MOCAPD_CHECKERS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("target/checkers"));
+    assert!(
+        dir.join("node/node_modules/gltf-validator").is_dir(),
+        "glTF-Validator is not installed in {}: run .ci/install-checkers (or set MOCAPD_SKIP_CHECKERS=1)",
+        dir.display()
+    );
+    Some(dir)
+}
+
+fn validate(files: &[PathBuf]) -> Option<Vec<Value>> {
+    let dir = checkers()?;
+    let out = Command::new("node")
+        .env("MOCAPD_CHECKERS", &dir)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/checkers/gltf_validate.mjs"))
+        .args(files)
+        .output()
+        .expect("node");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    Some(v.as_array().unwrap().clone())
+}
+
+#[test]
+fn every_humanoid_and_both_vrms_walk_with_planted_feet_within_the_limits() {
+    let d = tmp("quality");
+    let mut cases: Vec<(String, PathBuf)> = [
+        "RiggedFigure.glb",
+        "CesiumMan.glb",
+        "quaternius_modular_women_Soldier.glb",
+    ]
+    .iter()
+    .map(|f| {
+        (
+            f.to_string(),
+            PathBuf::from(format!("{DATA}/characters/{f}")),
+        )
+    })
+    .collect();
+    for v in [0, 1] {
+        cases.push((
+            format!("Soldier as VRM {}", if v == 0 { "0.x" } else { "1.0" }),
+            soldier_vrm(v, &d),
+        ));
+    }
+    let mut files = Vec::new();
+    let mut summary = Vec::new();
+    for (what, path) in &cases {
+        let c = load(path.to_str().unwrap());
+        let map = BoneMap::new(&c, None).unwrap();
+        assert!(
+            map.missing_core().is_empty(),
+            "{what}: {}",
+            map.report(&c).to_text()
+        );
+        for w in walks() {
+            let (q, poses) = walk_onto(w, &c);
+            let ours = &q.character_quality;
+            let planted: usize = q.planted_frames.iter().sum();
+            summary.push(format!(
+                "{:<15} onto {what:<37} {planted:>4} foot-frames planted in {:>4} frames; skate mean {:.3} p95 {:.2} max {:.2} mm/s; violations {} of {}",
+                w.name,
+                q.frames,
+                ours.foot_skate_mm_s.mean,
+                ours.foot_skate_mm_s.p95,
+                ours.foot_skate_mm_s.max,
+                ours.limit_violations,
+                ours.joint_frames_checked
+            ));
+            let what = format!("{} onto {what}", w.name);
+            assert!(
+                planted as f32 >= 0.3 * q.frames as f32,
+                "{what}: {planted} planted frames"
+            );
+            assert!(ours.foot_skate_mm_s.mean <= 2.0, "{what}: {}", q.to_text());
+            assert!(ours.foot_skate_mm_s.max <= 50.0, "{what}: {}", q.to_text());
+            assert_eq!(ours.limit_violations, 0, "{what}: {}", q.to_text());
+            let ext = if path.extension().unwrap() == "vrm" {
+                "vrm"
+            } else {
+                "glb"
+            };
+            let out = d.join(format!("{}.{ext}", files.len()));
+            mocapd::gltf_export::write(&c, &poses, w.dt, "walk", &out).unwrap();
+            files.push(out);
+        }
+    }
+    eprintln!("{}", summary.join("\n"));
+    if let Some(reports) = validate(&files) {
+        for r in reports {
+            assert_eq!(r["errors"], 0, "{}: {:#}", r["file"], r["messages"]);
+            assert!(r["animations"].as_u64().unwrap() >= 1, "{}", r["file"]);
+        }
+    }
+    let _ = std::fs::remove_dir_all(d);
 }

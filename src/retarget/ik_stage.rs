@@ -290,6 +290,28 @@ impl CharacterIk {
         };
         dls.set_effector(world[base].rotation.conjugate() * (here - world[base].position));
         dls_to(dls, rig, at, tol, settings, pose, world, ws, stats);
+        // Still off (the leg's limits hold the ankle away): the foot turns about the ankle, within its own
+        // limits, to keep the planted point on its anchor rather than sliding it, and the leg follows for what
+        // the foot's limits left; a few rounds.
+        for _ in 0..3 {
+            let ankle = world[limb.end].position;
+            let here = world[joint].position + world[joint].rotation * offset;
+            let (from, to) = (here - ankle, at - ankle);
+            if (here - at).length() <= tol || from.length() < 1e-6 || to.length() < 1e-6 {
+                break;
+            }
+            let turn = Quat::from_rotation_arc(from.normalize(), to.normalize());
+            let rot = (turn * world[limb.end].rotation).normalize();
+            pose.rotations[limb.end] = (world[base].rotation.conjugate() * rot).normalize();
+            rig.clamp_joint(pose, limb.end);
+            skel.forward(pose, world);
+            let here = world[joint].position + world[joint].rotation * offset;
+            if (here - at).length() <= tol {
+                break;
+            }
+            dls.set_effector(world[base].rotation.conjugate() * (here - world[base].position));
+            dls_to(dls, rig, at, tol, settings, pose, world, ws, stats);
+        }
     }
 
     /// Two-bone to `target`, limits, DLS refinement of the end if the limits moved it (`refine_end`), and
