@@ -477,7 +477,7 @@ impl BoneMap {
                 for b in 0..55 {
                     if m[b].is_some() {
                         bones[b] = m[b];
-                        how[b] = Some(MappedBy::Structure);
+                        how[b] = Some(MappedBy::Name);
                     }
                 }
                 // Chains with another count than the humanoid's.

@@ -161,14 +161,23 @@ pub fn map(
     (0..n)
         .filter(|&p| t.keep[p] && t.kids[p].iter().filter(|&&k| t.height[k] >= 3).count() >= 2)
         .take(16)
-        .find_map(|p| body(&t, p))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .find_map(|p| body(&t, p, false))
+        .or_else(|| {
+            // No chest with two arms: the legs, hips, spine and head of a rig without arms.
+            (0..n)
+                .filter(|&p| t.keep[p] && t.kids[p].iter().filter(|&&k| t.height[k] >= 3).count() >= 2)
+                .take(16)
+                .find_map(|p| body(&t, p, true))
+        })
 }
 
 /// The body with `p` as the joint where the legs and the spine part.
-fn body(t: &Tree<'_>, p: usize) -> Option<Found> {
+fn body(t: &Tree<'_>, p: usize, armless: bool) -> Option<Found> {
     let pos = t.pos;
     // The spine branch holds the chest: the shallowest fork with two arms reaching out on opposite sides.
-    let mut best: Option<(usize, usize, [usize; 2], usize, Vec3, [usize; 2])> = None;
+    let mut best: Option<(usize, usize, Vec<usize>, usize, Vec3, [usize; 2])> = None;
     for &s in &t.kids[p] {
         if t.height[s] < 3 {
             continue;
@@ -194,8 +203,15 @@ fn body(t: &Tree<'_>, p: usize) -> Option<Found> {
         if legs.len() < 2 {
             continue;
         }
-        for c in t.below(s) {
-            if !t.forks(c) {
+        // Armless: the chest two below the top of the spine's longest chain.
+        let candidates = if armless {
+            let ch = t.chain(s, |j| t.height[j] as f32);
+            (ch.len() >= 3).then(|| ch[ch.len() - 3]).into_iter().collect()
+        } else {
+            t.below(s)
+        };
+        for c in candidates {
+            if !armless && !t.forks(c) {
                 continue;
             }
             // Up: from between the legs' tops to the chest (two legs chosen below, lowest reaching).
@@ -241,11 +257,14 @@ fn body(t: &Tree<'_>, p: usize) -> Option<Found> {
                 .filter(|(_, l)| l.length() >= 0.4 * torso)
                 .collect();
             arms.sort_by(|a, b| b.1.length().total_cmp(&a.1.length()));
-            let Some(&(a0, l0)) = arms.first() else {
-                continue;
-            };
-            let Some(&(a1, _)) = arms.iter().skip(1).find(|(_, l)| l.dot(l0) < 0.0) else {
-                continue;
+            let pair = arms.first().and_then(|&(a0, l0)| {
+                let &(a1, _) = arms.iter().skip(1).find(|(_, l)| l.dot(l0) < 0.0)?;
+                Some([a0, a1])
+            });
+            let arms: Vec<usize> = match (pair, armless) {
+                (Some(a), false) => a.to_vec(),
+                (_, true) => Vec::new(),
+                (None, false) => continue,
             };
             // The head: the remaining branch reaching highest.
             let reach = |k: usize| {
@@ -257,13 +276,13 @@ fn body(t: &Tree<'_>, p: usize) -> Option<Found> {
             let Some(h) = t.kids[c]
                 .iter()
                 .copied()
-                .filter(|&k| k != a0 && k != a1)
+                .filter(|k| !arms.contains(k))
                 .max_by(|&a, &b| reach(a).total_cmp(&reach(b)))
                 .filter(|&h| reach(h) > 0.05 * torso)
             else {
                 continue;
             };
-            best = Some((s, c, [a0, a1], h, up, two));
+            best = Some((s, c, arms, h, up, two));
             break;
         }
         if best.is_some() {
@@ -353,13 +372,12 @@ fn body(t: &Tree<'_>, p: usize) -> Option<Found> {
     }
     let arm_chains: Vec<Vec<usize>> = arm_chains.into_iter().map(|c| c.collect()).collect();
     let hand_of = |c: &Vec<usize>| *c.last().expect("hand");
-    let (la, ra) = if (pos[hand_of(&arm_chains[0])] - pos[hand_of(&arm_chains[1])]).dot(left) >= 0.0
-    {
-        (0, 1)
-    } else {
-        (1, 0)
+    let sides = match arm_chains.as_slice() {
+        [a, b] if (pos[hand_of(a)] - pos[hand_of(b)]).dot(left) >= 0.0 => vec![(0, idx::L_SHOULDER), (1, idx::R_SHOULDER)],
+        [_, _] => vec![(1, idx::L_SHOULDER), (0, idx::R_SHOULDER)],
+        _ => Vec::new(),
     };
-    for (k, base) in [(la, idx::L_SHOULDER), (ra, idx::R_SHOULDER)] {
+    for (k, base) in sides {
         let c = &arm_chains[k];
         let off = 4 - c.len();
         for (i, &j) in c.iter().enumerate() {
