@@ -1,15 +1,43 @@
-//! Bone mapping: which joint of a skeleton plays each humanoid (HumanBodyBones) bone, found from names and
-//! structure, overridable by a TOML file, with a report of what mapped and what did not.
+//! Bone mapping: which joint of a skeleton plays each humanoid (HumanBodyBones) bone, overridable by a TOML
+//! file, with a report of what mapped, how, and what did not.
 //!
-//! The body is found by structure, as for motion clips ([`map_body`], shared with [`crate::motion`]): the
-//! hands and feet from a few keywords (wrist/hand, ankle/foot; or the third joint of an `arm`/`leg` chain when
-//! names are numeric, as in COLLADA2GLTF's `arm_joint_L_1..3`), the limbs upwards from them, the chest where
-//! the arms and the head part, the hips where the legs and the spine meet. Sides come from the names (`Left`,
-//! `L`, `_L`, `.L`, `LHipJoint`, `mixamorig:Left…`) or, for characters, from the bind pose's X sign. Fingers,
-//! eyes and jaw come from keywords under the hand or head, then exact HumanBodyBones names fill what is left.
-//! Spines and necks whose joint count differs from the humanoid's are kept as chains (the retargeter spreads
-//! the motion along them). Nothing is guessed silently: [`MappingReport`] lists every mapped bone and how,
-//! every character joint that no bone drives, and every humanoid bone left unfilled.
+//! In order, for a character ([`BoneMap::new`]):
+//! 1. **The file's own mapping**: a VRM 0.x (`VRM`) or VRM 1.0 (`VRMC_vrm`) humanoid extension is used
+//!    exactly as it is (`vrm.rs`); nothing else is guessed.
+//! 2. **Structure and rest pose** (`structure.rs`), whatever the joints are called: the pelvis is the joint
+//!    whose subtree splits into two leg chains (or a pelvis joint holding both) and a spine chain that reaches
+//!    a chest where two long branches leave on opposite sides (the arms) and one goes on up (neck, head).
+//!    Up is from between the legs to the chest; forward is where the toes point, else where the knees bend,
+//!    else glTF's +Z; left and right come from that frame, never from names. Legs: the foot is the first
+//!    joint two below the leg's top that is near the leg's floor, then knee and hip above it, the toes below.
+//!    Arms: the hand is the first joint two below the chest's branch where the chain forks (fingers), else
+//!    its end; then elbow, upper arm and (if there is one) shoulder above it. Head: where its chain forks
+//!    (eyes, jaw), else its end; the joints between chest and head are the neck. Fingers: five chains at the
+//!    hand (or a palm joint), the thumb the one pointing least along the forearm, then index to little from
+//!    front to back, metacarpals (a fourth joint near the wrist) skipped. A floor-level root the legs hang
+//!    from is not the hips (the spine's first joint is). Names only settle which joint of a chain plays a
+//!    bone (`names.rs` reads them as side, part and index tokens across conventions: `UpperArmL`,
+//!    `L_UpperArm`, `upperarm_l`, `Arm.L`, `DEF-upper_arm.L`, `mixamorig:LeftArm`, `Bip01 L UpperArm`,
+//!    `CC_Base_L_Upperarm`, `J_Bip_L_UpperArm`, Unity's `LeftUpperArm`, `arm_joint_L_2`) and which joints
+//!    are helpers, skipped as if absent: twist and roll leaves, IK and pole targets, controls, props,
+//!    sockets, secondary (hair, cloth) and adjustment bones, metacarpals, end markers, second segments of a
+//!    limb (Rigify's `DEF-upper_arm.L.001`), and for glTF every node outside the skins' joints. A rig without
+//!    arms still maps its legs, hips, spine and head. The report says `name` where the joint's name fits the
+//!    bone the structure gave it, `structure` where it does not.
+//! 3. A tree the structure does not take for a standing humanoid (a quadruped) maps by keywords as
+//!    [`map_body`] does for clips (hands, feet, head by name, the limbs upwards from them).
+//!
+//! Then eyes and jaw by keyword, exact HumanBodyBones names for what is left, and the mapping file over all.
+//! **Core bones** ([`CORE`]: hips, spine, neck, head, shoulders, upper and lower arms, hands, upper and lower
+//! legs, feet) must map: [`BoneMap::require_core`] is the one-line error the commands give (unless
+//! `--partial`). A shoulder or a neck counts as present when the rig has no joint for it (the upper arm or
+//! the head hangs straight from the chest, helpers aside: COLLADA2GLTF's figures have no clavicles); a joint
+//! that is there and did not map is an error. Spines and necks whose joint count differs from the humanoid's
+//! are kept as chains (the retargeter spreads the motion along them). Nothing is guessed silently:
+//! [`MappingReport`] lists every mapped bone and how (name, structure, file extension, map file), every
+//! character joint that no bone drives, every bone the rig has no joint for and every bone left unfilled.
+//!
+//! Motion clips are mapped by [`map_body`] (names and structure, shared with [`crate::motion`]).
 //!
 //! Mapping file (TOML), all sections optional:
 //! ```toml

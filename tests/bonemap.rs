@@ -958,18 +958,18 @@ fn vrm_files_map_from_their_extension_exactly() {
         let text = m.report(&c).to_text();
         assert!(text.contains("(file extension)"), "{text}");
         assert!(m.missing_core().is_empty(), "VRM {version}: {text}");
-        for b in 0..55 {
+        for (b, bone) in BONES.iter().enumerate() {
             assert_eq!(
                 m.bones[b], named.bones[b],
                 "VRM {version}: {}\n{text}",
-                BONES[b]
+                bone
             );
             if m.bones[b].is_some() {
                 assert_eq!(
                     m.how[b],
                     Some(MappedBy::Extension),
                     "VRM {version}: {}",
-                    BONES[b]
+                    bone
                 );
             }
         }
@@ -1235,7 +1235,13 @@ fn bvh_without(text: &str, cut: &[&str]) -> String {
     let channels: usize = out
         .lines()
         .filter_map(|l| l.trim().strip_prefix("CHANNELS "))
-        .map(|c| c.split_whitespace().next().unwrap().parse::<usize>().unwrap())
+        .map(|c| {
+            c.split_whitespace()
+                .next()
+                .unwrap()
+                .parse::<usize>()
+                .unwrap()
+        })
         .sum();
     out.push_str("MOTION\nFrames: 1\nFrame Time: 0.0333333\n");
     out.push_str(&vec!["0"; channels].join(" "));
@@ -1281,7 +1287,10 @@ fn retarget_onto_a_character_missing_core_bones_fails_unless_partial() {
             assert!(lines[0].contains(b), "{b}: {stderr}");
         }
         assert!(lines[0].contains("--partial"), "{stderr}");
-        assert!(!lines[0].contains("Hips") && !lines[0].contains("LeftFoot"), "{stderr}");
+        assert!(
+            !lines[0].contains("Hips") && !lines[0].contains("LeftFoot"),
+            "{stderr}"
+        );
         assert!(!out.exists(), "{} written", out.display());
     }
     // --partial retargets what mapped.
@@ -1292,7 +1301,10 @@ fn retarget_onto_a_character_missing_core_bones_fails_unless_partial() {
         String::from_utf8_lossy(&o.stderr),
     );
     assert!(o.status.success(), "{stderr}");
-    assert!(stdout.contains("core bones NOT mapped: LeftShoulder"), "{stdout}");
+    assert!(
+        stdout.contains("core bones NOT mapped: LeftShoulder"),
+        "{stdout}"
+    );
     let back = mocapd::bvh::Bvh::from_path(&out).unwrap();
     assert!(back.num_frames() > 100);
     // A mapping file that fills them is as good: here it maps the arms' bones onto what is left, which a
@@ -1320,7 +1332,11 @@ fn non_humanoids_map_by_names_or_not_at_all() {
     // all, and retargeting onto it is allowed as before.
     let fox = load(&format!("{DATA}/characters/Fox.glb"));
     let m = BoneMap::new(&fox, None).unwrap();
-    assert!(m.require_core(&fox, false).is_ok(), "{}", m.report(&fox).to_text());
+    assert!(
+        m.require_core(&fox, false).is_ok(),
+        "{}",
+        m.report(&fox).to_text()
+    );
     assert!(m.how.iter().flatten().all(|h| *h == MappedBy::Name));
     // Renamed, nothing says what it is: no humanoid, so no mapping.
     let blind = renamed(&fox);

@@ -116,12 +116,12 @@ pub fn map(
                     && info[p].side == i.side
                     && i.index.is_some()
             });
-            deforming[j]
-                && !i.helper
-                && !(i.twist && real_kids[j] == 0)
-                && !serial
-                && !(i.metacarpal && i.part != Some(Part::Thumb))
-                && !(i.end && real_kids[j] == 0)
+            let leaf = real_kids[j] == 0;
+            let skip = i.helper
+                || serial
+                || ((i.twist || i.end) && leaf)
+                || (i.metacarpal && i.part != Some(Part::Thumb));
+            deforming[j] && !skip
         })
         .collect();
     let mut parent = vec![None; n];
@@ -167,17 +167,22 @@ pub fn map(
         .or_else(|| {
             // No chest with two arms: the legs, hips, spine and head of a rig without arms.
             (0..n)
-                .filter(|&p| t.keep[p] && t.kids[p].iter().filter(|&&k| t.height[k] >= 3).count() >= 2)
+                .filter(|&p| {
+                    t.keep[p] && t.kids[p].iter().filter(|&&k| t.height[k] >= 3).count() >= 2
+                })
                 .take(16)
                 .find_map(|p| body(&t, p, true))
         })
 }
 
+/// What the torso search found: the spine branch, the chest, the arm branches, the head branch, up, the legs.
+type Torso = (usize, usize, Vec<usize>, usize, Vec3, [usize; 2]);
+
 /// The body with `p` as the joint where the legs and the spine part.
 fn body(t: &Tree<'_>, p: usize, armless: bool) -> Option<Found> {
     let pos = t.pos;
     // The spine branch holds the chest: the shallowest fork with two arms reaching out on opposite sides.
-    let mut best: Option<(usize, usize, Vec<usize>, usize, Vec3, [usize; 2])> = None;
+    let mut best: Option<Torso> = None;
     for &s in &t.kids[p] {
         if t.height[s] < 3 {
             continue;
@@ -206,7 +211,10 @@ fn body(t: &Tree<'_>, p: usize, armless: bool) -> Option<Found> {
         // Armless: the chest two below the top of the spine's longest chain.
         let candidates = if armless {
             let ch = t.chain(s, |j| t.height[j] as f32);
-            (ch.len() >= 3).then(|| ch[ch.len() - 3]).into_iter().collect()
+            (ch.len() >= 3)
+                .then(|| ch[ch.len() - 3])
+                .into_iter()
+                .collect()
         } else {
             t.below(s)
         };
@@ -373,7 +381,9 @@ fn body(t: &Tree<'_>, p: usize, armless: bool) -> Option<Found> {
     let arm_chains: Vec<Vec<usize>> = arm_chains.into_iter().map(|c| c.collect()).collect();
     let hand_of = |c: &Vec<usize>| *c.last().expect("hand");
     let sides = match arm_chains.as_slice() {
-        [a, b] if (pos[hand_of(a)] - pos[hand_of(b)]).dot(left) >= 0.0 => vec![(0, idx::L_SHOULDER), (1, idx::R_SHOULDER)],
+        [a, b] if (pos[hand_of(a)] - pos[hand_of(b)]).dot(left) >= 0.0 => {
+            vec![(0, idx::L_SHOULDER), (1, idx::R_SHOULDER)]
+        }
         [_, _] => vec![(1, idx::L_SHOULDER), (0, idx::R_SHOULDER)],
         _ => Vec::new(),
     };

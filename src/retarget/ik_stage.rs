@@ -13,7 +13,9 @@
 //!    orientation), clamped into its own limits;
 //! 4. a planted foot must have its planted point (heel or ball, [`super::Anchor`]) on its anchor: if the
 //!    ankle's limits or the reach left it off by more than the tolerance, DLS over hip and knee (all six axes,
-//!    within their limits) with that point as the effector, the foot held as it is, puts it there.
+//!    within their limits) with that point as the effector, the foot held as it is, puts it there; if the
+//!    leg's limits still hold it off, the foot turns about the ankle (within its limits) onto the anchor and
+//!    the leg follows, a few rounds, so the point stays put instead of sliding and snapping back.
 //!
 //! Before the legs, the hips come down when a planted foot would be out of reach (past the start of the soft
 //! band): by just enough for the farther foot, at once, and back up over [`IkSettings::hip_release_s`], so a
