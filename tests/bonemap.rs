@@ -980,6 +980,42 @@ fn vrm_files_map_from_their_extension_exactly() {
         let want = if version == 0 { -1.0 } else { 1.0 };
         assert!((fwd.z - want).abs() < 1e-3, "VRM {version}: facing {fwd}");
     }
+    // As a user runs it: `retarget` onto the .vrm, written as .vrm (GLB, the extension kept).
+    for version in [0, 1] {
+        let vrm = soldier_vrm(version, &d);
+        let out = d.join(format!("walk-{version}.vrm"));
+        let o = Command::new(env!("CARGO_BIN_EXE_mocapd"))
+            .args([
+                "retarget",
+                &format!("{MOTION_DIR}/cmu_max_131_01_mj_walk.bvh"),
+                "--character",
+            ])
+            .arg(&vrm)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            stdout.contains("LeftUpperArm") && stdout.contains("(file extension)"),
+            "{stdout}"
+        );
+        let (json, _) = glb_split(&std::fs::read(&out).unwrap());
+        let ext = if version == 0 { "VRM" } else { "VRMC_vrm" };
+        assert!(
+            json["extensions"][ext]["humanoid"]["humanBones"].is_array()
+                || json["extensions"][ext]["humanoid"]["humanBones"].is_object()
+        );
+        assert_eq!(json["animations"].as_array().map(|a| a.len()), Some(1));
+        let back = load(out.to_str().unwrap());
+        assert_eq!(
+            BoneMap::new(&back, None).unwrap().bones,
+            BoneMap::new(&load(vrm.to_str().unwrap()), None)
+                .unwrap()
+                .bones
+        );
+    }
     // A humanBones node that is no joint of the skin is an error naming it.
     let p = soldier_vrm(1, &d);
     let (mut json, bin) = glb_split(&std::fs::read(&p).unwrap());
