@@ -822,12 +822,15 @@ fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::R
 }
 
 /// One frame on a uniform timeline: root, humanoid local rotations.
-type Frame = (Vec3, Vec<Quat>);
+pub type Frame = (Vec3, Vec<Quat>);
 
 /// The re-solved poses of a take on a uniform timeline at `rate` (root, local rotations), with the suit's
 /// foot switches at each frame time (the latest pose at or before it), or `None` when the suit never reported
 /// a contact (it sends no foot byte: contact is then detected from the motion).
-fn take_frames(r: &pipeline::Replayed, rate: f64) -> anyhow::Result<(Vec<Frame>, Option<Vec<u8>>)> {
+pub fn take_frames(
+    r: &pipeline::Replayed,
+    rate: f64,
+) -> anyhow::Result<(Vec<Frame>, Option<Vec<u8>>)> {
     let timed: Vec<TimedPose<'_>> = r
         .poses
         .iter()

@@ -1062,28 +1062,9 @@ fn walks() -> &'static [Walk] {
         let take = mocapd::recording::Take::open(&path).unwrap();
         let r = mocapd::cli::resolve(&take, None).unwrap();
         let rate = 240.0;
-        let timed: Vec<mocapd::export::TimedPose<'_>> = r
-            .poses
-            .iter()
-            .map(|p| mocapd::export::TimedPose {
-                t_us: p.t_us,
-                root: p.root,
-                local: &p.local[..],
-            })
-            .collect();
-        let uniform = mocapd::export::uniform_frames(&timed, rate).unwrap();
-        let t0 = r.poses[0].t_us as f64;
-        let mut k = 0;
-        let feet = (0..uniform.len())
-            .map(|f| {
-                let t = t0 + f as f64 * 1e6 / rate;
-                while k + 1 < r.poses.len() && r.poses[k + 1].t_us as f64 <= t {
-                    k += 1;
-                }
-                r.poses[k].feet
-            })
-            .collect();
-        let frames = uniform
+        let (frames, feet) = mocapd::cli::take_frames(&r, rate).unwrap();
+        assert!(feet.is_some(), "the take has foot switches");
+        let frames = frames
             .into_iter()
             .map(|(root, l)| {
                 let mut a = [glam::Quat::IDENTITY; 55];
@@ -1095,7 +1076,7 @@ fn walks() -> &'static [Walk] {
             name: "exo1-walk take",
             skeleton: r.skeleton.unwrap(),
             frames,
-            feet: Some(feet),
+            feet,
             dt: 1.0 / rate,
         };
         vec![clip, take]
