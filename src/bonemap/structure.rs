@@ -183,7 +183,12 @@ fn body(t: &Tree<'_>, p: usize, armless: bool) -> Option<Found> {
     let pos = t.pos;
     // The spine branch holds the chest: the shallowest fork with two arms reaching out on opposite sides.
     let mut best: Option<Torso> = None;
-    for &s in &t.kids[p] {
+    // The spine is one of the fork's few tallest branches; a few chest candidates in it (bounded work on
+    // hostile trees: a few thousand joints with many forks).
+    let mut tall: Vec<usize> = t.kids[p].clone();
+    tall.sort_by_key(|&k| std::cmp::Reverse(t.height[k]));
+    tall.truncate(4);
+    for s in tall {
         if t.height[s] < 3 {
             continue;
         }
@@ -218,10 +223,11 @@ fn body(t: &Tree<'_>, p: usize, armless: bool) -> Option<Found> {
         } else {
             t.below(s)
         };
-        for c in candidates {
-            if !armless && !t.forks(c) {
-                continue;
-            }
+        for c in candidates
+            .into_iter()
+            .filter(|&c| armless || t.forks(c))
+            .take(16)
+        {
             // Up: from between the legs' tops to the chest (two legs chosen below, lowest reaching).
             let mid0 = legs.iter().map(|&l| pos[l]).sum::<Vec3>() / legs.len() as f32;
             let up0 = (pos[c] - mid0).normalize_or_zero();
