@@ -7,7 +7,7 @@ use std::path::Path;
 /// `export --out`, `replay --export` without `--character`: the performer's take.
 pub const TAKE_EXPORT: &[&str] = &["bvh", "fbx"];
 /// `retarget --out`, `replay --character … --export`, `run`/`demo --export`: a take on a character.
-pub const CHARACTER_EXPORT: &[&str] = &["glb", "gltf", "bvh", "fbx"];
+pub const CHARACTER_EXPORT: &[&str] = &["glb", "gltf", "bvh", "fbx", "vrm"];
 /// `synth --out`, `replay --out`, `run`/`demo --record`: takes.
 pub const TAKE: &[&str] = &["mcap"];
 /// `calibrate --out`: a glove calibration.
@@ -67,7 +67,7 @@ mod tests {
                 }
             }
         }
-        assert_eq!(list(CHARACTER_EXPORT), ".glb, .gltf, .bvh or .fbx");
+        assert_eq!(list(CHARACTER_EXPORT), ".glb, .gltf, .bvh, .fbx or .vrm");
         assert_eq!(list(TAKE), ".mcap");
     }
 }

@@ -507,7 +507,7 @@ fn outputs_with_a_foreign_extension_are_refused() {
                 p("d.usd"),
             ],
             "d.usd",
-            ".glb, .gltf, .bvh or .fbx",
+            ".glb, .gltf, .bvh, .fbx or .vrm",
         ),
         (
             vec![
@@ -519,7 +519,7 @@ fn outputs_with_a_foreign_extension_are_refused() {
                 p("e.dae"),
             ],
             "e.dae",
-            ".glb, .gltf, .bvh or .fbx",
+            ".glb, .gltf, .bvh, .fbx or .vrm",
         ),
         (
             vec!["synth".into(), clip.clone(), "--out".into(), p("f.bvh")],
@@ -568,7 +568,7 @@ fn outputs_with_a_foreign_extension_are_refused() {
                 p("j.abc"),
             ],
             "j.abc",
-            ".glb, .gltf, .bvh or .fbx",
+            ".glb, .gltf, .bvh, .fbx or .vrm",
         ),
     ];
     for (args, file, formats) in cases {

@@ -212,7 +212,10 @@ fn mapping_finds_the_humanoid_across_conventions() {
     }
     let r = m.report(&c);
     assert_eq!(r.unmapped_joints, ["Root"], "{}", r.to_text());
-    assert!(r.mapped.iter().any(|(_, _, h)| *h == MappedBy::Keyword));
+    assert!(r
+        .mapped
+        .iter()
+        .any(|(b, _, h)| b == "LeftThumbProximal" && *h == MappedBy::Name));
 
     // BVH characters: CMU (LeftHip = upper leg, LeftShoulder = upper arm) and Bandai-style (_L/_R).
     let cmu = Character::load(Path::new(&format!("{MOTION}/cmu_max_jumping_jacks.bvh"))).unwrap();
@@ -724,7 +727,7 @@ fn retarget_command_writes_glb_and_bvh_and_prints_the_report() {
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains(".glb, .gltf, .bvh or .fbx"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains(".glb, .gltf, .bvh, .fbx or .vrm"));
     assert!(!d.join("jj.obj").exists());
     let _ = std::fs::remove_dir_all(d);
 }

@@ -13,7 +13,9 @@
 //!    orientation), clamped into its own limits;
 //! 4. a planted foot must have its planted point (heel or ball, [`super::Anchor`]) on its anchor: if the
 //!    ankle's limits or the reach left it off by more than the tolerance, DLS over hip and knee (all six axes,
-//!    within their limits) with that point as the effector, the foot held as it is, puts it there.
+//!    within their limits) with that point as the effector, the foot held as it is, puts it there; if the
+//!    leg's limits still hold it off, the foot turns about the ankle (within its limits) onto the anchor and
+//!    the leg follows, a few rounds, so the point stays put instead of sliding and snapping back.
 //!
 //! Before the legs, the hips come down when a planted foot would be out of reach (past the start of the soft
 //! band): by just enough for the farther foot, at once, and back up over [`IkSettings::hip_release_s`], so a
@@ -290,6 +292,28 @@ impl CharacterIk {
         };
         dls.set_effector(world[base].rotation.conjugate() * (here - world[base].position));
         dls_to(dls, rig, at, tol, settings, pose, world, ws, stats);
+        // Still off (the leg's limits hold the ankle away): the foot turns about the ankle, within its own
+        // limits, to keep the planted point on its anchor rather than sliding it, and the leg follows for what
+        // the foot's limits left; a few rounds.
+        for _ in 0..3 {
+            let ankle = world[limb.end].position;
+            let here = world[joint].position + world[joint].rotation * offset;
+            let (from, to) = (here - ankle, at - ankle);
+            if (here - at).length() <= tol || from.length() < 1e-6 || to.length() < 1e-6 {
+                break;
+            }
+            let turn = Quat::from_rotation_arc(from.normalize(), to.normalize());
+            let rot = (turn * world[limb.end].rotation).normalize();
+            pose.rotations[limb.end] = (world[base].rotation.conjugate() * rot).normalize();
+            rig.clamp_joint(pose, limb.end);
+            skel.forward(pose, world);
+            let here = world[joint].position + world[joint].rotation * offset;
+            if (here - at).length() <= tol {
+                break;
+            }
+            dls.set_effector(world[base].rotation.conjugate() * (here - world[base].position));
+            dls_to(dls, rig, at, tol, settings, pose, world, ws, stats);
+        }
     }
 
     /// Two-bone to `target`, limits, DLS refinement of the end if the limits moved it (`refine_end`), and
