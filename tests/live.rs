@@ -397,17 +397,8 @@ fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receive
             p.seq
         );
     }
-    // An export keeps both passes, end to end (`replay --export`, `export`).
-    let timed: Vec<mocapd::export::TimedPose<'_>> = replayed
-        .poses
-        .iter()
-        .map(|p| mocapd::export::TimedPose {
-            t_us: p.t_us,
-            root: p.root,
-            local: &p.local[..],
-        })
-        .collect();
-    let frames = mocapd::export::uniform_frames(&timed, 240.0).unwrap();
+    // An export keeps both passes, each at the time the host received it (`replay --export`, `export`).
+    let (frames, _) = mocapd::cli::take_frames(&replayed, 240.0).unwrap();
     assert!(
         frames.len() + 10 >= take.solved.len() && frames.len() <= take.solved.len() + 10,
         "{} frames exported of {} poses",
