@@ -1750,7 +1750,7 @@ fn glove_take(dir: &Path, model: &str) -> Take {
     if model == "cyberglove22" {
         return Take::open(&Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE)).unwrap();
     }
-    let motion = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/motion");
+    let motion = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/motion");
     let out = dir.join(format!("{model}.mcap"));
     let st = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .arg("synth")
