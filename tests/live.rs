@@ -397,11 +397,15 @@ fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receive
             p.seq
         );
     }
-    // An export keeps both passes, each at the time the host received it (`replay --export`, `export`).
+    // An export keeps both passes, each at the time the host received it (`replay --export`, `export`): as long
+    // as the take really was (the reboot's gap held): every pose, and the host's span within 50 ms (read delays).
     let (frames, _) = mocapd::cli::take_frames(&replayed, 240.0).unwrap();
+    let (first, last) = (replayed.host_ns[0], *replayed.host_ns.last().unwrap());
+    assert!(first > 0 && last > first, "host times {first}..{last}");
+    let real = ((last - first) as f64 / 1e9 * 240.0).round() as usize + 1;
     assert!(
-        frames.len() + 10 >= take.solved.len() && frames.len() <= take.solved.len() + 10,
-        "{} frames exported of {} poses",
+        frames.len() + 10 >= take.solved.len() && frames.len().abs_diff(real) <= 12,
+        "{} frames exported of {} poses over {real} frames of host time",
         frames.len(),
         take.solved.len()
     );
