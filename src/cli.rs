@@ -171,7 +171,7 @@ pub struct SinkArgs {
     /// Send poses over the VMC protocol (OSC/UDP) to HOST:PORT (default 127.0.0.1:39539).
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sinks::vmc::DEFAULT_TARGET)]
     pub vmc: Option<String>,
-    /// VMC frames per second (the newest pose at each tick).
+    /// VMC frames per second at most (each pose on arrival; the newest waiting one when the rate allows).
     #[arg(long, value_name = "HZ", default_value_t = crate::sinks::vmc::DEFAULT_RATE_HZ)]
     pub vmc_rate: f32,
     /// Serve the live feed (Foxglove WebSocket, foxglove.websocket.v1) and the browser page on HOST:PORT (default 127.0.0.1:8765).

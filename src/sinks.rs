@@ -4,10 +4,12 @@
 //! **Overflow policy:** drop-oldest. [`Sinks::push`] never blocks: when a sink's queue is full, the oldest queued
 //! pose is thrown away (counted in [`SinkStats::dropped`]) and the new one goes in, so a sink that catches up
 //! sees the newest poses. Queue messages are `SolvedPose` values (fixed size, `Copy`) in a preallocated
-//! crossbeam ring: the per-pose path allocates nothing, takes no lock and does not log.
+//! crossbeam ring: the per-pose path allocates nothing, takes no lock and does not log. Each sink thread sends on
+//! arrival, paced to its rate by [`pace::recv_paced`] (the one pacing mechanism of every sink).
 
 pub mod body;
 pub mod feed;
+pub mod pace;
 pub mod rokoko;
 pub mod vmc;
 pub mod vrchat;
@@ -15,11 +17,10 @@ pub mod web;
 
 use crate::solver::SolvedPose;
 use anyhow::Context;
-use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError, TrySendError};
+use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
-use std::time::Duration;
 
 /// Poses queued per sink: 0.25 s at 1000 Hz.
 pub const SINK_QUEUE: usize = 256;
@@ -33,6 +34,8 @@ pub struct SinkStats {
     pub queued: AtomicU64,
     /// Poses thrown away because the sink's queue was full (drop-oldest).
     pub dropped: AtomicU64,
+    /// Poses the sink's pacing replaced by a newer one before its rate allowed a send ([`pace`]).
+    pub superseded: AtomicU64,
     /// Units the sink delivered (for VMC: frames sent whole).
     pub sent: AtomicU64,
     /// Delivery failures the sink counted and survived (for VMC: UDP send errors, `refused` ones included).
@@ -171,58 +174,6 @@ impl Sinks {
         self.lanes.clear();
         for t in self.threads.drain(..) {
             let _ = t.join();
-        }
-    }
-}
-
-/// The fixed rate at which a sink sends the newest pose (VMC, the web feed).
-#[derive(Debug, Clone)]
-pub struct Ticker {
-    period: Duration,
-    next: std::time::Instant,
-}
-
-impl Ticker {
-    pub fn new(rate_hz: f32) -> Self {
-        Ticker {
-            period: Duration::from_secs_f32(1.0 / rate_hz),
-            next: std::time::Instant::now(),
-        }
-    }
-
-    /// How long a tick may wait for a pose: one period, at most 50 ms (so `stop` is seen).
-    pub fn wait(&self) -> Duration {
-        self.period.min(Duration::from_millis(50))
-    }
-
-    /// True when a tick is due (and schedules the next; a late tick does not cause a burst); otherwise sleeps
-    /// towards it, at most 50 ms, and returns false so the caller checks `stop` again.
-    pub fn due(&mut self) -> bool {
-        let now = std::time::Instant::now();
-        if now < self.next {
-            std::thread::sleep((self.next - now).min(Duration::from_millis(50)));
-            return false;
-        }
-        self.next += self.period;
-        if self.next < now {
-            self.next = now + self.period;
-        }
-        true
-    }
-}
-
-/// Waits up to `wait` for a pose, then drains the queue: the newest pose, if any came; `None` once the queue is
-/// closed and empty.
-pub fn newest(rx: &Receiver<SolvedPose>, wait: Duration) -> Option<Option<SolvedPose>> {
-    let mut last = match rx.recv_timeout(wait) {
-        Ok(p) => p,
-        Err(crossbeam_channel::RecvTimeoutError::Timeout) => return Some(None),
-        Err(crossbeam_channel::RecvTimeoutError::Disconnected) => return None,
-    };
-    loop {
-        match rx.try_recv() {
-            Ok(p) => last = p,
-            Err(TryRecvError::Empty | TryRecvError::Disconnected) => return Some(Some(last)),
         }
     }
 }

@@ -6,7 +6,6 @@ use super::feed::LiveFeed;
 use super::SinkStats;
 use crate::humanoid::{self, Proportions, BONES};
 use crate::skeleton::Skeleton;
-use crate::solver::SolvedPose;
 use anyhow::Context;
 use glam::{Quat, Vec3};
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
@@ -194,33 +193,6 @@ pub fn unity_position(p: Vec3) -> Vec3 {
 /// Our rotation in Unity's frame (X mirrored): (x, y, z, w) -> (x, -y, -z, w).
 pub fn unity_rotation(q: Quat) -> Quat {
     Quat::from_xyzw(q.x, -q.y, -q.z, q.w)
-}
-
-/// Runs a ticking sink: at each tick of `rate_hz` the newest pose, if new, goes to `send` (true: delivered whole).
-pub fn run_ticker(
-    rate_hz: f32,
-    rx: &crossbeam_channel::Receiver<SolvedPose>,
-    stop: &std::sync::atomic::AtomicBool,
-    stats: &SinkStats,
-    mut send: impl FnMut(&SolvedPose) -> bool,
-) {
-    let mut tick = super::Ticker::new(rate_hz);
-    let mut last_seq = None;
-    while !stop.load(Ordering::Relaxed) {
-        if !tick.due() {
-            continue;
-        }
-        match super::newest(rx, tick.wait()) {
-            Some(Some(p)) if last_seq != Some(p.seq) => {
-                last_seq = Some(p.seq);
-                if send(&p) {
-                    stats.sent.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-            Some(_) => {}
-            None => break,
-        }
-    }
 }
 
 #[cfg(test)]

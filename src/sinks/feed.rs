@@ -13,7 +13,7 @@ use serde::Serialize;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
-/// Sensor frames queued: 64 ms at 1000 Hz (the web sink takes the newest per device each tick).
+/// Sensor frames queued: 64 ms at 1000 Hz (the web sink takes the newest per device at each send).
 pub const SENSOR_QUEUE: usize = 64;
 /// Control actions queued.
 pub const CONTROL_QUEUE: usize = 8;

@@ -18,7 +18,7 @@
 //! buffer from it), at most [`MAX_DATAGRAM`] bytes (Unreal and Blender receive into 32 KiB); a larger frame is
 //! not sent and counts as an error. Rate: at most 100 Hz (Blender reads at most 100 datagrams a second).
 
-use super::body::{run_ticker, unity_position, unity_rotation, BodySource, Sender};
+use super::body::{unity_position, unity_rotation, BodySource, Sender};
 use super::feed::LiveFeed;
 use super::{Sink, SinkStats};
 use crate::humanoid::bone_index;
@@ -380,7 +380,7 @@ impl Sink for RokokoSender {
         stats: &SinkStats,
     ) {
         let (enc, body, sender) = (&mut self.enc, &mut self.body, &self.sender);
-        run_ticker(self.cfg.rate_hz, rx, stop, stats, |p| {
+        super::pace::run_paced(self.cfg.rate_hz, rx, stop, stats, |p| {
             body.refresh();
             if !body.ready() {
                 return false;

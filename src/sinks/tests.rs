@@ -5,6 +5,7 @@ use super::*;
 use crate::humanoid::BONES;
 use glam::{Quat, Vec3};
 use rosc::{OscPacket, OscType};
+use std::time::Duration;
 
 /// A sink that takes nothing until released, then records every pose left in its queue.
 struct Stuck {

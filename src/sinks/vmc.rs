@@ -1,5 +1,5 @@
 //! The VMC protocol sender (OSC over UDP, we are the Performer): `/VMC/Ext/Root/Pos`, a `/VMC/Ext/Bone/Pos` per
-//! HumanBodyBones bone, `/VMC/Ext/OK` and `/VMC/Ext/T` each frame, at a set rate (the newest pose each tick).
+//! HumanBodyBones bone, `/VMC/Ext/OK` and `/VMC/Ext/T` each frame, at most a set rate: each pose on arrival, the newest waiting one when the rate allows ([`super::pace`]).
 //!
 //! Frames: ours is right-handed, Y up, facing +Z with the performer's left at +X; Unity's is left-handed with +X
 //! right. The conversion mirrors X: position (x,y,z) → (−x,y,z), rotation (x,y,z,w) → (x,−y,−z,w), which keeps
@@ -12,7 +12,7 @@
 //! Other bones' positions are the rest offsets of a 1.75 m humanoid template (receivers apply rotations; EVMC4U
 //! applies positions only with position sync on).
 
-use super::{newest, Sink, SinkStats};
+use super::{Sink, SinkStats};
 use crate::humanoid::{self, Proportions, BONES};
 use crate::solver::SolvedPose;
 use anyhow::Context;
@@ -261,22 +261,7 @@ impl Sink for VmcSender {
         stop: &AtomicBool,
         stats: &SinkStats,
     ) {
-        let mut tick = crate::sinks::Ticker::new(self.cfg.rate_hz);
-        let mut last_seq = None;
-        while !stop.load(Ordering::Relaxed) {
-            if !tick.due() {
-                continue;
-            }
-            match newest(rx, tick.wait()) {
-                Some(Some(p)) if last_seq != Some(p.seq) => {
-                    last_seq = Some(p.seq);
-                    if self.send(&p, stats) {
-                        stats.sent.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
-                Some(_) => {}
-                None => break,
-            }
-        }
+        let rate = self.cfg.rate_hz;
+        super::pace::run_paced(rate, rx, stop, stats, |p| self.send(p, stats));
     }
 }

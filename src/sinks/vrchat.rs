@@ -10,7 +10,7 @@
 //! once calibrated (the 1.75 m template before). One OSC message per datagram (no bundles), float32 only; the
 //! socket is non-blocking, so a receiver that is slow or gone costs counted send errors, never a stall.
 
-use super::body::{run_ticker, unity_position, unity_rotation, Body, BodySource, Sender};
+use super::body::{unity_position, unity_rotation, Body, BodySource, Sender};
 use super::feed::LiveFeed;
 use super::{Sink, SinkStats};
 use crate::bvh::{quat_to_euler, Channel};
@@ -174,7 +174,7 @@ impl Sink for VrchatSender {
         stats: &SinkStats,
     ) {
         let (body, sender, prev) = (&mut self.body, &self.sender, &mut self.prev);
-        run_ticker(self.cfg.rate_hz, rx, stop, stats, |p| {
+        super::pace::run_paced(self.cfg.rate_hz, rx, stop, stats, |p| {
             body.refresh();
             if !body.ready() {
                 return false;

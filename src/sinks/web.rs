@@ -3,8 +3,8 @@
 //! the browser page (`GET /`), its status (`GET /api/status`) and its control actions (`POST /api/calibrate`,
 //! `/api/record/start`, `/api/record/stop`).
 //!
-//! Threads: the sink thread (fed by [`super::Sinks`]) encodes the newest pose at a set rate, the newest sensor
-//! frames and each new status once, and hands them to every client's queue; one thread accepts; each client has
+//! Threads: the sink thread (fed by [`super::Sinks`]) encodes each pose as it arrives, paced to a set rate
+//! ([`super::pace`]: the newest waiting pose when the rate allows), the newest sensor frames and each new status once, and hands them to every client's queue; one thread accepts; each client has
 //! its own thread, at most [`MAX_CLIENTS`]. **Overflow policy:** each client's queue holds [`CLIENT_QUEUE`]
 //! messages and drops the oldest when full; a client whose socket stops taking bytes has its messages dropped
 //! once its WebSocket write buffer holds [`MAX_WRITE_BUFFER`] bytes (sockets are non-blocking). Both count into
@@ -23,7 +23,8 @@ pub use http::{parse_head, read_head, tokens_equal, HeadError, Policy, Request, 
 pub use protocol::{client_op, message_data, ClientOp, MESSAGE_HEADER, SUBPROTOCOL};
 
 use super::feed::{Control, LiveFeed, SensorFrame};
-use super::{newest, Sink, SinkStats};
+use super::pace::{recv_paced, Paced, Pacer, STOP_POLL};
+use super::{Sink, SinkStats};
 use crate::foxglove::{self, TfEncoder};
 use crate::live::wall_ns;
 use crate::solver::SolvedPose;
@@ -45,7 +46,7 @@ pub const DEFAULT_LISTEN: &str = "127.0.0.1:8765";
 pub const MAX_CLIENTS: usize = 16;
 /// Messages queued per WebSocket client (drop-oldest).
 pub const CLIENT_QUEUE: usize = 64;
-/// `/tf` messages per second by default (the newest pose each tick).
+/// `/tf` messages per second by default (each pose on arrival, paced to this rate).
 pub const DEFAULT_RATE_HZ: f32 = 60.0;
 /// Bytes a client's WebSocket may hold unsent before its messages are dropped.
 pub const MAX_WRITE_BUFFER: usize = 1 << 20;
@@ -294,7 +295,10 @@ impl Sink for WebSink {
 
     fn run(&mut self, rx: &Receiver<SolvedPose>, stop: &AtomicBool, stats: &SinkStats) {
         let feed = self.shared.feed.clone();
-        let mut tick = crate::sinks::Ticker::new(self.rate_hz);
+        let mut pacer = Pacer::new(self.rate_hz);
+        // With no pose coming, sensors and status still go out at the feed's rate.
+        let idle = pacer.period().min(STOP_POLL);
+        let mut inbox = rx;
         let mut skel_seq = feed.skeleton_seq.load(Ordering::Acquire);
         let mut enc = feed
             .skeleton()
@@ -303,15 +307,15 @@ impl Sink for WebSink {
         let mut sensors: [Option<SensorFrame>; MAX_DEVICES] = [None; MAX_DEVICES];
         let mut devices = feed.devices();
         let mut devices_seq = feed.devices_seq.load(Ordering::Acquire);
-        let mut last_seq = None;
         while !stop.load(Ordering::Relaxed) {
-            if !tick.due() {
-                continue;
-            }
+            let paced = recv_paced(&mut inbox, &mut pacer, stop, idle);
             let now_ns = wall_ns();
-            match newest(rx, tick.wait()) {
-                Some(Some(p)) if last_seq != Some(p.seq) => {
-                    last_seq = Some(p.seq);
+            match paced {
+                Paced::Send {
+                    item: p,
+                    superseded,
+                } => {
+                    stats.superseded.fetch_add(superseded, Ordering::Relaxed);
                     let s = feed.skeleton_seq.load(Ordering::Acquire);
                     if s != skel_seq {
                         skel_seq = s;
@@ -323,8 +327,8 @@ impl Sink for WebSink {
                     self.broadcast(CHANNEL_TF, now_ns, payload);
                     stats.sent.fetch_add(1, Ordering::Relaxed);
                 }
-                Some(_) => {}
-                None => break,
+                Paced::Idle => {}
+                Paced::Closed => break,
             }
             let d = feed.devices_seq.load(Ordering::Acquire);
             if d != devices_seq {
