@@ -1,6 +1,7 @@
 //! End-to-end latency: a suit sample's last byte written to the pseudo-terminal → the VMC datagram carrying its
-//! pose received on a loopback UDP socket, at 1000 Hz with two gloves, every sink on (VMC, and the web sink with a
-//! Foxglove client subscribed to every channel and reading) and recording on. `cargo bench --bench latency`.
+//! pose received on a loopback UDP socket, with two gloves, every sink on (VMC, and the web sink with a Foxglove
+//! client subscribed to every channel and reading) and recording on, the suit at 1000 Hz with VMC at 1000, 120 and
+//! 60 Hz, and the suit at 240 Hz with VMC at 60 Hz. `cargo bench --bench latency`.
 //!
 //! The suit emulator writes through a wrapper that stamps `Instant::now()` right after each write returns and
 //! decodes the frame it wrote, so every SAMPLE has a write time keyed by its seq. The capture's sink closure stamps
@@ -8,8 +9,12 @@
 //! stamps each datagram right after `recv` returns; on loopback that is within microseconds of `send_to` (the
 //! kernel hands the datagram over synchronously; the receiver is blocked in `recv`). A datagram is matched to its
 //! pose by the Hips message's seven floats (position and rotation, bit for bit), and checked against
-//! `/VMC/Ext/T` (suit time since the first frame sent). The VMC sender sends the newest pose each tick: samples
-//! whose pose was replaced before a tick are counted as superseded, not timed.
+//! `/VMC/Ext/T` (suit time since the first frame sent). The VMC sender sends each pose on arrival when its rate
+//! allows, else the newest waiting one the moment it does (`sinks::pace`): the end-to-end figures include that
+//! pacing wait. Samples whose pose was replaced by a newer one before it could go are superseded: they are not
+//! in the sent rows, but the "every sample" row times each measured sample to the first datagram carrying its
+//! pose or a newer one (how stale the receiver's view is; at a sink rate below the suit's this is about half a
+//! sink period by construction, whatever the pacing).
 //!
 //! Baseline, same process: the bare pty round trip (a SAMPLE frame written on the master, read on the slave
 //! through the same `SerialTransport`), paced at 1000 Hz. The table gives our latency ÷ the baseline's.
@@ -133,6 +138,7 @@ struct Stats {
     p99: f64,
     p999: f64,
     max: f64,
+    mean: f64,
 }
 
 fn stats(mut us: Vec<f64>) -> Stats {
@@ -140,6 +146,7 @@ fn stats(mut us: Vec<f64>) -> Stats {
         return Stats::default();
     }
     us.sort_by(f64::total_cmp);
+    let mean = us.iter().sum::<f64>() / us.len() as f64;
     let q = |p: f64| us[((p * (us.len() - 1) as f64).round() as usize).min(us.len() - 1)];
     Stats {
         n: us.len(),
@@ -147,6 +154,7 @@ fn stats(mut us: Vec<f64>) -> Stats {
         p99: q(0.99),
         p999: q(0.999),
         max: *us.last().unwrap(),
+        mean,
     }
 }
 
@@ -277,7 +285,10 @@ fn glove(
 
 /// One live run's figures.
 struct Run {
+    suit_hz: u16,
     vmc_rate: f32,
+    /// Every measured sample → the first datagram carrying its pose or a newer one.
+    fresh: Stats,
     /// Binary (Foxglove Message Data) frames the reading web client received.
     web_messages: u64,
     /// Samples written in the measured window.
@@ -303,6 +314,7 @@ struct Run {
 static NEVER: AtomicBool = AtomicBool::new(false);
 
 fn live_run(
+    suit_hz: u16,
     samples: Vec<mocap_drivers::exo1::Sample>,
     desc: mocap_drivers::exo1::Descriptor,
     t0_us: u32,
@@ -376,7 +388,7 @@ fn live_run(
         .expect("web sink");
     let web_client = foxglove_client(web.addr(), rx_stop.clone());
     sinks.spawn(web, SINK_QUEUE).expect("web sink thread");
-    let take = dir.join(format!("latency-{vmc_rate}.mcap"));
+    let take = dir.join(format!("latency-{suit_hz}-{vmc_rate}.mcap"));
     let _ = std::fs::remove_file(&take);
     let opts = CaptureOptions {
         record: Some(take.clone()),
@@ -447,6 +459,10 @@ fn live_run(
         sent_at.entry(p.seq).or_insert(*at);
     }
     let pose_at: HashMap<u64, Instant> = pushed.iter().map(|p| (p.seq, p.at)).collect();
+    // Datagrams by their pose's seq (sends go in seq order), to find the first one at least as new as a sample.
+    let mut sent_seq: Vec<(u64, Instant)> = sent_at.iter().map(|(&s, &a)| (s, a)).collect();
+    sent_seq.sort_unstable_by_key(|&(s, _)| s);
+    let mut fresh = Vec::new();
     // The capture's seq is the suit's, unwrapped from its first sample (one run is far shorter than a wrap).
     let first_write = stamps.first().map(|s| s.1).expect("the suit wrote samples");
     let last_write = stamps.last().map(|s| s.1).unwrap();
@@ -463,6 +479,10 @@ fn live_run(
             continue;
         }
         n += 1;
+        let i = sent_seq.partition_point(|&(s, _)| s < seq);
+        if let Some(&(_, a)) = sent_seq.get(i) {
+            fresh.push(us(a.saturating_duration_since(w)));
+        }
         match (pose_at.get(&seq), sent_at.get(&seq)) {
             (None, _) => no_pose += 1,
             (Some(pa), None) => {
@@ -477,7 +497,9 @@ fn live_run(
         }
     }
     Run {
+        suit_hz,
         vmc_rate,
+        fresh: stats(fresh),
         samples: n,
         end_to_end: stats(e2e),
         superseded,
@@ -504,46 +526,56 @@ fn live_run(
 
 fn row(name: &str, s: &Stats) -> String {
     format!(
-        "{name:<44} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
-        s.n, s.p50, s.p99, s.p999, s.max
+        "{name:<52} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+        s.n, s.p50, s.p99, s.p999, s.max, s.mean
     )
 }
+
+/// (suit Hz, VMC Hz) of each run.
+const RUNS: [(u16, f32); 4] = [(1000, 1000.0), (1000, 120.0), (1000, 60.0), (240, 60.0)];
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let bvh =
         mocapd::bvh::Bvh::from_path(&root.join("tests/data/motion/cmu_max_131_01_mj_walk.bvh"))
             .expect("the walk clip in tests/data/motion");
-    let mut descriptor = mocap_drivers::exo1::default_layout();
-    descriptor.ident.rate_hz = RATE_HZ;
-    let opts = SynthOptions {
-        rate_hz: RATE_HZ,
-        seconds: Some(20.0),
-        descriptor,
-        ..SynthOptions::default()
+    let session = |hz: u16| {
+        let mut descriptor = mocap_drivers::exo1::default_layout();
+        descriptor.ident.rate_hz = hz;
+        let opts = SynthOptions {
+            rate_hz: hz,
+            seconds: Some(20.0),
+            descriptor,
+            ..SynthOptions::default()
+        };
+        let s = synth::synthesize(&bvh, "walk", &opts).expect("synth");
+        let (desc, samples) =
+            live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).expect("suit session");
+        (desc, samples, s.options.suit_t0_us)
     };
-    let s = synth::synthesize(&bvh, "walk", &opts).expect("synth");
-    let (desc, samples) =
-        live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).expect("suit session");
-    let t0 = s.options.suit_t0_us;
+    let sessions: HashMap<u16, _> = [RATE_HZ, 240]
+        .into_iter()
+        .map(|hz| (hz, session(hz)))
+        .collect();
     let dir = std::env::temp_dir().join(format!("mocapd-latency-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
 
     let load_before = loadavg();
     let mut runs = Vec::new();
-    for rate in [1000.0, mocapd::sinks::vmc::DEFAULT_RATE_HZ] {
+    for (suit_hz, rate) in RUNS {
+        let (desc, samples, t0) = &sessions[&suit_hz];
         // A baseline right before each run, so each ratio compares like with like on a shared machine.
         eprintln!(
             "latency: baseline, bare pty round trip, {BASELINE_FRAMES} frames at {RATE_HZ} Hz ..."
         );
         let base = baseline(samples[samples.len() / 2]);
         eprintln!(
-            "latency: suit at {RATE_HZ} Hz + CyberGlove 22 + OpenGloves, recording, sinks on, VMC at {rate} Hz, {:.1} s ...",
+            "latency: suit at {suit_hz} Hz + CyberGlove 22 + OpenGloves, recording, sinks on, VMC at {rate} Hz, {:.1} s ...",
             (WARMUP + MEASURE + TAIL).as_secs_f32()
         );
         runs.push((
             base,
-            live_run(samples.clone(), desc.clone(), t0, rate, &dir),
+            live_run(suit_hz, samples.clone(), desc.clone(), *t0, rate, &dir),
         ));
     }
     let load_after = loadavg();
@@ -552,43 +584,59 @@ fn main() {
     println!();
     println!("Latency, suit sample's last byte written to the pty → VMC datagram with its pose received on loopback UDP");
     println!(
-        "(suit {RATE_HZ} Hz, two gloves, recording on; µs; warm-up {} s excluded; load average {load_before} before, {load_after} after, on {} cores)",
+        "(two gloves, recording on, every sink on; µs; the pacing wait included; warm-up {} s excluded; load average {load_before} before, {load_after} after, on {} cores)",
         WARMUP.as_secs(),
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
     println!();
     println!(
-        "{:<44} {:>7} {:>9} {:>9} {:>9} {:>9}",
-        "path", "n", "p50", "p99", "p99.9", "max"
+        "{:<52} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "path", "n", "p50", "p99", "p99.9", "max", "mean"
     );
     for (base, r) in &runs {
-        println!("{}", row("baseline: bare pty round trip", base));
+        let name = format!("suit {} Hz, VMC {} Hz", r.suit_hz, r.vmc_rate);
+        println!("{}", row("baseline: bare pty round trip (1000 Hz)", base));
         println!(
             "{}",
-            row(&format!("end to end, VMC {} Hz", r.vmc_rate), &r.end_to_end)
+            row(&format!("{name}: end to end, sent poses"), &r.end_to_end)
         );
         println!("{}", row("  write → pose handed to the sinks", &r.to_pose));
-        println!("{}", row("  pose → datagram received", &r.to_datagram));
+        println!(
+            "{}",
+            row(
+                "  pose → datagram (queue, pacing wait, send)",
+                &r.to_datagram
+            )
+        );
+        println!(
+            "{}",
+            row("  every sample → first datagram as new", &r.fresh)
+        );
     }
     println!();
     println!(
-        "{:<44} {:>9} {:>9} {:>9}",
-        "ratio to the baseline before it", "p50", "p99", "p99.9"
+        "{:<52} {:>9} {:>9} {:>9} {:>9}",
+        "end to end, sent poses, over the baseline", "p50", "p99", "p99.9", "mean"
     );
     for (base, r) in &runs {
         let e = &r.end_to_end;
         println!(
-            "{:<44} {:>8.1}x {:>8.1}x {:>8.1}x",
-            format!("end to end, VMC {} Hz", r.vmc_rate),
-            e.p50 / base.p50,
-            e.p99 / base.p99,
-            e.p999 / base.p999
+            "{:<52} {:>9} {:>9} {:>9} {:>9}",
+            format!(
+                "suit {} Hz, VMC {} Hz: added µs (ratio)",
+                r.suit_hz, r.vmc_rate
+            ),
+            format!("{:.0} ({:.1}x)", e.p50 - base.p50, e.p50 / base.p50),
+            format!("{:.0} ({:.1}x)", e.p99 - base.p99, e.p99 / base.p99),
+            format!("{:.0} ({:.1}x)", e.p999 - base.p999, e.p999 / base.p999),
+            format!("{:.0} ({:.1}x)", e.mean - base.mean, e.mean / base.mean),
         );
     }
     println!();
     for (_, r) in &runs {
         println!(
-            "VMC {} Hz: {} samples measured: {} sent (timed), {} superseded by a newer pose before a tick, {} never solved; {} datagrams, {} unmatched, {} with /VMC/Ext/T off their pose's suit time",
+            "suit {} Hz, VMC {} Hz: {} samples measured: {} sent (timed), {} superseded by a newer pose before the rate allowed a send, {} never solved; {} datagrams, {} unmatched, {} with /VMC/Ext/T off their pose's suit time",
+            r.suit_hz,
             r.vmc_rate,
             r.samples,
             r.end_to_end.n,
