@@ -224,10 +224,12 @@ mod tests {
         Duration::from_secs_f64(v / 1000.0)
     }
 
+    /// (sink Hz, arrivals in ms, expected sends as (ms, pose index)).
+    type Case = (f32, &'static [f64], &'static [(f64, usize)]);
+
     #[test]
     fn poses_go_on_arrival_when_the_rate_allows_else_the_newest_when_it_does() {
-        // (sink Hz, arrivals in ms, expected sends as (ms, pose index)).
-        let cases: &[(f32, &[f64], &[(f64, usize)])] = &[
+        let cases: &[Case] = &[
             // Each pose after a quiet time goes at once.
             (
                 60.0,
