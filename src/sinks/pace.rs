@@ -2,11 +2,12 @@
 //! VRChat): a pose goes out the moment it arrives if the sink's rate allows it; otherwise the newest waiting pose
 //! goes out the moment the rate allows. There is no ticker, so no tick phase to wait for.
 //!
-//! **Rule:** each send moves the next allowed time one period on from the previous allowed time; when that is
-//! already past (the pose came after a quiet time, or it is the first), one period on from this send. Sends keep
-//! to a grid while poses keep coming (never more than k + 1 sends in any k periods, so the long-run rate never exceeds the configured one),
-//! and a pose after a quiet time leaves at once. With poses at 240 Hz and a 60 Hz sink, the grid locks onto the
-//! arrivals: a sent pose waits at most one source period, not one sink period.
+//! **Rule:** sends keep to a fixed grid, one period apart from the first send: at most one send in each grid
+//! interval. A pose goes at once if its interval has had no send yet (so a pose after a quiet time leaves at once);
+//! otherwise the newest waiting pose goes at the start of the next interval. Never more than k + 1 sends in any k
+//! periods, so the long-run rate never exceeds the configured one. A late pose (a scheduling hiccup) does not shift
+//! the grid, so the poses after it do not wait; with poses at 240 Hz and a 60 Hz sink, a sent pose waits less than
+//! one source period, not one sink period.
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, TryRecvError};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -44,9 +45,13 @@ impl Pacer {
         match self.next {
             Some(next) if now < next => Some(next - now),
             next => {
-                // Late by less than a period: keep the grid (catch up); later (or the first send): a new grid here.
+                // The start of the grid interval after the one `now` is in.
                 self.next = Some(match next {
-                    Some(n) if n + self.period > now => n + self.period,
+                    Some(n) if !self.period.is_zero() => {
+                        let p = self.period.as_nanos();
+                        let k = (now - n).as_nanos() / p + 1;
+                        n + Duration::from_nanos(u64::try_from(k * p).unwrap_or(u64::MAX))
+                    }
                     _ => now + self.period,
                 });
                 None
@@ -236,16 +241,41 @@ mod tests {
                 &[0.0, 100.0, 250.5],
                 &[(0.0, 0), (100.0, 1), (250.5, 2)],
             ),
-            // A burst: the first at once, then only the newest, when the period has passed.
+            // A burst: the first at once, then only the newest, at the next grid time.
             (100.0, &[0.0, 1.0, 2.0, 3.0], &[(0.0, 0), (10.0, 3)]),
+            (
+                100.0,
+                &[0.0, 1.0, 2.0, 3.0, 10.5, 11.0, 12.0],
+                &[(0.0, 0), (10.0, 3), (20.0, 6)],
+            ),
             // Slower than the rate: every pose at its arrival.
             (
                 1000.0,
                 &[0.0, 4.0, 8.5, 12.0],
                 &[(0.0, 0), (4.0, 1), (8.5, 2), (12.0, 3)],
             ),
-            // A pose that arrives between allowed times waits for the next one, not for a tick.
-            (50.0, &[0.0, 5.0, 30.0], &[(0.0, 0), (20.0, 1), (40.0, 2)]),
+            // A late pose (two come at once after a hiccup): the second waits for the next grid time, the ones
+            // after it do not wait.
+            (
+                1000.0,
+                &[0.0, 1.0, 2.0, 3.3, 3.31, 5.0, 6.0, 7.0],
+                &[
+                    (0.0, 0),
+                    (1.0, 1),
+                    (2.0, 2),
+                    (3.3, 3),
+                    (4.0, 4),
+                    (5.0, 5),
+                    (6.0, 6),
+                    (7.0, 7),
+                ],
+            ),
+            // Poses faster than the rate: the newest goes at each grid time, not at a tick's.
+            (
+                50.0,
+                &[0.0, 5.0, 10.0, 30.0, 45.0],
+                &[(0.0, 0), (20.0, 2), (40.0, 3), (60.0, 4)],
+            ),
         ];
         for (rate, arrivals, want) in cases {
             let arr: Vec<Duration> = arrivals.iter().map(|&a| ms(a)).collect();
@@ -259,8 +289,8 @@ mod tests {
 
     #[test]
     fn superseded_poses_are_counted() {
-        let sent = simulate(100.0, &[0.0, 1.0, 2.0, 3.0].map(ms));
-        assert_eq!(sent.iter().map(|s| s.2).sum::<u64>(), 2);
+        let sent = simulate(100.0, &[0.0, 1.0, 2.0, 3.0, 4.0].map(ms));
+        assert_eq!(sent.iter().map(|s| s.2).sum::<u64>(), 3);
     }
 
     /// Poses at `src_hz` with a deterministic jitter of up to ±`jitter_ms`, for `seconds`.
