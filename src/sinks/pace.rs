@@ -5,9 +5,11 @@
 //! **Rule:** sends keep to a fixed grid, one period apart from the first send: at most one send in each grid
 //! interval. A pose goes at once if its interval has had no send yet (so a pose after a quiet time leaves at once);
 //! otherwise the newest waiting pose goes at the start of the next interval. Never more than k + 1 sends in any k
-//! periods, so the long-run rate never exceeds the configured one. A late pose (a scheduling hiccup) does not shift
-//! the grid, so the poses after it do not wait; with poses at 240 Hz and a 60 Hz sink, a sent pose waits less than
-//! one source period, not one sink period.
+//! periods, so the long-run rate never exceeds the configured one. A pose late within its own interval (a
+//! scheduling hiccup) does not shift the grid, so the poses after it do not wait; with poses at 240 Hz and a 60 Hz
+//! sink, a sent pose waits less than one source period (a fixed offset, set by the grid's phase), not one sink
+//! period. Known limit: with the sink rate equal to the source's, a pose late into the next interval makes the
+//! following poses wait until an interval goes unused (two poses superseded into one send).
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, TryRecvError};
 use std::sync::atomic::{AtomicBool, Ordering};
