@@ -11,6 +11,7 @@ pub mod body;
 pub mod feed;
 pub mod pace;
 pub mod rokoko;
+pub mod udp;
 pub mod vmc;
 pub mod vrchat;
 pub mod web;
@@ -42,7 +43,7 @@ pub struct SinkStats {
     pub errors: AtomicU64,
     /// Of `errors`, the sends refused because nothing listens at the target (VMC: ICMP port unreachable).
     pub refused: AtomicU64,
-    /// Nothing listens at the sink's target: its sends keep being refused (VMC: within `vmc::NO_RECEIVER_HOLD`).
+    /// Nothing listens at the sink's target: its sends keep being refused (within `udp::NO_RECEIVER_HOLD`).
     pub no_receiver: AtomicBool,
     /// Messages a slow client of the sink could not take (the web sink: each client's drop-oldest queue).
     pub lagged: AtomicU64,

@@ -416,7 +416,7 @@ fn vrchat_trackers_reach_python_osc_in_vrchats_frame_at_the_rate() {
     );
 }
 
-/// Receivers that are gone: the capture still solves and records every sample, the senders count their errors.
+/// Receivers that are gone: the capture still solves and records every sample, the senders say `no receiver`.
 #[test]
 fn rokoko_and_vrchat_with_nobody_listening_never_cost_a_sample() {
     let d = tmp("gone");
@@ -454,8 +454,12 @@ fn rokoko_and_vrchat_with_nobody_listening_never_cost_a_sample() {
             .lines()
             .find(|l| l.starts_with(&format!("{sink} sent ")))
             .unwrap_or_else(|| panic!("no {sink} counters: {err}"));
-        let errors: u64 = l.rsplit(' ').next().unwrap().parse().unwrap();
-        assert!(errors > 0, "{l}: refused datagrams are counted");
+        // Refused datagrams are counted, and shown as "no receiver", not as an error count that grows every
+        // frame (the same as VMC).
+        assert!(
+            l.ends_with(" no receiver") && !l.contains("errors"),
+            "{l}: nobody listens"
+        );
     }
     let _ = std::fs::remove_dir_all(d);
 }

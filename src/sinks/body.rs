@@ -3,12 +3,11 @@
 //! positions of a pose by forward kinematics, plus the UDP socket they send from.
 
 use super::feed::LiveFeed;
-use super::SinkStats;
 use crate::humanoid::{self, Proportions, BONES};
 use crate::skeleton::Skeleton;
 use anyhow::Context;
 use glam::{Quat, Vec3};
-use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
+use std::net::{SocketAddr, ToSocketAddrs};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
@@ -140,49 +139,6 @@ pub fn resolve(target: &str, what: &str) -> anyhow::Result<SocketAddr> {
         .with_context(|| format!("{what} target {target:?}: not HOST:PORT"))?
         .next()
         .with_context(|| format!("{what} target {target:?}: no address"))
-}
-
-/// A non-blocking UDP socket connected to one receiver: a receiver that is slow or gone costs counted send
-/// errors, never a stall.
-pub struct Sender {
-    socket: UdpSocket,
-}
-
-impl Sender {
-    pub fn new(target: SocketAddr, what: &str) -> anyhow::Result<Self> {
-        let local: SocketAddr = if target.is_ipv4() {
-            "0.0.0.0:0".parse()?
-        } else {
-            "[::]:0".parse()?
-        };
-        let socket =
-            UdpSocket::bind(local).with_context(|| format!("opening a UDP socket for {what}"))?;
-        socket
-            .set_nonblocking(true)
-            .with_context(|| format!("making the {what} socket non-blocking"))?;
-        // Connected, so that a receiver that has gone (ICMP port unreachable) shows as a send error to count.
-        socket
-            .connect(target)
-            .with_context(|| format!("setting the {what} target {target}"))?;
-        Ok(Sender { socket })
-    }
-
-    /// Sends one datagram; false (and counted in `errors`) if it did not go.
-    pub fn send(&self, datagram: &[u8], stats: &SinkStats) -> bool {
-        match self.socket.send(datagram) {
-            Ok(_) => true,
-            // The refusal of an earlier datagram comes back on this send, which then did not go: counted, and
-            // sent again so a receiver that is back gets it.
-            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {
-                stats.errors.fetch_add(1, Ordering::Relaxed);
-                self.socket.send(datagram).is_ok()
-            }
-            Err(_) => {
-                stats.errors.fetch_add(1, Ordering::Relaxed);
-                false
-            }
-        }
-    }
 }
 
 /// Our right-handed vector in Unity's left-handed frame (X mirrored), as the VMC sender converts.

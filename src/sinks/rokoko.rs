@@ -18,8 +18,9 @@
 //! buffer from it), at most [`MAX_DATAGRAM`] bytes (Unreal and Blender receive into 32 KiB); a larger frame is
 //! not sent and counts as an error. Rate: at most 100 Hz (Blender reads at most 100 datagrams a second).
 
-use super::body::{unity_position, unity_rotation, BodySource, Sender};
+use super::body::{unity_position, unity_rotation, BodySource};
 use super::feed::LiveFeed;
+use super::udp::Sender;
 use super::{Sink, SinkStats};
 use crate::humanoid::bone_index;
 use crate::solver::SolvedPose;

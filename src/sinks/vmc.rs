@@ -12,15 +12,15 @@
 //! Other bones' positions are the rest offsets of a 1.75 m humanoid template (receivers apply rotations; EVMC4U
 //! applies positions only with position sync on).
 
+use super::udp::Sender;
 use super::{Sink, SinkStats};
 use crate::humanoid::{self, Proportions, BONES};
 use crate::solver::SolvedPose;
 use anyhow::Context;
 use glam::{Quat, Vec3};
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
-use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
+use std::net::{SocketAddr, ToSocketAddrs};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
 
 /// Where a VMC Marionette listens by default.
 pub const DEFAULT_TARGET: &str = "127.0.0.1:39539";
@@ -173,38 +173,17 @@ fn bundle(content: Vec<OscPacket>) -> anyhow::Result<Vec<u8>> {
 /// The VMC sink.
 pub struct VmcSender {
     cfg: VmcConfig,
-    socket: UdpSocket,
+    sender: Sender,
     enc: FrameEncoder,
-    /// When a send was last refused (nothing listening at the target).
-    last_refused: Option<Instant>,
 }
-
-/// How long after the last refused send the target still counts as having no receiver (ICMP port-unreachable
-/// replies from a remote host are rate-limited, so not every frame sees one).
-pub const NO_RECEIVER_HOLD: Duration = Duration::from_secs(2);
 
 impl VmcSender {
     /// Opens a non-blocking UDP socket for `cfg.target`.
     pub fn new(cfg: VmcConfig) -> anyhow::Result<Self> {
-        let local: SocketAddr = if cfg.target.is_ipv4() {
-            "0.0.0.0:0".parse()?
-        } else {
-            "[::]:0".parse()?
-        };
-        let socket = UdpSocket::bind(local).context("opening a UDP socket for VMC")?;
-        socket
-            .set_nonblocking(true)
-            .context("making the VMC socket non-blocking")?;
-        // Connected, so that a receiver that has gone (ICMP port unreachable) shows as a send error to count; the
-        // socket keeps sending and delivers again when the receiver is back.
-        socket
-            .connect(cfg.target)
-            .with_context(|| format!("setting the VMC target {}", cfg.target))?;
         Ok(VmcSender {
             enc: FrameEncoder::new(cfg.max_datagram),
+            sender: Sender::new(cfg.target, "VMC")?,
             cfg,
-            socket,
-            last_refused: None,
         })
     }
 
@@ -217,35 +196,10 @@ impl VmcSender {
                 return false;
             }
         };
-        let (mut ok, mut refused) = (true, false);
+        let mut ok = true;
         for g in grams {
-            match self.socket.send(&g) {
-                Ok(_) => {}
-                // The error of an earlier datagram (ICMP port unreachable) comes back on this send, which then
-                // did not go: counted, and this datagram is sent again so a receiver that is back gets it whole.
-                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {
-                    stats.errors.fetch_add(1, Ordering::Relaxed);
-                    stats.refused.fetch_add(1, Ordering::Relaxed);
-                    refused = true;
-                    if self.socket.send(&g).is_err() {
-                        ok = false;
-                    }
-                }
-                Err(_) => {
-                    stats.errors.fetch_add(1, Ordering::Relaxed);
-                    ok = false;
-                }
-            }
+            ok &= self.sender.send(&g, stats);
         }
-        // Nothing listens while refusals keep coming; a receiver that is back clears it within NO_RECEIVER_HOLD.
-        let now = Instant::now();
-        if refused {
-            self.last_refused = Some(now);
-        }
-        let absent = self
-            .last_refused
-            .is_some_and(|t| now.duration_since(t) < NO_RECEIVER_HOLD);
-        stats.no_receiver.store(absent, Ordering::Relaxed);
         ok
     }
 }

@@ -10,8 +10,9 @@
 //! once calibrated (the 1.75 m template before). One OSC message per datagram (no bundles), float32 only; the
 //! socket is non-blocking, so a receiver that is slow or gone costs counted send errors, never a stall.
 
-use super::body::{unity_position, unity_rotation, Body, BodySource, Sender};
+use super::body::{unity_position, unity_rotation, Body, BodySource};
 use super::feed::LiveFeed;
+use super::udp::Sender;
 use super::{Sink, SinkStats};
 use crate::bvh::{quat_to_euler, Channel};
 use crate::humanoid::bone_index;
