@@ -55,24 +55,31 @@ struct Pre {
     revolute: bool,
 }
 
+/// `ro · R(a, θ) = p + c cos θ + s sin θ` for a unit axis `a` (Rodrigues' formula with the origin rotation
+/// folded in): `[p, c, s]`. Shared by [`Chain`] and [`super::JointTree`].
+pub(super) fn revolute_terms(ro: DMat3, a: DVec3) -> [DMat3; 3] {
+    let ra = ro * a;
+    let p = DMat3::from_cols(ra * a.x, ra * a.y, ra * a.z);
+    let skew = DMat3::from_cols(
+        DVec3::new(0.0, a.z, -a.y),
+        DVec3::new(-a.z, 0.0, a.x),
+        DVec3::new(a.y, -a.x, 0.0),
+    );
+    [p, ro - p, ro * skew]
+}
+
 impl Pre {
     fn new(j: &ChainJoint) -> Pre {
         let a = j.axis.normalize();
         let ro = j.origin.matrix3;
-        let ra = ro * a;
-        let p = DMat3::from_cols(ra * a.x, ra * a.y, ra * a.z);
-        let skew = DMat3::from_cols(
-            DVec3::new(0.0, a.z, -a.y),
-            DVec3::new(-a.z, 0.0, a.x),
-            DVec3::new(a.y, -a.x, 0.0),
-        );
+        let [p, c, s] = revolute_terms(ro, a);
         Pre {
             p,
-            c: ro - p,
-            s: ro * skew,
+            c,
+            s,
             rot: ro,
             trans: j.origin.translation,
-            axis: ra,
+            axis: ro * a,
             revolute: j.motion == Motion::Revolute,
         }
     }

@@ -185,14 +185,7 @@ fn kind_of(j: &TreeJoint, mats: &mut Vec<DMat3>) -> Kind {
             }
         }
     }
-    let ra = ro * a;
-    let p = DMat3::from_cols(ra * a.x, ra * a.y, ra * a.z);
-    let skew = DMat3::from_cols(
-        DVec3::new(0.0, a.z, -a.y),
-        DVec3::new(-a.z, 0.0, a.x),
-        DVec3::new(a.y, -a.x, 0.0),
-    );
     Kind::General {
-        m: push(&[p, ro - p, ro * skew]),
+        m: push(&super::chain::revolute_terms(ro, a)),
     }
 }
