@@ -7,21 +7,11 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// Where `.ci/install-checkers` put the FBX readers, or `None` when `MOCAPD_SKIP_CHECKERS=1`.
+#[path = "support/checkers.rs"]
+mod support_checkers;
+
 fn checkers() -> Option<PathBuf> {
-    if std::env::var("MOCAPD_SKIP_CHECKERS").as_deref() == Ok("1") {
-        eprintln!("third-party FBX readers skipped (MOCAPD_SKIP_CHECKERS=1)");
-        return None;
-    }
-    let dir = std::env::var_os("MOCAPD_CHECKERS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("target/checkers"));
-    assert!(
-        dir.join("fbx-py/bpy").is_dir() && dir.join("fbx-py/ufbx").is_dir(),
-        "FBX readers (bpy, ufbx) are not installed in {}: run .ci/install-checkers (or set MOCAPD_SKIP_CHECKERS=1)",
-        dir.display()
-    );
-    Some(dir)
+    support_checkers::checkers("FBX readers (bpy, ufbx)", &["fbx-py/bpy", "fbx-py/ufbx"])
 }
 
 fn repo(p: &str) -> String {

@@ -17,29 +17,15 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-/// Where `.ci/install-checkers` put python-osc and lz4, or `None` when `MOCAPD_SKIP_CHECKERS=1`.
-fn checkers() -> Option<PathBuf> {
-    if std::env::var("MOCAPD_SKIP_CHECKERS").as_deref() == Ok("1") {
-        eprintln!("third-party Rokoko/VRChat receivers skipped (MOCAPD_SKIP_CHECKERS=1)");
-        return None;
-    }
-    let dir = std::env::var_os("MOCAPD_CHECKERS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("target/checkers"));
-    assert!(
-        dir.join("live-py/pythonosc").is_dir() && dir.join("live-py/lz4").is_dir(),
-        "python-osc and lz4 are not installed in {}: run .ci/install-checkers (or set MOCAPD_SKIP_CHECKERS=1)",
-        dir.display()
-    );
-    Some(dir)
-}
+#[path = "support/checkers.rs"]
+mod support_checkers;
+use support_checkers::free_udp_port;
 
-fn free_udp_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+fn checkers() -> Option<PathBuf> {
+    support_checkers::checkers(
+        "Rokoko/VRChat receivers (python-osc, lz4)",
+        &["live-py/pythonosc", "live-py/lz4"],
+    )
 }
 
 fn tmp(name: &str) -> PathBuf {

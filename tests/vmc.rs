@@ -19,29 +19,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// Where `.ci/install-checkers` put the VMC receivers, or `None` when `MOCAPD_SKIP_CHECKERS=1`.
-fn checkers() -> Option<PathBuf> {
-    if std::env::var("MOCAPD_SKIP_CHECKERS").as_deref() == Ok("1") {
-        eprintln!("third-party VMC receivers skipped (MOCAPD_SKIP_CHECKERS=1)");
-        return None;
-    }
-    let dir = std::env::var_os("MOCAPD_CHECKERS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("target/checkers"));
-    assert!(
-        dir.join("vmc-py/vmcp").is_dir() && dir.join("vmc-node/node_modules/osc").is_dir(),
-        "VMC receivers are not installed in {}: run .ci/install-checkers (or set MOCAPD_SKIP_CHECKERS=1)",
-        dir.display()
-    );
-    Some(dir)
-}
+#[path = "support/checkers.rs"]
+mod support_checkers;
+use support_checkers::free_udp_port;
 
-fn free_udp_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+fn checkers() -> Option<PathBuf> {
+    support_checkers::checkers(
+        "VMC receivers",
+        &["vmc-py/vmcp", "vmc-node/node_modules/osc"],
+    )
 }
 
 /// Runs a receiver on a free port, streams moving poses to it through the VMC sink until it exits, returns its
