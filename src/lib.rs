@@ -1,31 +1,21 @@
 //! mocapd: reads motion-capture suits and gloves, solves the performer's pose, records, replays and exports it.
 //!
-//! The daemon's library: the skeleton and solver, the synthesizer that turns motion into device byte streams,
-//! the recording format, evaluation against ground truth, and the command-line entry points. Device protocols
-//! and transports live in the `mocap-drivers` crate.
+//! The daemon's library: capture, sinks, the recording format, retargeting, file formats, the offline path
+//! (replay, export, evaluation, synthesis) and the command-line entry points. The model and the solve are the
+//! `mocap-solve` crate; device protocols and transports live in the `mocap-drivers` crate.
 
-pub mod bonemap;
-pub mod bvh;
-pub mod character;
-pub mod files;
-pub mod foxglove;
-pub mod gloves;
-pub mod gltf_export;
-pub mod hand;
-pub mod humanoid;
-pub mod ik;
-pub mod layout;
-pub mod leap;
-pub mod motion;
-pub mod outfile;
-pub mod pipeline;
+pub mod formats;
 pub mod recording;
 pub mod retarget;
 pub mod sinks;
-pub mod skeleton;
-pub mod solver;
-pub mod stages;
 pub mod synth;
+
+// transitional path, removed at integration
+pub use mocap_solve::{gloves, hand, humanoid, layout, pipeline, skeleton, solver, stages};
+// transitional path, removed at integration
+pub use formats::{bvh, fbx, files, foxglove, gltf_export, leap, outfile};
+// transitional path, removed at integration
+pub use retarget::{bonemap, character, ik, motion};
 
 /// A skeleton as JSON, for recordings.
 pub fn skeleton_json(s: &skeleton::Skeleton) -> serde_json::Value {
@@ -35,5 +25,4 @@ pub mod cli;
 pub mod config;
 pub mod eval;
 pub mod export;
-pub mod fbx;
 pub mod live;

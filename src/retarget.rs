@@ -26,8 +26,12 @@
 //! Quality: [`QualityMeter`] measures foot skate, contact height, end-effector error and joint-limit
 //! violations of the character and of the performer side by side; [`LiveRetarget`] retargets a live capture.
 
+pub mod bonemap;
+pub mod character;
+pub mod ik;
 mod ik_stage;
 mod live;
+pub mod motion;
 mod quality;
 mod rig;
 
@@ -38,13 +42,13 @@ pub use rig::{
     clamp_to_limits, limit_excess, LimitOrigin, LimitsInfo, Rig, Violations, LIMIT_TOLERANCE,
 };
 
-use crate::bonemap::{side_of, BoneMap, Side};
-use crate::character::{Character, Trs};
-use crate::humanoid::{idx, Proportions, BONES};
-use crate::motion::primary_children;
-use crate::skeleton::{Skeleton, WorldTransform};
+use crate::retarget::bonemap::{side_of, BoneMap, Side};
+use crate::retarget::character::{Character, Trs};
+use crate::retarget::motion::primary_children;
 use anyhow::Context;
 use glam::{Mat3, Mat4, Quat, Vec3};
+use mocap_solve::humanoid::{idx, Proportions, BONES};
+use mocap_solve::skeleton::{Skeleton, WorldTransform};
 
 /// One frame of the performer: what `SolvedPose` carries and `HumanoidMotion::local` gives.
 #[derive(Debug, Clone, Copy)]
@@ -260,7 +264,7 @@ pub fn facing_from_bind(c: &Character) -> Quat {
 
 /// The character's facing from its mapped limbs (left bones against right ones), or from the joint names
 /// when no limb is mapped on both sides.
-pub fn facing_from_map(c: &Character, bones: &crate::bonemap::JointMap) -> Quat {
+pub fn facing_from_map(c: &Character, bones: &crate::retarget::bonemap::JointMap) -> Quat {
     let side = |b: usize| match b {
         9..=12 | 17..=20 | 25..=39 => Side::Left,
         13..=16 | 21..=24 | 40..=54 => Side::Right,
@@ -383,7 +387,9 @@ impl Retargeter {
         }
         // Which child continues each bone: structure only, from the template (a clip's skeleton has tails
         // along the T-pose directions, not at its children).
-        let primary = primary_children(&crate::humanoid::skeleton(&Proportions::for_height(1.75)));
+        let primary = primary_children(&mocap_solve::humanoid::skeleton(&Proportions::for_height(
+            1.75,
+        )));
         let mut chains = Vec::new();
         // For each chain: the direction of the whole chain in the source T-pose and its end joint.
         let mut chain_dir: Vec<(Vec3, Option<usize>)> = Vec::new();
@@ -445,7 +451,9 @@ impl Retargeter {
             if b == idx::L_HAND || b == idx::R_HAND {
                 let side = if b == idx::L_HAND { "Left" } else { "Right" };
                 for f in ["Middle", "Index", "Ring", "Little"] {
-                    if let Some(fb) = crate::humanoid::bone_index(&format!("{side}{f}Proximal")) {
+                    if let Some(fb) =
+                        mocap_solve::humanoid::bone_index(&format!("{side}{f}Proximal"))
+                    {
                         candidates.push(fb);
                     }
                 }
@@ -814,7 +822,12 @@ impl Retargeter {
     }
 
     fn compute_goals(&mut self, input: &RetargetInput<'_>, out: &CharacterPose) {
-        crate::motion::frame_fk(&self.source, &self.src_world, input.root, &mut self.src_fk);
+        crate::retarget::motion::frame_fk(
+            &self.source,
+            &self.src_world,
+            input.root,
+            &mut self.src_fk,
+        );
         self.character.forward(
             &out.local,
             Some((out.translated_joint, out.translation)),
@@ -1047,7 +1060,8 @@ pub fn retarget_clip(
 
 /// Checks that `out` names a character take format (.glb, .gltf, .bvh or .fbx); returns the extension.
 pub fn check_output(out: &std::path::Path) -> anyhow::Result<String> {
-    crate::outfile::check(out, crate::outfile::CHARACTER_EXPORT, "the export").map(str::to_owned)
+    crate::formats::outfile::check(out, crate::formats::outfile::CHARACTER_EXPORT, "the export")
+        .map(str::to_owned)
 }
 
 /// Writes character poses (uniform timeline, `frame_time` seconds apart) as the character's glTF with the
@@ -1062,7 +1076,7 @@ pub fn write_character_take(
     let format = check_output(out)?;
     if format == "fbx" {
         let (bvh, _) = crate::export::character_bvh(c, poses, frame_time)?;
-        let (opts, unbound) = crate::fbx::FbxOptions::character_with_meshes(c, &bvh)?;
+        let (opts, unbound) = crate::formats::fbx::FbxOptions::character_with_meshes(c, &bvh)?;
         if !unbound.is_empty() {
             eprintln!(
                 "{}: skin weights on joints outside the exported skeleton left out: {}",
@@ -1070,7 +1084,7 @@ pub fn write_character_take(
                 unbound.join(", ")
             );
         }
-        crate::fbx::write(&bvh, &opts, name, out)?;
+        crate::formats::fbx::write(&bvh, &opts, name, out)?;
     } else if format == "bvh" {
         let (bvh, info) = crate::export::character_bvh(c, poses, frame_time)?;
         std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
@@ -1082,7 +1096,7 @@ pub fn write_character_take(
             );
         }
     } else {
-        crate::gltf_export::write(c, poses, frame_time, name, out)?;
+        crate::formats::gltf_export::write(c, poses, frame_time, name, out)?;
     }
     Ok(())
 }

@@ -65,31 +65,13 @@ pub struct Take {
     pub recovered: bool,
 }
 
-/// One device's channels in a take.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct DeviceTake {
-    /// Device name, from the topic `/device/<name>/...`.
-    pub name: String,
-    /// Driver, from the channel metadata.
-    pub driver: String,
-    /// Port path, from the channel metadata.
-    pub port: String,
-    /// Every read, in file order: host receive time (ns) and the bytes exactly as read.
-    pub raw: Vec<(u64, Vec<u8>)>,
-    /// Descriptors, in file order.
-    pub descriptors: Vec<serde_json::Value>,
-}
+// One device's channels: the type moved down into the solve crate, which replays them (see
+// `mocap_solve::pipeline::RecordedTake`).
+pub use mocap_solve::pipeline::DeviceTake;
 
-impl DeviceTake {
-    /// The recorded reads as the replay transport takes them.
-    pub fn replay_chunks(&self) -> Vec<mocap_drivers::ReplayChunk> {
-        self.raw
-            .iter()
-            .map(|(t, b)| mocap_drivers::ReplayChunk {
-                rx_time_ns: *t,
-                data: b.clone(),
-            })
-            .collect()
+impl mocap_solve::pipeline::RecordedTake for Take {
+    fn devices(&self) -> &[DeviceTake] {
+        &self.devices
     }
 }
 

@@ -2,11 +2,11 @@
 //!
 //! Per frame: the transferred pose is projected onto the rig's limits (keeping bone directions where the
 //! limits allow), then each limb with a goal is solved, legs first:
-//! 1. analytic two-bone IK ([`crate::ik::two_bone`]) on upper/middle/end (hip-knee-ankle,
+//! 1. analytic two-bone IK ([`crate::retarget::ik::two_bone`]) on upper/middle/end (hip-knee-ankle,
 //!    shoulder-elbow-wrist), the pole at the transferred knee or elbow so the limb bends the way the performer's
 //!    does, with soft reach near full extension (no knee pop);
 //! 2. the upper and middle joints are clamped into their limits; if that moves the end off the goal by more
-//!    than the tolerance, damped least squares with limits ([`crate::ik::SkeletonIk`]) refines from the
+//!    than the tolerance, damped least squares with limits ([`crate::retarget::ik::SkeletonIk`]) refines from the
 //!    analytic solution over the longer chain: hip to ankle (all three knee axes, the template's tight
 //!    side-bend and twist limits included), or clavicle to wrist for arms when the character has a clavicle;
 //! 3. the end joint keeps its world rotation from the transfer (a planted foot keeps its tilt, a hand its
@@ -27,20 +27,20 @@
 
 use super::rig::Rig;
 use super::{CharacterPose, IkGoals, IkStage, Retargeter};
-use crate::character::Character;
-use crate::humanoid::idx;
-use crate::ik::{
+use crate::retarget::character::Character;
+use crate::retarget::ik::{
     soft_reach, two_bone, IkParams, IkWorkspace, Pole, SkeletonGoal, SkeletonIk, TwoBone,
 };
-use crate::skeleton::{Pose, WorldTransform};
 use glam::{Quat, Vec3};
+use mocap_solve::humanoid::idx;
+use mocap_solve::skeleton::{Pose, WorldTransform};
 use serde::Serialize;
 
 /// How the IK stage solves.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IkSettings {
     /// Soft reach: the fraction of a limb's full reach over which it eases into extension (see
-    /// [`crate::ik::TwoBone::soft`]).
+    /// [`crate::retarget::ik::TwoBone::soft`]).
     pub soft: f32,
     /// Reach tolerance relative to the limb's length: an end farther than this from its goal after the
     /// limits are applied gets the DLS refinement.

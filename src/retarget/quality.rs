@@ -19,11 +19,11 @@
 
 use super::rig::{limit_excess, Rig, LIMIT_TOLERANCE};
 use super::{CharacterPose, IkStats, LimitsInfo, Pivot, RetargetInput, Retargeter};
-use crate::character::{Character, CharacterSource};
 use crate::eval::Stats;
-use crate::humanoid::{idx, BONES};
-use crate::skeleton::Pose;
+use crate::retarget::character::{Character, CharacterSource};
 use glam::{Mat4, Vec3};
+use mocap_solve::humanoid::{idx, BONES};
+use mocap_solve::skeleton::Pose;
 use serde::Serialize;
 use std::fmt::Write as _;
 
@@ -41,7 +41,7 @@ pub fn metres_per_unit(c: &Character) -> (f32, &'static str) {
             (a.min(y), b.max(y))
         });
     let h = (hi - lo).max(1e-9);
-    crate::motion::UNITS
+    crate::retarget::motion::UNITS
         .iter()
         .map(|&(n, s)| (s, n))
         .min_by(|a, b| ((h * a.0 / 1.5).ln().abs()).total_cmp(&(h * b.0 / 1.5).ln().abs()))

@@ -19,12 +19,12 @@
 //!   root-motion joint and bones without template limits (hips, eyes, jaw) have none ([`LimitOrigin::None`]).
 
 use super::Driver;
-use crate::bonemap::BoneMap;
-use crate::character::Character;
-use crate::humanoid::BONES;
-use crate::ik::euler_xyz;
-use crate::skeleton::{Joint, JointKind, Limits, Pose, Skeleton};
+use crate::retarget::bonemap::BoneMap;
+use crate::retarget::character::Character;
+use crate::retarget::ik::euler_xyz;
 use glam::{DQuat, Mat4, Quat, Vec3};
+use mocap_solve::humanoid::BONES;
+use mocap_solve::skeleton::{Joint, JointKind, Limits, Pose, Skeleton};
 use serde::Serialize;
 
 /// Numerical slack of limit checks and projections (radians).
@@ -176,7 +176,7 @@ impl Rig {
     ) -> Rig {
         let n = c.len();
         let fi = facing.conjugate();
-        let root_rot = crate::character::Trs::from_matrix(&c.root_transform).rotation;
+        let root_rot = crate::retarget::character::Trs::from_matrix(&c.root_transform).rotation;
         let a: Vec<Quat> = (0..n)
             .map(|i| (t_world[i].conjugate() * facing).normalize())
             .collect();
@@ -430,9 +430,9 @@ impl Rig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::humanoid::{self, idx, Proportions};
     use crate::retarget::Retargeter;
-    use crate::skeleton::rotation_angle;
+    use mocap_solve::humanoid::{self, idx, Proportions};
+    use mocap_solve::skeleton::rotation_angle;
 
     fn lim(lo: [f32; 3], hi: [f32; 3]) -> Limits {
         Limits {

@@ -1,13 +1,13 @@
 //! Analytic two-bone IK for limbs (thigh–shin, upper arm–forearm): law of cosines, a pole for the knee or
 //! elbow plane, and soft reach near full extension.
 //!
-//! Everything is in world space (the frame of [`crate::skeleton::Skeleton::forward`]), f32, metres. The result
+//! Everything is in world space (the frame of [`mocap_solve::skeleton::Skeleton::forward`]), f32, metres. The result
 //! is two world-space rotation deltas: the root joint's new world rotation is `root_delta · old`, the mid
 //! joint's is `mid_delta · old` (`mid_delta` includes the motion the root gives it). The upper bone keeps its
 //! twist relative to the bend plane, so a hinge that bent in the old plane bends in the new one.
 
-use crate::skeleton::{Pose, Skeleton, WorldTransform};
 use glam::{Mat3, Quat, Vec3};
+use mocap_solve::skeleton::{Pose, Skeleton, WorldTransform};
 
 /// Where the knee or elbow should point.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -753,11 +753,7 @@ pub struct SensorPhysics {
 
 impl SensorPhysics {
     /// Random but plausible sensors for a glove of `model`.
-    pub fn random(
-        model: GloveModel,
-        full_scale: u16,
-        rng: &mut crate::synth::Rng,
-    ) -> SensorPhysics {
+    pub fn random(model: GloveModel, full_scale: u16, rng: &mut crate::rng::Rng) -> SensorPhysics {
         let q = quantities(model);
         let sc = scale(model, full_scale);
         let span = (sc.max - sc.min) as f32;
@@ -834,7 +830,7 @@ impl SensorPhysics {
         &self,
         model: GloveModel,
         a: &HandAngles,
-        rng: &mut crate::synth::Rng,
+        rng: &mut crate::rng::Rng,
         out: &mut [u16],
     ) {
         let q = quantities(model);
@@ -860,7 +856,7 @@ impl SensorPhysics {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::Rng;
+    use crate::rng::Rng;
 
     #[test]
     fn every_model_has_one_quantity_per_sensor() {

@@ -378,7 +378,7 @@ impl Bvh {
 
     /// Read and parse a BVH file.
     pub fn from_path(path: &Path) -> anyhow::Result<Bvh> {
-        let text = crate::files::read_text(path, crate::files::MAX_BVH_BYTES)?;
+        let text = crate::formats::files::read_text(path, crate::formats::files::MAX_BVH_BYTES)?;
         Bvh::parse(&text).with_context(|| format!("{}: not a valid BVH file", path.display()))
     }
 

@@ -1,8 +1,8 @@
 //! The glove side of the pipeline, shared by live capture and replay: glove samples in, calibration and hand angles out, and the hands joined to the body on the host clock.
 
+use super::RecordedTake;
 use crate::gloves::{self, GloveCalibration, SelfCalibrator};
 use crate::hand::HandAngles;
-use crate::recording::Take;
 use crate::solver::SolvedPose;
 use anyhow::Context;
 use mocap_drivers::cyberglove::CyberGloveDriver;
@@ -167,9 +167,9 @@ pub struct GloveDevice {
 }
 
 /// The glove devices of a take (devices whose driver is a glove model).
-pub fn glove_devices(take: &Take) -> Vec<GloveDevice> {
+pub fn glove_devices(take: &(impl RecordedTake + ?Sized)) -> Vec<GloveDevice> {
     let mut out = Vec::new();
-    for d in &take.devices {
+    for d in take.devices() {
         let Ok(model) = d.driver.parse::<GloveModel>() else {
             continue;
         };
@@ -218,12 +218,12 @@ pub struct ReplayedGlove {
 /// Runs one glove's recorded reads through its driver over the replay transport (not live: every sample),
 /// handing each sample and its receive time to `on_sample`. Returns the bytes the driver skipped as garbage.
 pub fn replay_glove_samples(
-    take: &Take,
+    take: &(impl RecordedTake + ?Sized),
     dev: &GloveDevice,
     on_sample: &mut dyn FnMut(u64, &GloveSample),
 ) -> anyhow::Result<u64> {
     let d = take
-        .devices
+        .devices()
         .iter()
         .find(|d| d.name == dev.device)
         .with_context(|| format!("the take has no device {:?}", dev.device))?;
@@ -253,7 +253,7 @@ pub fn replay_glove_samples(
 
 /// Re-solves one glove of a take through the same driver as live capture, over the replay transport.
 pub fn replay_glove(
-    take: &Take,
+    take: &(impl RecordedTake + ?Sized),
     dev: &GloveDevice,
     stored: Option<GloveCalibration>,
     hold_s: f32,

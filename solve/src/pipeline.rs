@@ -4,7 +4,6 @@
 //! transport; everything after the transport is this one piece of code, so a take replays into the poses it
 //! was captured with.
 
-use crate::recording::Take;
 use crate::solver::{Calibration, SolvedPose, Solver, SolverConfig};
 use anyhow::Context;
 use mocap_drivers::exo1::{Descriptor, DriverConfig, DriverEvent, ExoDriver};
@@ -12,10 +11,12 @@ use mocap_drivers::{ReplayChunk, ReplayTransport, TransportError};
 use std::time::Duration;
 
 mod gloves;
+mod recorded;
 pub use gloves::{
     apply_hand, glove_devices, glove_driver, join_hands, replay_glove, replay_glove_samples,
     GloveDevice, GlovePipeline, HandSolved, HostClock, ReplayedGlove,
 };
+pub use recorded::{DeviceTake, RecordedTake};
 
 /// What the pipeline reports, besides poses.
 #[derive(Debug)]
@@ -129,13 +130,13 @@ pub struct Replayed {
 
 /// Re-solves a take from its recorded raw bytes through the replay transport, with the live decoder and solver.
 pub fn replay(
-    take: &Take,
+    take: &(impl RecordedTake + ?Sized),
     device: &str,
     cfg: SolverConfig,
     progress: impl FnMut(usize, usize),
 ) -> anyhow::Result<Replayed> {
     let dev = take
-        .devices
+        .devices()
         .iter()
         .find(|d| d.name == device)
         .with_context(|| format!("the take has no device {device:?}"))?;
@@ -200,7 +201,7 @@ pub fn replay_chunks(
 /// calibration's glove entries are used for the gloves they name (by hand and model); the others calibrate
 /// from the take's opening poses. The gloves' calibrations are added to the result's calibration.
 pub fn replay_take(
-    take: &Take,
+    take: &(impl RecordedTake + ?Sized),
     cfg: SolverConfig,
     progress: impl FnMut(usize, usize),
 ) -> anyhow::Result<Replayed> {

@@ -13,7 +13,7 @@
 //! weighted joint (vertex indexes, weights, `TransformLink` = the joint's bind-pose world rotation and
 //! translation, the skeleton's joints carrying no scale; `Transform` its inverse).
 
-use crate::bvh::{Bvh, Channel};
+use crate::formats::bvh::{Bvh, Channel};
 use anyhow::Context;
 use fbxcel::low::v7400::ArrayAttributeEncoding;
 use fbxcel::low::FbxVersion;
@@ -66,8 +66,11 @@ impl FbxOptions {
 
     /// A character's units: metres for glTF (the format's unit); for a BVH character (BVH declares none),
     /// centimetres when its rest pose is taller than 10 units, else metres.
-    pub fn character(c: &crate::character::Character) -> Self {
-        if matches!(c.source, crate::character::CharacterSource::Bvh { .. }) {
+    pub fn character(c: &crate::retarget::character::Character) -> Self {
+        if matches!(
+            c.source,
+            crate::retarget::character::CharacterSource::Bvh { .. }
+        ) {
             let rest: Vec<glam::Quat> = c.joints.iter().map(|j| j.rest.rotation).collect();
             let mut fk = Vec::new();
             c.forward(&rest, None, &mut fk);
@@ -88,7 +91,7 @@ impl FbxOptions {
     /// A glTF character's units with its skinned meshes bound to `bvh`'s joints (the character's skeleton as
     /// [`crate::export::character_bvh`] writes it); weights on joints the BVH left out are dropped (and named).
     pub fn character_with_meshes(
-        c: &crate::character::Character,
+        c: &crate::retarget::character::Character,
         bvh: &Bvh,
     ) -> anyhow::Result<(Self, Vec<String>)> {
         let mut o = FbxOptions::character(c);
@@ -101,11 +104,11 @@ impl FbxOptions {
 /// The skinned meshes of a glTF character (every node with a mesh and one of the character's skins), their
 /// vertices at the bind pose in the character's world frame; weights by joint name onto `bvh`'s joints.
 fn gltf_meshes(
-    c: &crate::character::Character,
+    c: &crate::retarget::character::Character,
     bvh: &Bvh,
 ) -> anyhow::Result<(Vec<FbxMesh>, Vec<String>)> {
     use glam::{DMat4, Mat4};
-    let crate::character::CharacterSource::Gltf {
+    let crate::retarget::character::CharacterSource::Gltf {
         document,
         buffers,
         skins,
@@ -293,7 +296,7 @@ fn joint_curves(bvh: &Bvh, j: usize) -> JointCurves {
                 .collect();
             [vs[0], vs[1], vs[2]]
         } else {
-            crate::bvh::quat_to_euler(bvh.local_rotation(f, j), order, prev)
+            crate::formats::bvh::quat_to_euler(bvh.local_rotation(f, j), order, prev)
         };
         prev = Some(vals);
         let mut xyz = [0.0f32; 3];
@@ -829,7 +832,7 @@ fn write_mesh(w: &mut W, k: usize, mesh: &FbxMesh) -> R {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bvh::BvhJoint;
+    use crate::formats::bvh::BvhJoint;
 
     #[test]
     fn rotation_orders_name_the_axis_applied_first() {

@@ -7,8 +7,8 @@
 //!   [`Chain::solve_global`] adds seeded random restarts within an iteration budget (goals far from any seed).
 //! * [`JointTree`]: forward kinematics of a tree of such joints (a URDF robot or humanoid, Pinocchio's model):
 //!   every joint's world placement in one flat pass over precomputed constants.
-//! * [`SkeletonIk`]: a root-to-end path of our [`crate::skeleton::Skeleton`] as such a chain (ball joints as
-//!   X-Y-Z Euler stages), solved in place on a [`crate::skeleton::Pose`].
+//! * [`SkeletonIk`]: a root-to-end path of our [`mocap_solve::skeleton::Skeleton`] as such a chain (ball joints as
+//!   X-Y-Z Euler stages), solved in place on a [`mocap_solve::skeleton::Pose`].
 //!
 //! Goals (planted feet, hands with reach scaled to the character) are positions, optionally with the end
 //! joint's rotation, in the skeleton's world frame: right-handed, metres, Y up.

@@ -6,8 +6,8 @@
 //! Free and planar joints on the path are held at their current pose, fixed joints are fixed.
 
 use super::chain::{Chain, ChainJoint, Goal, IkParams, IkResult, IkWorkspace, Motion};
-use crate::skeleton::{twist_angle, JointKind, Pose, Skeleton};
 use glam::{DAffine3, DMat3, DQuat, Quat, Vec3};
+use mocap_solve::skeleton::{twist_angle, JointKind, Pose, Skeleton};
 
 /// What one chain variable is in the skeleton.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -66,7 +66,7 @@ fn affine(rotation: Quat, translation: Vec3) -> DAffine3 {
     DAffine3::from_rotation_translation(rotation.as_dquat(), translation.as_dvec3())
 }
 
-fn limit(l: Option<crate::skeleton::Limits>, k: usize) -> (f64, f64) {
+fn limit(l: Option<mocap_solve::skeleton::Limits>, k: usize) -> (f64, f64) {
     match l {
         Some(l) => (l.min[k] as f64, l.max[k] as f64),
         None => (f64::NEG_INFINITY, f64::INFINITY),
@@ -229,7 +229,7 @@ impl SkeletonIk {
     /// Moves the path's end effector toward `goal` by changing the local rotations (and prismatic
     /// translations) of the path's joints in `pose`, seeded from `pose` itself, within the joints' limits.
     /// Other joints are untouched. Like any Jacobian method it cannot bend a straight limb whose hinge sits on
-    /// its limit (the reach does not change to first order): use [`crate::ik::two_bone`] for knees and
+    /// its limit (the reach does not change to first order): use [`crate::retarget::ik::two_bone`] for knees and
     /// elbows, or seed from the previous frame.
     pub fn solve(
         &mut self,

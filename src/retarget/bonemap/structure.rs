@@ -3,8 +3,8 @@
 
 use super::names::{self, NameInfo, Part};
 use super::{JointMap, Side};
-use crate::humanoid::idx;
 use glam::Vec3;
+use mocap_solve::humanoid::idx;
 
 /// What the structure gave.
 #[derive(Debug, Clone)]

@@ -254,7 +254,7 @@ fn is_finger(p: Option<Part>) -> bool {
 
 /// Whether a name's part fits a humanoid body bone (by its HumanBodyBones index).
 pub fn fits(part: Option<Part>, bone: usize) -> bool {
-    use crate::humanoid::idx;
+    use mocap_solve::humanoid::idx;
     let Some(p) = part else { return false };
     let arm = |k: usize| bone == idx::L_SHOULDER + k || bone == idx::R_SHOULDER + k;
     let leg = |k: usize| bone == idx::L_UPPER_LEG + k || bone == idx::R_UPPER_LEG + k;

@@ -3,9 +3,9 @@
 //! VRM bone names are HumanBodyBones in lower camel case, except VRM 1.0's thumbs: its `ThumbMetacarpal`,
 //! `ThumbProximal`, `ThumbDistal` are Unity's `ThumbProximal`, `ThumbIntermediate`, `ThumbDistal`.
 
-use crate::character::{Character, CharacterSource};
-use crate::humanoid::bone_index;
+use crate::retarget::character::{Character, CharacterSource};
 use anyhow::{bail, Context};
+use mocap_solve::humanoid::bone_index;
 use serde_json::Value;
 
 /// (humanoid bone, character joint) for every bone the file's VRM extension names; `None` without one.

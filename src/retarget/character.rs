@@ -9,10 +9,10 @@
 //! Frames: the character's world is the file's scene frame (glTF: right-handed, Y up, metres, facing +Z by
 //! convention; BVH: Y up, the file's units). Nothing here converts units: retargeting scales by ratios.
 
-use crate::bvh::Bvh;
-use crate::skeleton::Skeleton;
+use crate::formats::bvh::Bvh;
 use anyhow::{bail, Context};
 use glam::{Mat4, Quat, Vec3};
+use mocap_solve::skeleton::Skeleton;
 use std::path::{Path, PathBuf};
 
 /// A local transform: translation, rotation, scale (applied scale first, then rotation, then translation).
@@ -127,7 +127,8 @@ impl Character {
             };
             return Ok(c);
         }
-        let bytes = crate::files::read_bounded(path, crate::files::MAX_CHARACTER_BYTES)?;
+        let bytes =
+            crate::formats::files::read_bounded(path, crate::formats::files::MAX_CHARACTER_BYTES)?;
         Character::from_gltf_bytes(&bytes, path)
             .with_context(|| format!("{}: cannot load the character", path.display()))
     }
@@ -495,7 +496,7 @@ fn load_uri(uri: &str, doc_path: &Path) -> anyhow::Result<Vec<u8>> {
     }
     let rel = percent_decode(uri);
     let p = doc_path.parent().unwrap_or(Path::new(".")).join(rel);
-    crate::files::read_bounded(&p, crate::files::MAX_CHARACTER_BYTES)
+    crate::formats::files::read_bounded(&p, crate::formats::files::MAX_CHARACTER_BYTES)
 }
 
 /// Every mesh primitive's attributes name an accessor that exists. The `gltf` crate's validation
@@ -700,7 +701,8 @@ mod tests {
 
     #[test]
     fn skeleton_character_keeps_the_tree() {
-        let s = crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.75));
+        let s =
+            mocap_solve::humanoid::skeleton(&mocap_solve::humanoid::Proportions::for_height(1.75));
         let c = Character::from_skeleton(&s);
         assert_eq!(c.len(), 55);
         let lh = c.index_of("LeftHand").unwrap();

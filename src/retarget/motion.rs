@@ -3,25 +3,25 @@
 //! A BVH clip comes with its own names, rest pose, up axis and units. This module finds the clip joint behind
 //! each humanoid bone (from the tree's structure plus a few keywords, so CMU, Mixamo-like and Bandai names all
 //! work), converts to metres and Y up, turns the clip so it starts facing +Z, and expresses every bone's motion
-//! as a world rotation in the T-pose frames of [`crate::humanoid`]: identity in the T-pose, the bone's direction
+//! as a world rotation in the T-pose frames of [`mocap_solve::humanoid`]: identity in the T-pose, the bone's direction
 //! equal to the clip's. Elbows and knees get frames whose hinge lies on the given hinge axes (a suit strapped on
 //! follows the performer's joints).
 
-use crate::bvh::Bvh;
-use crate::humanoid::{self, idx, Proportions, BONES};
-use crate::skeleton::{Skeleton, WorldTransform};
+use crate::formats::bvh::Bvh;
 use anyhow::bail;
 use glam::{Mat3, Quat, Vec3};
+use mocap_solve::humanoid::{self, idx, Proportions, BONES};
+use mocap_solve::skeleton::{Skeleton, WorldTransform};
 
 /// Humanoid bone → clip joint.
-pub type JointMap = crate::bonemap::JointMap;
+pub type JointMap = crate::retarget::bonemap::JointMap;
 
 /// Finds the clip joint behind each humanoid body bone (fingers, eyes and jaw are not mapped from BVH clips):
-/// the structural mapper of [`crate::bonemap::map_body`], on the clip's names and tree.
+/// the structural mapper of [`crate::retarget::bonemap::map_body`], on the clip's names and tree.
 pub fn map_joints(bvh: &Bvh) -> anyhow::Result<JointMap> {
     let names: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
     let parents: Vec<Option<usize>> = bvh.joints.iter().map(|j| j.parent).collect();
-    crate::bonemap::map_body(&names, &parents, None)
+    crate::retarget::bonemap::map_body(&names, &parents, None)
 }
 
 /// A clip as humanoid motion, in metres, Y up, starting at the origin facing +Z, floor at y = 0.

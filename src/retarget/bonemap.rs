@@ -37,7 +37,7 @@
 //! [`MappingReport`] lists every mapped bone and how (name, structure, file extension, map file), every
 //! character joint that no bone drives, every bone the rig has no joint for and every bone left unfilled.
 //!
-//! Motion clips are mapped by [`map_body`] (names and structure, shared with [`crate::motion`]).
+//! Motion clips are mapped by [`map_body`] (names and structure, shared with [`crate::retarget::motion`]).
 //!
 //! Mapping file (TOML), all sections optional:
 //! ```toml
@@ -51,10 +51,10 @@
 //! ```
 //! A file that names any spine (Spine, Chest, UpperChest) or neck bone maps that chain one to one, as written.
 
-use crate::character::Character;
-use crate::humanoid::{bone_index, idx, BONES};
+use crate::retarget::character::Character;
 use anyhow::{bail, Context};
 use glam::{Quat, Vec3};
+use mocap_solve::humanoid::{bone_index, idx, BONES};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -416,7 +416,7 @@ pub struct PoseFile {
 
 impl MappingFile {
     pub fn load(path: &Path) -> anyhow::Result<MappingFile> {
-        let text = crate::files::read_text(path, crate::files::MAX_TOML_BYTES)?;
+        let text = crate::formats::files::read_text(path, crate::formats::files::MAX_TOML_BYTES)?;
         Self::parse(&text).with_context(|| format!("{}: not a bone mapping file", path.display()))
     }
 

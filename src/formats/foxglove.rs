@@ -7,9 +7,9 @@
 //! with its rest offset (the performer skeleton) and its local rotation. Frame ids are HumanBodyBones names.
 //! The encoder writes into a reused buffer: no allocation per pose once warm.
 
-use crate::humanoid::BONES;
-use crate::skeleton::Skeleton;
 use glam::{Quat, Vec3};
+use mocap_solve::humanoid::BONES;
+use mocap_solve::skeleton::Skeleton;
 use std::io::Write;
 
 /// Schema name of the transforms channel (must match exactly for Foxglove's 3D panel).
@@ -147,8 +147,8 @@ impl TfEncoder {
 
     /// The template skeleton of a 1.75 m performer (before a calibration gives the real one).
     pub fn template() -> Self {
-        Self::new(&crate::humanoid::skeleton(
-            &crate::humanoid::Proportions::for_height(1.75),
+        Self::new(&mocap_solve::humanoid::skeleton(
+            &mocap_solve::humanoid::Proportions::for_height(1.75),
         ))
     }
 
@@ -243,7 +243,8 @@ mod tests {
     /// upright.
     #[test]
     fn chained_transforms_match_forward_kinematics() {
-        let skel = crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.62));
+        let skel =
+            mocap_solve::humanoid::skeleton(&mocap_solve::humanoid::Proportions::for_height(1.62));
         let mut enc = TfEncoder::new(&skel);
         let mut local = [Quat::IDENTITY; BONES.len()];
         for (i, q) in local.iter_mut().enumerate() {
@@ -265,7 +266,7 @@ mod tests {
                 (pp + pq * tv, pq * q),
             );
         }
-        let mut pose = crate::skeleton::Pose::rest(skel.len());
+        let mut pose = mocap_solve::skeleton::Pose::rest(skel.len());
         pose.rotations.copy_from_slice(&local);
         pose.translations[0] = root - skel.joints()[0].offset;
         let mut world = Vec::new();

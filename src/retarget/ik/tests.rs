@@ -2,9 +2,9 @@
 //! convergence, limits and allocation-free solves.
 
 use super::*;
-use crate::humanoid::{self, idx, Proportions};
-use crate::skeleton::{Pose, Skeleton};
 use glam::{DAffine3, DMat3, DQuat, DVec3, Quat, Vec3};
+use mocap_solve::humanoid::{self, idx, Proportions};
+use mocap_solve::skeleton::{Pose, Skeleton};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -733,7 +733,7 @@ fn solves_allocate_nothing_after_warm_up() {
 
 #[test]
 fn skeleton_ik_maps_revolute_prismatic_and_fixed_joints_like_forward_kinematics() {
-    use crate::skeleton::{Joint, JointKind, Limits};
+    use mocap_solve::skeleton::{Joint, JointKind, Limits};
     let lim = |lo: f32, hi: f32| {
         Some(Limits {
             min: Vec3::splat(lo),

@@ -2,7 +2,7 @@
 //!
 //! A [`Chain`] is URDF-shaped: each joint has a fixed origin (from the previous joint's frame) followed by a
 //! motion about or along a unit axis in the joint frame, and the chain ends in a fixed tip frame. It is the
-//! form shared by [`crate::ik::SkeletonIk`] (a ball joint becomes three revolute stages X, Y, Z) and by the
+//! form shared by [`crate::retarget::ik::SkeletonIk`] (a ball joint becomes three revolute stages X, Y, Z) and by the
 //! benchmark's robot chains. Everything is f64: the solve runs to 1e-5 on full poses, like the peers it is
 //! measured against, and costs the same as f32 here because the work is scalar.
 //!

@@ -2,14 +2,14 @@
 //!
 //! Each frame gives, per finger, the joint positions in millimetres in the device frame (right-handed, Y up) and
 //! the palm's normal and direction. The palm basis maps them into the left-canonical hand frame of
-//! [`crate::hand`] (fingers +X, palm −Y, thumb side +Z; a right hand is mirrored), where each segment's
+//! [`mocap_solve::hand`] (fingers +X, palm −Y, thumb side +Z; a right hand is mirrored), where each segment's
 //! direction gives its joint angles. Leap's thumb has a zero-length metacarpal, so its three bones are the
 //! anatomical metacarpal, proximal and distal phalanges: the humanoid's Thumb Proximal, Intermediate and Distal.
 
-use crate::hand::{flexion_axis, hinge_angle, proximal_angles, rest_dir, HandAngles, MIDDLE};
 use anyhow::{bail, Context};
 use glam::{Mat3, Quat, Vec3};
 use mocap_drivers::Hand;
+use mocap_solve::hand::{flexion_axis, hinge_angle, proximal_angles, rest_dir, HandAngles, MIDDLE};
 use serde_json::Value;
 use std::path::Path;
 
@@ -88,7 +88,7 @@ fn v3(v: &Value) -> Option<Vec3> {
 
 /// Reads a leapjs-playback recording.
 pub fn load(path: &Path) -> anyhow::Result<HandClip> {
-    let text = crate::files::read_text(path, crate::files::MAX_JSON_BYTES)?;
+    let text = crate::formats::files::read_text(path, crate::formats::files::MAX_JSON_BYTES)?;
     let doc: Value =
         serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
     let name = path
@@ -318,7 +318,7 @@ fn angles_of(h: &LeapHand) -> HandAngles {
         a.flex[f][0] = flex0;
         let ax = flexion_axis(f);
         let rest = rest_dir(f);
-        let mut frame = Quat::from_axis_angle(crate::hand::ABDUCTION_AXIS, abd)
+        let mut frame = Quat::from_axis_angle(mocap_solve::hand::ABDUCTION_AXIS, abd)
             * Quat::from_axis_angle(ax, flex0);
         for (s, sg) in seg.iter().enumerate().skip(1) {
             let dir = frame.inverse() * *sg;
