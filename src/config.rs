@@ -206,10 +206,7 @@ impl StudioConfig {
                 model: g.model,
                 path: g.path.clone(),
                 hand: g.hand,
-                full_scale: match g.model {
-                    GloveModel::CyberGlove22 | GloveModel::CyberGlove18 => 254,
-                    _ => 4095,
-                },
+                full_scale: g.model.default_full_scale(),
             })
             .collect()
     }

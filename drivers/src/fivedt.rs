@@ -26,8 +26,9 @@
 //! decodes normally. Values are raw counts: sensors can be inverted and use only part of the
 //! span, so calibration belongs to the daemon, not here.
 
+use crate::transport::wall_ns;
 use std::fmt;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use crate::glove::{
     GloveDriver, GloveError, GloveEvent, GloveInfo, GloveModel, GloveSample, Hand, MAX_SENSORS,
@@ -351,12 +352,6 @@ pub struct FiveDtStats {
     pub bad_reports: BadReports,
     /// Why the most recent bad report was rejected.
     pub last_error: Option<ReportError>,
-}
-
-fn wall_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Everything but the transport and the read buffer, so reports can be handled while the buffer

@@ -169,6 +169,15 @@ impl GloveModel {
         }
     }
 
+    /// The full scale a glove of this model reports when nothing else is known: 254 for a CyberGlove (8-bit
+    /// counts), 4095 for the others (an ESP32 OpenGloves board's 12 bits, the 5DT's 12-bit range).
+    pub fn default_full_scale(self) -> u16 {
+        match self {
+            GloveModel::CyberGlove22 | GloveModel::CyberGlove18 => 254,
+            _ => 4095,
+        }
+    }
+
     /// The names of the sensors, in the order of [`GloveSample::values`].
     pub fn sensor_names(self) -> &'static [&'static str] {
         match self {

@@ -37,4 +37,6 @@ pub use exo1::{
 pub use fivedt::{FiveDtDriver, FiveDtStats};
 pub use glove::{GloveDriver, GloveError, GloveEvent, GloveInfo, GloveModel, GloveSample, Hand};
 pub use hid::{HidDeviceInfo, HidTransport};
-pub use transport::{ReplayChunk, ReplayTransport, SerialTransport, Transport, TransportError};
+pub use transport::{
+    wall_ns, ReplayChunk, ReplayTransport, SerialTransport, Transport, TransportError,
+};

@@ -5,6 +5,14 @@ use std::time::{Duration, Instant};
 
 use serialport::{SerialPort, TTYPort};
 
+/// The host's wall clock, ns since the UNIX epoch (0 before it): how drivers, the daemon and the tests stamp the
+/// receive time of bytes a live transport read (see [`Transport::rx_time_ns`]).
+pub fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
 /// A bidirectional byte link to a device.
 ///
 /// **API boundary:** drivers see devices only through this trait; port settings belong in the

@@ -58,10 +58,7 @@ impl FromStr for GloveSpec {
             model,
             path: path.to_owned(),
             hand,
-            full_scale: match model {
-                GloveModel::CyberGlove22 | GloveModel::CyberGlove18 => 254,
-                _ => 4095,
-            },
+            full_scale: model.default_full_scale(),
         })
     }
 }

@@ -7,7 +7,8 @@
 //! started anyway, with what it did answer, else the format seen in its records, else the
 //! configured model. A live stream that goes silent for [`STALL_RESTART`] is started again.
 
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use crate::transport::wall_ns;
+use std::time::{Duration, Instant};
 
 use super::codec::{detect_format, model_for_sensors, RecordFormat};
 use super::decoder::{CyberDecoder, CyberItem, CyberStats};
@@ -56,12 +57,6 @@ enum Phase {
     Handshake(Step),
     /// Started (streaming, or polling with `G`).
     Running,
-}
-
-fn wall_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Renders `?V` bytes: as text when all printable, else dotted decimal.

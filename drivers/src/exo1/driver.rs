@@ -1,6 +1,7 @@
 //! Host-side EXO-1 driver: the HELLO/IDENT/CHANNEL/START handshake state machine, sample unwrapping and clock probing over any `Transport`.
 
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use crate::transport::wall_ns;
+use std::time::{Duration, Instant};
 
 use super::codec::{encode, DecodeError, EncodeError};
 use super::decoder::{DecodeStats, StreamDecoder};
@@ -152,12 +153,6 @@ enum Phase {
 struct Unwrap {
     seq: u64,
     t: u64,
-}
-
-fn wall_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Everything but the transport, the decoder and the read buffer, so that messages can be

@@ -13,7 +13,8 @@
 //! restarts the firmware's running min/max calibration (values sit at full scale / 2 until the
 //! fingers have moved), so reopen the port only when it is gone.
 
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use crate::transport::wall_ns;
+use std::time::{Duration, Instant};
 
 use super::codec::{encode_commands, Frame, HostCommand, Info, LineError, DEFAULT_FULL_SCALE};
 use super::decoder::{LineDecoder, LineStats};
@@ -120,12 +121,6 @@ impl Queue {
         }
         (encode_commands(&cmds[..k], out), k as u64)
     }
-}
-
-fn wall_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Size of the reply buffer: the longest queued line (force feedback, haptic, `(ZZ)`, `Z`, 61

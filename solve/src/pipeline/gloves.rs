@@ -184,10 +184,7 @@ pub fn glove_devices(take: &(impl RecordedTake + ?Sized)) -> Vec<GloveDevice> {
             .and_then(|v| v.get("full_scale"))
             .and_then(|v| v.as_u64())
             .map(|v| v as u16)
-            .unwrap_or(match model {
-                GloveModel::CyberGlove22 | GloveModel::CyberGlove18 => 254,
-                _ => 4095,
-            });
+            .unwrap_or(model.default_full_scale());
         let serial = desc
             .and_then(|v| v.get("serial"))
             .and_then(|v| v.as_str())
