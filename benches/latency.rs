@@ -19,9 +19,7 @@
 //! Baseline, same process: the bare pty round trip (a SAMPLE frame written on the master, read on the slave
 //! through the same `SerialTransport`), paced at 1000 Hz. The table gives our latency ÷ the baseline's.
 
-use mocap_drivers::exo1::{
-    encode, EmulatorConfig, Message, StreamDecoder, SuitEmulator, VecSource, MAX_FRAME,
-};
+use mocap_drivers::exo1::{encode, EmulatorConfig, Message, StreamDecoder, MAX_FRAME};
 use mocap_drivers::{GloveModel, SerialTransport, Transport, TransportError};
 use mocapd::cli::SinkArgs;
 use mocapd::live::{self, CaptureOptions, GloveSpec, Opener};
@@ -35,6 +33,16 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+// The tests' virtual suit and glove (one rig for the tests, the bench and nothing else to keep in step).
+#[allow(dead_code)]
+#[path = "../tests/it/support/glove.rs"]
+mod glove;
+#[allow(dead_code)]
+#[path = "../tests/it/support/suit.rs"]
+mod suit;
+use glove::GloveRig;
+use suit::VirtualSuit;
 
 /// Suit rate.
 const RATE_HZ: u16 = 1000;
@@ -211,76 +219,22 @@ fn baseline(sample: mocap_drivers::exo1::Sample) -> Stats {
     )
 }
 
-/// A glove emulator on a pty pair, streaming a slow sine at its nominal rate.
+/// A glove emulator on a pty pair (the tests' virtual glove), streaming a slow sine at its nominal rate.
 fn glove(
     model: GloveModel,
     stop: Arc<AtomicBool>,
 ) -> (GloveSpec, Opener, std::thread::JoinHandle<()>) {
-    let full_scale: u16 = if model == GloveModel::OpenGloves {
-        4095
-    } else {
-        254
-    };
-    let (host, dev) = serialport::TTYPort::pair().expect("a pty pair");
-    let path = serialport::SerialPort::name(&dev).unwrap_or_default();
-    let rate = model.nominal_rate_hz();
-    let thread = std::thread::spawn(move || {
-        let t = SerialTransport::from_tty(dev);
-        let start = Instant::now();
-        let value = move |i: usize| {
+    let rig = GloveRig::new(model);
+    let full_scale = rig.full_scale;
+    let start = Instant::now();
+    let source = move |out: &mut [u16]| {
+        for (i, o) in out.iter_mut().enumerate() {
             let x = start.elapsed().as_secs_f32() * 0.7 + i as f32 * 0.3;
-            ((0.5 + 0.4 * x.sin()) * f32::from(full_scale)) as u16
-        };
-        match model {
-            GloveModel::OpenGloves => {
-                use mocap_drivers::opengloves::{EmuFrame, EmulatorConfig, GloveEmulator};
-                let src = move |f: &mut EmuFrame| {
-                    for i in 0..5 {
-                        f.curl[i] = value(i);
-                        f.splay[i] = value(i + 5);
-                    }
-                    true
-                };
-                let cfg = EmulatorConfig {
-                    full_scale,
-                    rate_hz: rate,
-                    realtime: true,
-                    send_splay: true,
-                    ..EmulatorConfig::default()
-                };
-                let _ = GloveEmulator::new(t, src, cfg).run(&stop);
-            }
-            _ => {
-                use mocap_drivers::cyberglove::{EmulatorConfig, GloveEmulator};
-                let src = move |out: &mut [u16]| {
-                    for (i, o) in out.iter_mut().enumerate() {
-                        *o = value(i);
-                    }
-                    true
-                };
-                let cfg = EmulatorConfig {
-                    model,
-                    realtime: true,
-                    rate_hz: rate,
-                    ..EmulatorConfig::default()
-                };
-                let _ = GloveEmulator::new(t, src, cfg).run(&stop);
-            }
+            *o = ((0.5 + 0.4 * x.sin()) * f32::from(full_scale)) as u16;
         }
-    });
-    let mut once = Some(host);
-    let opener: Opener = Box::new(move || {
-        once.take()
-            .map(|h| Box::new(SerialTransport::from_tty(h)) as Box<dyn Transport>)
-            .ok_or_else(|| anyhow::anyhow!("the bench glove is gone"))
-    });
-    let spec = GloveSpec {
-        model,
-        path,
-        hand: None,
-        full_scale,
+        true
     };
-    (spec, opener, thread)
+    rig.on_pty(source, stop)
 }
 
 /// One live run's figures.
@@ -345,26 +299,19 @@ fn live_run(
     // The suit writes on the master (where the device is); the capture reads the slave, as a daemon reads a tty.
     let (master, slave) = serialport::TTYPort::pair().expect("a pty pair");
     let emu_stop = Arc::new(AtomicBool::new(false));
-    let emulator = {
-        let stop = emu_stop.clone();
-        std::thread::spawn(move || {
-            let cfg = EmulatorConfig {
-                descriptor: desc,
-                realtime: true,
-                boot_log: true,
-                t0_us,
-                status_every_s: 1.0,
-            };
-            let t = Stamped {
-                inner: SerialTransport::from_tty(master),
-                dec: StreamDecoder::new(),
-                stamps: Vec::with_capacity(40_000),
-            };
-            let mut emu = SuitEmulator::new(t, VecSource::new(samples, true), cfg);
-            let _ = emu.run(&stop);
-            emu.into_transport().stamps
-        })
+    let cfg = EmulatorConfig {
+        descriptor: desc,
+        realtime: true,
+        boot_log: true,
+        t0_us,
+        status_every_s: 1.0,
     };
+    let t = Stamped {
+        inner: SerialTransport::from_tty(master),
+        dec: StreamDecoder::new(),
+        stamps: Vec::with_capacity(40_000),
+    };
+    let emulator = VirtualSuit::spawn_keeping(t, samples, true, cfg);
     let mut specs = Vec::new();
     let mut openers = Vec::new();
     let mut glove_threads = Vec::new();
@@ -421,7 +368,7 @@ fn live_run(
     let sink_summaries: Vec<String> = sinks.stats().iter().map(|s| s.summary()).collect();
     sinks.finish();
     emu_stop.store(true, Ordering::Relaxed);
-    let stamps = emulator.join().expect("suit emulator");
+    let stamps = emulator.finish_with_transport().1.expect("kept").stamps;
     for t in glove_threads {
         let _ = t.join();
     }

@@ -4,6 +4,7 @@
 use super::*;
 use glam::{DAffine3, DMat3, DQuat, DVec3, Quat, Vec3};
 use mocap_solve::humanoid::{self, idx, Proportions};
+use mocap_solve::rng::Rng;
 use mocap_solve::skeleton::{Pose, Skeleton};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -36,19 +37,12 @@ fn allocations() -> usize {
     ALLOCS.with(|c| c.get())
 }
 
-/// xorshift64*, deterministic.
-struct Rng(u64);
+/// Random directions, on the seeded rng of the model crate.
+trait UnitDraw {
+    fn unit(&mut self) -> Vec3;
+}
 
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
+impl UnitDraw for Rng {
     fn unit(&mut self) -> Vec3 {
         loop {
             let v = Vec3::new(
@@ -79,7 +73,7 @@ fn apply_to_limb(s: &TwoBoneSolution, p: &TwoBone) -> (Vec3, Vec3) {
 
 #[test]
 fn two_bone_reaches_reachable_targets_in_the_pole_plane() {
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     for _ in 0..2000 {
         let (root, mid, end) = limb(&mut rng);
         let (l1, l2) = ((mid - root).length(), (end - mid).length());
@@ -120,7 +114,7 @@ fn two_bone_reaches_reachable_targets_in_the_pole_plane() {
 #[test]
 fn two_bone_pole_point_matches_the_source_knee() {
     // Solving toward a pose's own end with its own mid as the pole point gives that pose back.
-    let mut rng = Rng(11);
+    let mut rng = Rng::new(11);
     for _ in 0..500 {
         let (root, mid, end) = limb(&mut rng);
         let (src_root, src_mid, src_end) = limb(&mut rng);
@@ -153,7 +147,7 @@ fn two_bone_pole_point_matches_the_source_knee() {
 
 #[test]
 fn two_bone_clamps_unreachable_targets() {
-    let mut rng = Rng(3);
+    let mut rng = Rng::new(3);
     for _ in 0..500 {
         let (root, mid, end) = limb(&mut rng);
         let (l1, l2) = ((mid - root).length(), (end - mid).length());
@@ -380,7 +374,7 @@ fn pose_goal(chain: &Chain, q: &[f64]) -> Goal {
 #[test]
 fn dls_converges_on_tracking_targets_within_limits() {
     let chain = arm7();
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     let mut ws = IkWorkspace::default();
     let params = IkParams::default();
     let (mut ok, n) = (0, 500);
@@ -444,7 +438,7 @@ fn global_solve_reaches_random_targets_from_one_seed_within_limits() {
             max_iterations: budget,
             seed: 42,
         };
-        let mut rng = Rng(23);
+        let mut rng = Rng::new(23);
         let (mut ok, n) = (0, 300);
         for _ in 0..n {
             let goal = pose_goal(&chain, &random_q(&chain, &mut rng));
@@ -514,7 +508,7 @@ fn global_solve_reaches_random_targets_from_one_seed_within_limits() {
 #[test]
 fn dls_position_goals_converge_and_unreachable_goals_fail_cleanly() {
     let chain = arm7();
-    let mut rng = Rng(9);
+    let mut rng = Rng::new(9);
     let mut ws = IkWorkspace::default();
     let params = IkParams {
         tolerance: 1e-5,
@@ -560,7 +554,7 @@ fn log6_distance_is_translation_or_angle_alone() {
 
 #[test]
 fn euler_xyz_round_trips() {
-    let mut rng = Rng(13);
+    let mut rng = Rng::new(13);
     let free = [(f64::NEG_INFINITY, f64::INFINITY); 3];
     for _ in 0..1000 {
         let q = DQuat::from_rotation_x(rng.range(-3.0, 3.0))
@@ -592,7 +586,7 @@ fn skeleton_ik_reaches_hand_goals_within_joint_limits() {
     assert_eq!(ik.dof(), 12);
     let mut ws = IkWorkspace::with_dof(ik.dof());
     let params = IkParams::default();
-    let mut rng = Rng(21);
+    let mut rng = Rng::new(21);
     let mut world = Vec::new();
     let euler = |e: [f64; 3]| {
         (DQuat::from_rotation_x(e[0]) * DQuat::from_rotation_y(e[1]) * DQuat::from_rotation_z(e[2]))
@@ -684,7 +678,7 @@ fn skeleton_ik_plants_a_foot_with_its_sole_point() {
 #[test]
 fn solves_allocate_nothing_after_warm_up() {
     let chain = arm7();
-    let mut rng = Rng(17);
+    let mut rng = Rng::new(17);
     let mut ws = IkWorkspace::default();
     let params = IkParams::default();
     let cases: Vec<(Goal, Vec<f64>)> = (0..50)
@@ -798,7 +792,7 @@ fn skeleton_ik_maps_revolute_prismatic_and_fixed_joints_like_forward_kinematics(
     let mut ik = SkeletonIk::new(&s, 1, 4, effector).unwrap();
     assert_eq!(ik.dof(), 3);
     let mut ws = IkWorkspace::default();
-    let mut rng = Rng(31);
+    let mut rng = Rng::new(31);
     let mut world = Vec::new();
     let mut root = Pose::rest(s.len());
     root.translations[0] = Vec3::new(0.1, 0.2, 0.3);
@@ -847,7 +841,7 @@ fn skeleton_ik_maps_revolute_prismatic_and_fixed_joints_like_forward_kinematics(
 /// origin rotation, a tilted axis, prismatic), and a branch off the middle of the chain as its own chain does.
 #[test]
 fn joint_tree_matches_chain_forward_kinematics() {
-    let mut rng = Rng(31);
+    let mut rng = Rng::new(31);
     let tilted = DVec3::new(0.3, -0.5, 0.8).normalize();
     let table: [(DVec3, Motion, bool); 7] = [
         (DVec3::Z, Motion::Revolute, false),

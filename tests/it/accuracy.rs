@@ -10,8 +10,7 @@ use mocapd::recording::PoseRecord;
 use mocapd::solver::{SolverConfig, BONES};
 use mocapd::synth::{synthesize, SynthOptions};
 
-#[path = "support/six_channel.rs"]
-mod six_channel;
+use crate::support::six_channel;
 
 const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 

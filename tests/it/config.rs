@@ -4,7 +4,10 @@
 //!
 //! Real-time tests: they assert on content, with generous timeouts, never on timing.
 
-use mocap_drivers::exo1::{EmulatorConfig, SuitEmulator, VecSource};
+use crate::support::glove::{self, GloveRig};
+use crate::support::suit::{pty_pair, VirtualSuit};
+use crate::support::temp_dir;
+use mocap_drivers::exo1::EmulatorConfig;
 use mocap_drivers::SerialTransport;
 use mocapd::recording::Take;
 use std::net::UdpSocket;
@@ -15,18 +18,12 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-config-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 /// Virtual devices on pseudo-terminals playing a bundled take in real time; the daemon opens the `paths`.
 struct Rig {
     /// The suit's port, then each glove's (model, hand, port).
     suit: String,
     gloves: Vec<(String, String, String)>,
+    emulator: VirtualSuit,
     stop: Arc<AtomicBool>,
     threads: Vec<JoinHandle<()>>,
     /// The daemon's ends, kept open so the device ends never see a hang-up before the daemon opens them.
@@ -42,57 +39,35 @@ impl Rig {
         let stop = Arc::new(AtomicBool::new(false));
         let mut threads = Vec::new();
         let mut ports = Vec::new();
-        let (suit_end, port) = serialport::TTYPort::pair().unwrap();
+        let (suit_end, port) = pty_pair();
         let suit = serialport::SerialPort::name(&port).unwrap();
         ports.push(port);
-        {
-            let stop = stop.clone();
-            threads.push(std::thread::spawn(move || {
-                let mut emu = SuitEmulator::new(
-                    SerialTransport::from_tty(suit_end),
-                    VecSource::new(samples, true),
-                    EmulatorConfig {
-                        descriptor,
-                        realtime: true,
-                        ..EmulatorConfig::default()
-                    },
-                );
-                let _ = emu.run(&stop);
-            }));
-        }
+        let cfg = EmulatorConfig {
+            descriptor,
+            realtime: true,
+            ..EmulatorConfig::default()
+        };
+        let emulator = VirtualSuit::spawn(SerialTransport::from_tty(suit_end), samples, true, cfg);
         let mut gloves = Vec::new();
         for g in mocapd::pipeline::glove_devices(&take)
             .into_iter()
             .filter(|_| with_gloves)
         {
-            use mocap_drivers::cyberglove::{EmulatorConfig, GloveEmulator};
-            let values = mocapd::live::glove_session(&take, &g).unwrap();
-            let (dev_end, port) = serialport::TTYPort::pair().unwrap();
+            let values = Arc::new(mocapd::live::glove_session(&take, &g).unwrap());
+            let (dev_end, port) = pty_pair();
             let path = serialport::SerialPort::name(&port).unwrap();
             ports.push(port);
             gloves.push((g.model.as_str().to_string(), g.hand.to_string(), path));
-            let (model, stop) = (g.model, stop.clone());
-            threads.push(std::thread::spawn(move || {
-                let mut k = 0usize;
-                let src = move |out: &mut [u16]| {
-                    let v = &values[k % values.len()];
-                    k += 1;
-                    let n = out.len().min(v.len());
-                    out[..n].copy_from_slice(&v[..n]);
-                    true
-                };
-                let cfg = EmulatorConfig {
-                    model,
-                    realtime: true,
-                    rate_hz: model.nominal_rate_hz(),
-                    ..EmulatorConfig::default()
-                };
-                let _ = GloveEmulator::new(SerialTransport::from_tty(dev_end), src, cfg).run(&stop);
-            }));
+            threads.push(GloveRig::new(g.model).spawn(
+                SerialTransport::from_tty(dev_end),
+                glove::looping(values, 0),
+                stop.clone(),
+            ));
         }
         Rig {
             suit,
             gloves,
+            emulator,
             stop,
             threads,
             _ports: ports,
@@ -104,6 +79,7 @@ impl Rig {
         for t in self.threads {
             let _ = t.join();
         }
+        let _ = self.emulator.finish_with_transport();
     }
 }
 
@@ -132,7 +108,8 @@ fn received_vmc(s: &UdpSocket) -> bool {
 
 #[test]
 fn run_with_a_studio_config_records_a_take_in_its_folder_that_replays() {
-    let dir = temp_dir("studio");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let dir = temp_dir("config", "studio");
     let rig = Rig::start("recordings/exo1-walk-gloves.mcap", true);
     assert_eq!(rig.gloves.len(), 2, "the bundled take has two gloves");
     let (vmc, target) = receiver();
@@ -151,7 +128,7 @@ fn run_with_a_studio_config_records_a_take_in_its_folder_that_replays() {
     let cfg = dir.join("studio.toml");
     std::fs::write(&cfg, toml).unwrap();
     // Run from another folder: "takes" is relative to the config file, not to the working directory.
-    let elsewhere = temp_dir("studio-cwd");
+    let elsewhere = temp_dir("config", "studio-cwd");
     let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .args(["run", "--config"])
         .arg(&cfg)
@@ -195,7 +172,8 @@ fn run_with_a_studio_config_records_a_take_in_its_folder_that_replays() {
 
 #[test]
 fn flags_beat_the_studio_config() {
-    let dir = temp_dir("flags");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let dir = temp_dir("config", "flags");
     let rig = Rig::start("recordings/exo1-walk.mcap", false);
     let (vmc, target) = receiver();
     let cfg = dir.join("studio.toml");
@@ -232,7 +210,8 @@ fn flags_beat_the_studio_config() {
 
 #[test]
 fn an_unknown_key_is_one_line_naming_the_file_and_the_key() {
-    let dir = temp_dir("unknown");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let dir = temp_dir("config", "unknown");
     let cfg = dir.join("studio.toml");
     std::fs::write(
         &cfg,
@@ -260,6 +239,7 @@ fn an_unknown_key_is_one_line_naming_the_file_and_the_key() {
 
 #[test]
 fn run_without_a_suit_port_names_both_ways_to_give_one() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .args(["run", "--seconds", "1"])
         .output()
@@ -276,7 +256,8 @@ fn run_without_a_suit_port_names_both_ways_to_give_one() {
 /// a signal), quickly; sizes are bounded before reading.
 #[test]
 fn hostile_studio_configs_are_one_line_errors_naming_the_file() {
-    let dir = temp_dir("hostile");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let dir = temp_dir("config", "hostile");
     let deep = format!(
         "[devices]\nexo = {}1{}\n",
         "[".repeat(100_000),

@@ -2,26 +2,22 @@
 //!
 //! Real-time tests: they assert on content, with generous timeouts, never on timing.
 
-use mocap_drivers::{GloveModel, Hand, SerialTransport, Transport};
+use crate::support::glove::GloveRig;
+use crate::support::{temp_dir, Rng};
+use mocap_drivers::{GloveModel, Hand};
 use mocapd::gloves::{solve, GloveCalibration, SensorPhysics};
 use mocapd::hand::{finger_bone, HandAngles};
 use mocapd::live::{self, GloveSpec, Opener};
 use mocapd::recording::Take;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-gloves-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 #[test]
 fn demo_captures_two_gloves_that_calibrate_and_move_the_fingers() {
-    let dir = temp_dir("demo");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let dir = temp_dir("gloves", "demo");
     let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE);
     assert!(
         bundled.is_file(),
@@ -94,78 +90,27 @@ fn scripted_glove(
     Opener,
     std::thread::JoinHandle<()>,
 ) {
-    let full_scale = if model == GloveModel::OpenGloves {
-        4095
-    } else {
-        254
-    };
-    let mut rng = mocapd::synth::Rng::new(seed);
-    let physics = SensorPhysics::random(model, full_scale, &mut rng);
+    let rig = GloveRig::new(model).at(100.0);
+    let mut rng = Rng::new(seed);
+    let physics = SensorPhysics::random(model, rig.full_scale, &mut rng);
     let ph = physics.clone();
-    let (host, dev) = serialport::TTYPort::pair().unwrap();
-    let path = serialport::SerialPort::name(&dev).unwrap_or_default();
-    let thread = std::thread::spawn(move || {
-        let start = Instant::now();
-        let n = model.sensors();
-        let pose_now = move || {
-            let t = start.elapsed().as_secs_f64();
-            let mut acc = 0.0;
-            for (a, d) in &script {
-                acc += d;
-                if t < acc {
-                    return *a;
-                }
-            }
-            script.last().unwrap().0
-        };
-        let t = SerialTransport::from_tty(dev);
-        match model {
-            GloveModel::OpenGloves => {
-                use mocap_drivers::opengloves::{EmuFrame, EmulatorConfig, GloveEmulator};
-                let mut raw = [0u16; 24];
-                let src = move |f: &mut EmuFrame| {
-                    ph.raw(model, &pose_now(), &mut rng, &mut raw[..n]);
-                    f.curl.copy_from_slice(&raw[..5]);
-                    f.splay.copy_from_slice(&raw[5..10]);
-                    true
-                };
-                let cfg = EmulatorConfig {
-                    full_scale,
-                    rate_hz: 100.0,
-                    realtime: true,
-                    send_splay: true,
-                    ..EmulatorConfig::default()
-                };
-                let _ = GloveEmulator::new(t, src, cfg).run(&stop);
-            }
-            _ => {
-                use mocap_drivers::cyberglove::{EmulatorConfig, GloveEmulator};
-                let src = move |out: &mut [u16]| {
-                    ph.raw(model, &pose_now(), &mut rng, out);
-                    true
-                };
-                let cfg = EmulatorConfig {
-                    model,
-                    realtime: true,
-                    rate_hz: 100.0,
-                    ..EmulatorConfig::default()
-                };
-                let _ = GloveEmulator::new(t, src, cfg).run(&stop);
+    let start = Instant::now();
+    let pose_now = move || {
+        let t = start.elapsed().as_secs_f64();
+        let mut acc = 0.0;
+        for (a, d) in &script {
+            acc += d;
+            if t < acc {
+                return *a;
             }
         }
-    });
-    let mut once = Some(host);
-    let opener: Opener = Box::new(move || {
-        once.take()
-            .map(|h| Box::new(SerialTransport::from_tty(h)) as Box<dyn Transport>)
-            .ok_or_else(|| anyhow::anyhow!("gone"))
-    });
-    let spec = GloveSpec {
-        model,
-        path,
-        hand: None,
-        full_scale,
+        script.last().unwrap().0
     };
+    let source = move |out: &mut [u16]| {
+        ph.raw(model, &pose_now(), &mut rng, out);
+        true
+    };
+    let (spec, opener, thread) = rig.on_pty(source, stop);
     (physics, spec, opener, thread)
 }
 
@@ -286,7 +231,7 @@ fn guided_calibration_walks_two_gloves_through_open_fist_and_spread() {
         }
     }
     // The file `--calibration` reads.
-    let dir = temp_dir("cal");
+    let dir = temp_dir("gloves", "cal");
     let path = dir.join("gloves.json");
     live::write_glove_calibration(&cals, &path).unwrap();
     let v: serde_json::Value =

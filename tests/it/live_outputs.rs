@@ -17,8 +17,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-#[path = "support/checkers.rs"]
-mod support_checkers;
+use crate::support::checkers as support_checkers;
+use crate::support::temp_dir;
 use support_checkers::free_udp_port;
 
 fn checkers() -> Option<PathBuf> {
@@ -26,13 +26,6 @@ fn checkers() -> Option<PathBuf> {
         "Rokoko/VRChat receivers (python-osc, lz4)",
         &["live-py/pythonosc", "live-py/lz4"],
     )
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-live-out-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 /// Starts a receiver script on `port`; returns once it says it listens.
@@ -105,8 +98,9 @@ fn studio_to_ours(name: &str) -> (String, bool) {
 
 #[test]
 fn demo_streams_rokoko_studio_live_that_the_plugins_parse() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers() else { return };
-    let d = tmp("rokoko");
+    let d = temp_dir("live-out", "rokoko");
     let port = free_udp_port();
     let take = d.join("take.mcap");
     // The performer and the target from a studio config, as a studio would set it up.
@@ -298,6 +292,7 @@ fn known_pose(seq: u64) -> SolvedPose {
 
 #[test]
 fn vrchat_trackers_reach_python_osc_in_vrchats_frame_at_the_rate() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers() else { return };
     let port = free_udp_port();
     let (child, out) = receiver(&dir, "vrchat_receive.py", port, 2.0);
@@ -405,7 +400,8 @@ fn vrchat_trackers_reach_python_osc_in_vrchats_frame_at_the_rate() {
 /// Receivers that are gone: the capture still solves and records every sample, the senders say `no receiver`.
 #[test]
 fn rokoko_and_vrchat_with_nobody_listening_never_cost_a_sample() {
-    let d = tmp("gone");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("live-out", "gone");
     let take = d.join("take.mcap");
     let (p1, p2) = (free_udp_port(), free_udp_port());
     let run = Command::new(env!("CARGO_BIN_EXE_mocapd"))
@@ -454,7 +450,8 @@ fn rokoko_and_vrchat_with_nobody_listening_never_cost_a_sample() {
 /// contradicts their flags.
 #[test]
 fn demo_defaults_include_rokoko_and_vrchat() {
-    let d = tmp("defaults");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("live-out", "defaults");
     let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .args(["demo", "--seconds", "1.5", "--record", "a.mcap"])
         .current_dir(&d)

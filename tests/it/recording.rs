@@ -2,6 +2,7 @@
 //! real SIGKILLed child process) is recovered up to its last flush, hostile bytes never panic,
 //! and third-party readers (Python `mcap`, `@mcap/core`) read what `TakeWriter` wrote.
 
+use crate::support::Rng;
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -48,25 +49,19 @@ const DEVICES: [Device; 2] = [
     },
 ];
 
-/// SplitMix64: small, deterministic, good enough for test data.
-struct Rng(u64);
+/// Test data draws on the support's seeded rng.
+trait Draws {
+    fn f32(&mut self) -> f32;
+    fn bytes(&mut self, n: usize) -> Vec<u8>;
+}
 
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
+impl Draws for Rng {
+    /// Uniform in [-1, 1).
     fn f32(&mut self) -> f32 {
-        (self.next() >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        self.range(-1.0, 1.0) as f32
     }
     fn bytes(&mut self, n: usize) -> Vec<u8> {
-        (0..n).map(|_| self.next() as u8).collect()
+        (0..n).map(|_| self.next_u64() as u8).collect()
     }
 }
 
@@ -84,7 +79,7 @@ fn random_pose(rng: &mut Rng, seq: u64) -> PoseRecord {
 
 /// Takes of `samples` pose samples at 100 Hz, each with 1..=3 raw reads (1..500 bytes) per device.
 fn fixture(seed: u64, samples: u64) -> Vec<Op> {
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
     let mut ops = vec![
         Op::Json(
             "/meta",
@@ -264,7 +259,7 @@ fn assert_take(actual: &Take, expected: &Take) {
 
 #[test]
 fn pose_payload_round_trips_and_rejects_bad_lengths() {
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     let pose = random_pose(&mut rng, 42);
     let mut buf = Vec::new();
     encode_pose(
@@ -400,10 +395,11 @@ fn child_writer_entry() {
 
 #[test]
 fn killed_child_writer_is_recovered() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let path = temp_path("killed-child");
     let mut child = Command::new(std::env::current_exe().unwrap())
         .args([
-            "child_writer_entry",
+            "recording::child_writer_entry",
             "--exact",
             "--nocapture",
             "--test-threads=1",
@@ -490,7 +486,7 @@ fn truncated_and_corrupted_takes_never_panic() {
     );
 
     // Random byte flips: anything but a panic.
-    let mut rng = Rng(99);
+    let mut rng = Rng::new(99);
     for _ in 0..500 {
         let mut damaged = bytes.clone();
         for _ in 0..=rng.below(4) {
@@ -725,6 +721,7 @@ fn check_report(report: &Value, ops: &[Op], complete: bool) {
 
 #[test]
 fn third_party_readers_read_finished_and_killed_takes() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers() else {
         return;
     };

@@ -7,8 +7,8 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-#[path = "support/checkers.rs"]
-mod support_checkers;
+use crate::support::checkers as support_checkers;
+use crate::support::temp_dir;
 
 fn checkers() -> Option<PathBuf> {
     support_checkers::checkers("FBX readers (bpy, ufbx)", &["fbx-py/bpy", "fbx-py/ufbx"])
@@ -19,13 +19,6 @@ fn repo(p: &str) -> String {
         .join(p)
         .to_string_lossy()
         .into_owned()
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-fbx-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn mocapd(args: &[&str]) -> std::process::Output {
@@ -236,8 +229,9 @@ fn check_fbx(dir: &Path, fbx: &Path, bvh: &Path) {
 
 #[test]
 fn export_and_replay_fbx_open_in_blender_and_ufbx() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers() else { return };
-    let d = tmp("take");
+    let d = temp_dir("fbx", "take");
     let p = |f: &str| d.join(f).to_string_lossy().into_owned();
     let walk = repo("recordings/exo1-walk.mcap");
     ok(&["export", &walk, "--out", &p("walk.fbx")]);
@@ -427,8 +421,9 @@ fn check_skin(dir: &Path, fbx: &Path, bvh: &Path, glb: &Path) {
 
 #[test]
 fn character_fbx_opens_in_blender_and_ufbx() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers() else { return };
-    let d = tmp("character");
+    let d = temp_dir("fbx", "character");
     let p = |f: &str| d.join(f).to_string_lossy().into_owned();
     let clip = repo("tests/data/motion/cmu_max_131_03_mj_hop.bvh");
     let figure = repo("tests/data/characters/RiggedFigure.glb");
@@ -461,7 +456,8 @@ fn character_fbx_opens_in_blender_and_ufbx() {
 /// nothing written.
 #[test]
 fn outputs_with_a_foreign_extension_are_refused() {
-    let d = tmp("ext");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("fbx", "ext");
     let p = |f: &str| d.join(f).to_string_lossy().into_owned();
     let walk = repo("recordings/exo1-walk.mcap");
     let clip = repo("tests/data/motion/cmu_max_131_03_mj_hop.bvh");

@@ -276,6 +276,7 @@ fn hostile_bvh() -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn hostile_bvh_files_fail_with_one_line() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let mut problems = Vec::new();
     for (i, (label, bytes)) in hostile_bvh().into_iter().enumerate() {
         let f = write(&format!("bad{i}.bvh"), &bytes);
@@ -545,6 +546,7 @@ fn hostile_gltf() -> Vec<(String, &'static str, Vec<u8>)> {
 
 #[test]
 fn hostile_characters_fail_with_one_line() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let mut problems = Vec::new();
     for (i, (label, ext, bytes)) in hostile_gltf().into_iter().enumerate() {
         let f = write(&format!("bad{i}.{ext}"), &bytes);
@@ -699,6 +701,7 @@ fn hostile_mcap() -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn hostile_takes_fail_with_one_line() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let mut problems = Vec::new();
     for (i, (label, bytes)) in hostile_mcap().into_iter().enumerate() {
         let f = write(&format!("bad{i}.mcap"), &bytes);
@@ -715,6 +718,7 @@ fn hostile_takes_fail_with_one_line() {
 /// or refused with one line; never a panic, a hang or a multi-line message.
 #[test]
 fn truncated_takes_are_recovered_or_fail() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let good = std::fs::read(small_take()).unwrap();
     let mut problems = Vec::new();
     for (i, (label, bytes)) in cuts(&good).into_iter().enumerate() {
@@ -784,6 +788,7 @@ fn hostile_json() -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn hostile_calibrations_fail_with_one_line() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let take = small_take().to_str().unwrap().to_owned();
     let mut cases = hostile_json();
     let good = std::fs::read_to_string(write_calibration()).unwrap();
@@ -843,6 +848,7 @@ fn write_calibration() -> PathBuf {
 
 #[test]
 fn hostile_bone_maps_fail_with_one_line() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let cases: Vec<(&str, Vec<u8>)> = vec![
         ("truncated", b"[bones".to_vec()),
         ("unknown bone", b"[bones]\nLeftArm = \"x\"\n".to_vec()),
@@ -902,6 +908,7 @@ fn hostile_bone_maps_fail_with_one_line() {
 
 #[test]
 fn hostile_leap_recordings_fail_with_one_line() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let mut cases = hostile_json();
     let good = std::fs::read_to_string(motion("hand/leap_pinch-57fps.json")).unwrap();
     cases.push((
@@ -943,6 +950,7 @@ fn hostile_leap_recordings_fail_with_one_line() {
 /// A missing file and a directory are one-line errors too.
 #[test]
 fn missing_files_and_directories_fail_with_one_line() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let missing = dir().join("missing.bvh");
     let mut problems = expect_error("missing BVH", &missing, &bvh_commands(&missing));
     let d = dir().join("adir.mcap");

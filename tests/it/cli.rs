@@ -1,6 +1,7 @@
 //! The command line as a user runs it: synth → replay → export → eval on real clips and on the bundled
 //! recordings, including a take that lost samples on the way.
 
+use crate::support::temp_dir;
 use mocapd::bvh::Bvh;
 use mocapd::recording::Take;
 use std::path::{Path, PathBuf};
@@ -8,13 +9,6 @@ use std::process::Command;
 
 const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 const RECORDINGS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/recordings");
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn mocapd(args: &[&str]) -> (String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
@@ -56,7 +50,8 @@ fn assert_three_stage_bones(r: &serde_json::Value, what: &str) {
 
 #[test]
 fn synth_replay_export_eval() {
-    let d = tmp("chain");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("cli", "chain");
     let take = d.join("jj.mcap");
     let bvh_out = d.join("jj.bvh");
     mocapd(&[
@@ -103,7 +98,8 @@ fn synth_replay_export_eval() {
 
 #[test]
 fn lost_samples_are_filled_on_the_timeline() {
-    let d = tmp("lost");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("cli", "lost");
     let bvh = Bvh::from_path(Path::new(&format!("{MOTION}/cmu_max_131_01_mj_walk.bvh"))).unwrap();
     let mut s = mocapd::synth::synthesize(
         &bvh,
@@ -144,6 +140,7 @@ fn lost_samples_are_filled_on_the_timeline() {
 
 #[test]
 fn bundled_recordings_replay_to_their_truth() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     for name in ["exo1-walk", "exo1-hop", "exo1-wave"] {
         let take = PathBuf::from(format!("{RECORDINGS}/{name}.mcap"));
         let t = Take::open(&take).unwrap();
@@ -165,7 +162,8 @@ fn bundled_recordings_replay_to_their_truth() {
 
 #[test]
 fn bad_input_gives_one_line_errors() {
-    let d = tmp("bad");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("cli", "bad");
     let junk = d.join("junk.mcap");
     std::fs::write(&junk, b"not an mcap file at all").unwrap();
     for args in [
@@ -186,7 +184,8 @@ fn bad_input_gives_one_line_errors() {
 
 #[test]
 fn synth_with_gloves_then_eval_reports_every_finger() {
-    let d = tmp("gloves");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("cli", "gloves");
     let take = d.join("g.mcap");
     let hand = format!("{MOTION}/hand");
     mocapd(&[
@@ -253,8 +252,9 @@ fn synth_with_gloves_then_eval_reports_every_finger() {
 
 #[test]
 fn progress_bars_stay_off_pipes() {
-    // stderr is a pipe here, not a terminal: indicatif hides the bars, so scripts see only the summaries.
-    let d = tmp("progress");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+                                          // stderr is a pipe here, not a terminal: indicatif hides the bars, so scripts see only the summaries.
+    let d = temp_dir("cli", "progress");
     let take = format!("{RECORDINGS}/exo1-walk.mcap");
     let bvh = d.join("walk.bvh");
     let (o, e) = mocapd(&["replay", &take, "--export", p(&bvh)]);

@@ -1,12 +1,12 @@
 //! Integration tests of the BVH reader/writer, FK and Euler conversion (`mocapd::bvh`).
 
+use crate::support::Rng;
 use std::path::{Path, PathBuf};
 
 use glam::{Mat3, Quat, Vec3};
 use mocapd::bvh::{euler_to_quat, quat_to_euler, Bvh, Channel};
 
-#[path = "support/six_channel.rs"]
-mod six_channel;
+use crate::support::six_channel;
 
 const MOTION_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
 
@@ -75,21 +75,6 @@ fn quat_diff(a: Quat, b: Quat) -> f32 {
     let d1 = (a - b).to_array().iter().fold(0f32, |m, v| m.max(v.abs()));
     let d2 = (a + b).to_array().iter().fold(0f32, |m, v| m.max(v.abs()));
     d1.min(d2)
-}
-
-/// Deterministic pseudo-random numbers in [0, 1).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 40) as f32) / ((1u64 << 24) as f32)
-    }
-    fn range(&mut self, lo: f32, hi: f32) -> f32 {
-        lo + (hi - lo) * self.next()
-    }
 }
 
 #[test]
@@ -475,21 +460,25 @@ fn rotation_composition_matches_hand_calculation() {
 
 #[test]
 fn euler_round_trips_for_all_orders_including_gimbal_lock() {
-    let mut rng = Lcg(7);
+    let mut rng = Rng::new(7);
     for order in ORDERS {
         let mut cases: Vec<[f32; 3]> = Vec::new();
         for mid in [
             89.9f32, -89.9, 90.0, -90.0, 89.999, -89.999, 0.0, 45.0, -135.0, 180.0,
         ] {
             for _ in 0..20 {
-                cases.push([rng.range(-180.0, 180.0), mid, rng.range(-180.0, 180.0)]);
+                cases.push([
+                    rng.range(-180.0, 180.0) as f32,
+                    mid,
+                    rng.range(-180.0, 180.0) as f32,
+                ]);
             }
         }
         for _ in 0..500 {
             cases.push([
-                rng.range(-360.0, 360.0),
-                rng.range(-360.0, 360.0),
-                rng.range(-360.0, 360.0),
+                rng.range(-360.0, 360.0) as f32,
+                rng.range(-360.0, 360.0) as f32,
+                rng.range(-360.0, 360.0) as f32,
             ]);
         }
         for angles in cases {
@@ -506,9 +495,9 @@ fn euler_round_trips_for_all_orders_including_gimbal_lock() {
             );
             // With an arbitrary `prev` the result still reproduces q, and lies near prev.
             let prev = [
-                rng.range(-400.0, 400.0),
-                rng.range(-400.0, 400.0),
-                rng.range(-400.0, 400.0),
+                rng.range(-400.0, 400.0) as f32,
+                rng.range(-400.0, 400.0) as f32,
+                rng.range(-400.0, 400.0) as f32,
             ];
             let e = quat_to_euler(q, order, Some(prev));
             assert!(
@@ -537,10 +526,10 @@ fn euler_round_trips_for_all_orders_including_gimbal_lock() {
         // Random quaternions, not built from Euler angles.
         for _ in 0..500 {
             let q = Quat::from_xyzw(
-                rng.range(-1.0, 1.0),
-                rng.range(-1.0, 1.0),
-                rng.range(-1.0, 1.0),
-                rng.range(-1.0, 1.0),
+                rng.range(-1.0, 1.0) as f32,
+                rng.range(-1.0, 1.0) as f32,
+                rng.range(-1.0, 1.0) as f32,
+                rng.range(-1.0, 1.0) as f32,
             )
             .normalize();
             let e = quat_to_euler(q, order, None);
@@ -831,13 +820,13 @@ fn truncated_files_error_instead_of_panicking() {
         assert!(Bvh::parse(piece).is_err(), "cut at {cut} accepted");
     }
     // Garbage bytes of every kind never panic.
-    let mut rng = Lcg(99);
+    let mut rng = Rng::new(99);
     let bytes = SMALL.as_bytes();
     for _ in 0..2000 {
         let mut v = bytes.to_vec();
         for _ in 0..3 {
-            let i = (rng.next() * v.len() as f32) as usize % v.len();
-            v[i] = b" \t\n{}0-.eMOTIONJ"[(rng.next() * 16.0) as usize % 16];
+            let i = rng.below(v.len() as u64) as usize;
+            v[i] = b" \t\n{}0-.eMOTIONJ"[rng.below(16) as usize];
         }
         let s = String::from_utf8_lossy(&v);
         if let Ok(b) = Bvh::parse(&s) {

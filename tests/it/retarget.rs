@@ -16,8 +16,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-#[path = "support/six_channel.rs"]
-mod six_channel;
+use crate::support::six_channel;
+use crate::support::temp_dir;
 
 const CHARACTERS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/characters");
 const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
@@ -96,13 +96,6 @@ fn six_channel_character(dir: &Path) -> Character {
     let path = dir.join("six_channel_walk.bvh");
     std::fs::write(&path, text).unwrap();
     Character::load(&path).unwrap()
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-retarget-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 #[test]
@@ -229,7 +222,7 @@ fn mapping_finds_the_humanoid_across_conventions() {
     ] {
         assert_eq!(joint(&cmu, &m, b), Some(j), "CMU {b}");
     }
-    let bandai = six_channel_character(&tmp("six-channel-map"));
+    let bandai = six_channel_character(&temp_dir("retarget", "six-channel-map"));
     let m = BoneMap::new(&bandai, None).unwrap();
     for (b, j) in [("LeftUpperArm", "UpperArm_L"), ("RightToes", "Toes_R")] {
         assert_eq!(joint(&bandai, &m, b), Some(j), "Bandai {b}");
@@ -328,7 +321,7 @@ fn own_skeleton_round_trip_through_our_bvh_writer() {
     let (_, poses, _) = retarget(&m, &c, &map, 0..2);
     let (bvh, info) = mocapd::export::character_bvh(&c, &poses, m.frame_time).unwrap();
     assert!(info.dropped.is_empty());
-    let d = tmp("own-bvh");
+    let d = temp_dir("retarget", "own-bvh");
     let path = d.join("performer.bvh");
     std::fs::write(&path, bvh.write()).unwrap();
     let back = Character::load(&path).unwrap();
@@ -533,7 +526,8 @@ fn run_checker(dir: &Path, script: &str, files: &[PathBuf]) -> Vec<Value> {
 
 #[test]
 fn exports_pass_the_gltf_validator_bvhloader_and_bvhio() {
-    let d = tmp("exports");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("retarget", "exports");
     let m = walk();
     let range = 0..120;
     let nf = range.len();
@@ -686,7 +680,8 @@ fn transfer_keeps_the_performers_bone_directions_and_floor() {
 
 #[test]
 fn retarget_command_writes_glb_and_bvh_and_prints_the_report() {
-    let d = tmp("cli");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("retarget", "cli");
     let clip = format!("{MOTION}/cmu_max_jumping_jacks.bvh");
     let figure = format!("{CHARACTERS}/RiggedFigure.glb");
     let map = d.join("map.toml");
@@ -734,7 +729,8 @@ fn retarget_command_writes_glb_and_bvh_and_prints_the_report() {
 
 #[test]
 fn replay_exports_a_take_on_a_character() {
-    let d = tmp("replay");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("retarget", "replay");
     let take = concat!(env!("CARGO_MANIFEST_DIR"), "/recordings/exo1-walk.mcap");
     let out = d.join("walk.glb");
     let o = Command::new(env!("CARGO_BIN_EXE_mocapd"))
@@ -795,9 +791,10 @@ fn mocapd(args: &[&std::ffi::OsStr]) -> (String, String) {
 
 #[test]
 fn command_exports_through_ik_pass_the_checkers() {
-    // Every entry point now retargets through the IK stage: `retarget`, `replay --character` and the live
-    // `demo --character --export`; their files must still pass the validator and the BVH readers.
-    let d = tmp("cli-ik");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+                                          // Every entry point now retargets through the IK stage: `retarget`, `replay --character` and the live
+                                          // `demo --character --export`; their files must still pass the validator and the BVH readers.
+    let d = temp_dir("retarget", "cli-ik");
     let walk_bvh = format!("{MOTION}/cmu_max_131_01_mj_walk.bvh");
     let take = concat!(env!("CARGO_MANIFEST_DIR"), "/recordings/exo1-walk.mcap");
     let ch = |f: &str| std::ffi::OsString::from(format!("{CHARACTERS}/{f}"));
@@ -898,12 +895,13 @@ fn command_exports_through_ik_pass_the_checkers() {
 
 #[test]
 fn run_retargets_a_live_suit_onto_a_character() {
-    // A virtual suit (the bundled walk's bytes, in real time) on a pseudo-terminal; `mocapd run` opens the
-    // other end by its path, retargets every pose live and writes the character take at the end.
-    use mocap_drivers::exo1::{EmulatorConfig, SuitEmulator, VecSource};
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+                                          // A virtual suit (the bundled walk's bytes, in real time) on a pseudo-terminal; `mocapd run` opens the
+                                          // other end by its path, retargets every pose live and writes the character take at the end.
+    use crate::support::suit::{pty_pair, VirtualSuit};
+    use mocap_drivers::exo1::EmulatorConfig;
     use mocap_drivers::SerialTransport;
-    use std::sync::atomic::{AtomicBool, Ordering};
-    let d = tmp("run");
+    let d = temp_dir("retarget", "run");
     let take = Take::open(Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/recordings/exo1-walk.mcap"
@@ -912,24 +910,14 @@ fn run_retargets_a_live_suit_onto_a_character() {
     let dev = take.devices.iter().find(|d| d.name == "exo").unwrap();
     let (descriptor, samples) =
         mocapd::live::suit_session(dev.raw.iter().map(|(_, b)| b.as_slice())).unwrap();
-    let (suit, port) = serialport::TTYPort::pair().unwrap();
+    let (suit, port) = pty_pair();
     let path = serialport::SerialPort::name(&port).expect("pty path");
-    let stop = std::sync::Arc::new(AtomicBool::new(false));
-    let emulator = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            let mut emu = SuitEmulator::new(
-                SerialTransport::from_tty(suit),
-                VecSource::new(samples, false),
-                EmulatorConfig {
-                    descriptor,
-                    realtime: true,
-                    ..EmulatorConfig::default()
-                },
-            );
-            let _ = emu.run(&stop);
-        })
+    let cfg = EmulatorConfig {
+        descriptor,
+        realtime: true,
+        ..EmulatorConfig::default()
     };
+    let emulator = VirtualSuit::spawn(SerialTransport::from_tty(suit), samples, false, cfg);
     let out = d.join("live.bvh");
     let o = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .args([
@@ -946,8 +934,7 @@ fn run_retargets_a_live_suit_onto_a_character() {
         .arg(&out)
         .output()
         .unwrap();
-    stop.store(true, Ordering::Relaxed);
-    emulator.join().unwrap();
+    let _ = emulator.finish_with_transport();
     drop(port);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");

@@ -52,32 +52,12 @@ const RATE: u16 = 500;
 /// The largest reconnect time the issue allows, from the port reappearing to the first new pose.
 const RECONNECT_BOUND: Duration = Duration::from_secs(2);
 
-/// Pseudo-terminals are opened without `O_CLOEXEC` (serialport's `pair()`), so a child spawned while one is open
-/// keeps it open for its whole life, and closing "our" end no longer hangs the pty up. Tests that spawn children
-/// hold this lock for writing; tests with ptys whose unplug matters hold it for reading.
-static FORK: std::sync::RwLock<()> = std::sync::RwLock::new(());
-
-fn ptys() -> std::sync::RwLockReadGuard<'static, ()> {
-    FORK.read().unwrap_or_else(|e| e.into_inner())
-}
-
-fn forks() -> std::sync::RwLockWriteGuard<'static, ()> {
-    FORK.write().unwrap_or_else(|e| e.into_inner())
-}
-
-fn now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos() as u64
-}
-
-fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-faults-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+// The pty/fork lock is the binary's (see `support`): `ptys()` for tests whose unplug matters, `forks()` while a
+// test spawns `mocapd`, `alone()` for the tests that spawn `mocapd run` on a suit of their own.
+use crate::support::glove::{self, GloveRig};
+use crate::support::suit::{pty_pair, VirtualSuit};
+use crate::support::temp_dir;
+use crate::support::{alone, forks, ptys, wall_ns, Rng};
 
 // ---------------------------------------------------------------------------------------------
 // The clean session every test plays, and its poses from a clean replay.
@@ -239,11 +219,11 @@ impl<T: Transport> Transport for Tap<T> {
     }
 }
 
-/// A virtual suit playing `samples` through a [`Tap`]; stays connected after its samples until unplugged.
+/// A virtual suit (`support::suit`) playing `samples` through a [`Tap`]; stays connected after its samples until
+/// unplugged.
 struct Suit {
     wire: Arc<Mutex<Wire>>,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<EmulatorStats>>,
+    emulator: Option<VirtualSuit<Tap<SerialTransport>>>,
 }
 
 impl Suit {
@@ -255,7 +235,6 @@ impl Suit {
         wait_for_host: bool,
     ) -> Suit {
         let wire = Arc::new(Mutex::new(Wire::default()));
-        let stop = Arc::new(AtomicBool::new(false));
         let tap = Tap {
             inner: transport,
             plan,
@@ -263,23 +242,9 @@ impl Suit {
             wait_for_host,
             heard: false,
         };
-        let st = stop.clone();
-        let thread = std::thread::Builder::new()
-            .name("faults-suit".into())
-            .spawn(move || {
-                let mut emu = SuitEmulator::new(tap, VecSource::new(samples, false), cfg);
-                let stats = emu.run(&st).unwrap();
-                // Stay plugged in until told: a closed pty would cut off what the host has not read yet.
-                while !st.load(Ordering::Relaxed) {
-                    std::thread::sleep(Duration::from_millis(5));
-                }
-                stats
-            })
-            .unwrap();
         Suit {
             wire,
-            stop,
-            thread: Some(thread),
+            emulator: Some(VirtualSuit::spawn(tap, samples, false, cfg)),
         }
     }
 
@@ -289,17 +254,7 @@ impl Suit {
 
     /// Pulls the plug: the emulator stops and its end of the pty closes.
     fn unplug(&mut self) -> EmulatorStats {
-        self.stop.store(true, Ordering::Relaxed);
-        self.thread.take().unwrap().join().unwrap()
-    }
-}
-
-impl Drop for Suit {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        self.emulator.take().unwrap().finish()
     }
 }
 
@@ -310,6 +265,51 @@ fn emulator_cfg(t0_us: u32, boot_log: bool) -> EmulatorConfig {
         boot_log,
         t0_us,
         status_every_s: 0.25,
+    }
+}
+
+// A port that comes and goes: the daemon opens it by path (a symlink to a pty's device end, as udev makes them);
+// the suit emulator sits on the master end.
+
+/// A suit plugged in at `dir/name`.
+struct Plugged {
+    suit: Suit,
+    link: PathBuf,
+    /// The pty's device end stays open here, so the pty lives until unplugged.
+    _keep: serialport::TTYPort,
+}
+
+fn plug(dir: &Path, name: &str, samples: Vec<Sample>, cfg: EmulatorConfig) -> (Plugged, Instant) {
+    use serialport::SerialPort;
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    let pts = slave.name().unwrap();
+    let suit = Suit::spawn(
+        SerialTransport::from_tty(master),
+        samples,
+        cfg,
+        clean(),
+        true,
+    );
+    let link = dir.join(name);
+    std::os::unix::fs::symlink(&pts, &link).unwrap();
+    let at = Instant::now();
+    (
+        Plugged {
+            suit,
+            link,
+            _keep: slave,
+        },
+        at,
+    )
+}
+
+impl Plugged {
+    /// Waits for the daemon to read what the suit sent, then pulls the plug and removes the port.
+    fn unplug(mut self) -> Wire {
+        std::thread::sleep(Duration::from_millis(200));
+        self.suit.unplug();
+        std::fs::remove_file(&self.link).unwrap();
+        self.suit.wire()
     }
 }
 
@@ -472,7 +472,7 @@ struct LinkRun {
 fn run_link(test: &str, n: usize, t0_us: u32, plan: Plan, mid_stream: bool) -> LinkRun {
     let s = session();
     let _ptys = ptys();
-    let dir = temp_dir(test);
+    let dir = temp_dir("faults", test);
     let (host, dev) = serialport::TTYPort::pair().unwrap();
     let mut host = SerialTransport::from_tty(host);
     let mut suit = Suit::spawn(
@@ -582,17 +582,6 @@ impl Window {
     }
 }
 
-/// xorshift64*.
-struct Rng(u64);
-impl Rng {
-    fn below(&mut self, n: u64) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) % n
-    }
-}
-
 #[test]
 fn opened_mid_frame_in_a_running_stream() {
     let r = run_link("midstream", 1200, 5_000, clean(), true);
@@ -615,7 +604,7 @@ fn opened_mid_frame_in_a_running_stream() {
 fn bit_errors_one_in_a_thousand_bytes() {
     let n = 1500;
     let mut win = Window::new(n);
-    let mut rng = Rng(0x5EED_0001);
+    let mut rng = Rng::new(0x5EED_0001);
     let flips = Arc::new(AtomicUsize::new(0));
     let f = flips.clone();
     let plan: Plan = Box::new(move |m, data, out| {
@@ -653,7 +642,7 @@ fn bit_errors_one_in_a_thousand_bytes() {
 fn dropped_bytes_one_in_a_thousand() {
     let n = 1500;
     let mut win = Window::new(n);
-    let mut rng = Rng(0x5EED_0002);
+    let mut rng = Rng::new(0x5EED_0002);
     let drops = Arc::new(AtomicUsize::new(0));
     let d = drops.clone();
     let plan: Plan = Box::new(move |m, data, out| {
@@ -907,48 +896,6 @@ fn missing_descriptor_messages_are_asked_for_again() {
 // Unplug and replug: the daemon opens the port by path (a symlink to a pty's device end, as udev makes them); the
 // suit emulator sits on the master end.
 
-/// A suit plugged in at `dir/name`.
-struct Plugged {
-    suit: Suit,
-    link: PathBuf,
-    /// The pty's device end stays open here, so the pty lives until unplugged.
-    _keep: serialport::TTYPort,
-}
-
-fn plug(dir: &Path, name: &str, samples: Vec<Sample>, cfg: EmulatorConfig) -> (Plugged, Instant) {
-    use serialport::SerialPort;
-    let (master, slave) = serialport::TTYPort::pair().unwrap();
-    let pts = slave.name().unwrap();
-    let suit = Suit::spawn(
-        SerialTransport::from_tty(master),
-        samples,
-        cfg,
-        clean(),
-        true,
-    );
-    let link = dir.join(name);
-    std::os::unix::fs::symlink(&pts, &link).unwrap();
-    let at = Instant::now();
-    (
-        Plugged {
-            suit,
-            link,
-            _keep: slave,
-        },
-        at,
-    )
-}
-
-impl Plugged {
-    /// Waits for the daemon to read what the suit sent, then pulls the plug and removes the port.
-    fn unplug(mut self) -> Wire {
-        std::thread::sleep(Duration::from_millis(200));
-        self.suit.unplug();
-        std::fs::remove_file(&self.link).unwrap();
-        self.suit.wire()
-    }
-}
-
 /// What the sink saw.
 #[derive(Default)]
 struct Seen {
@@ -1020,7 +967,7 @@ fn replugs(
 ) -> ReplugRun {
     let s = session();
     let _ptys = ptys();
-    let dir = temp_dir(test);
+    let dir = temp_dir("faults", test);
     let mut offsets = vec![0usize];
     for p in &plugs {
         offsets.push(offsets.last().unwrap() + p.samples);
@@ -1292,7 +1239,7 @@ fn a_take_across_two_unplugs_exports_at_its_real_length() {
     let rate = f64::from(RATE);
     let frame_us = 1e6 / rate;
     let length_us = real_us.last().unwrap() - real_us[0];
-    let dir = temp_dir("twounplugs-export");
+    let dir = temp_dir("faults", "twounplugs-export");
     let take_path = dir.join("take.mcap");
     std::fs::write(&take_path, &r.file).unwrap();
     // An angle (rad) a BVH frame may differ from the pose it holds: the file's 4 decimals of a degree, and f32
@@ -1458,7 +1405,7 @@ fn suit_reboots_with_a_new_clock_on_the_same_port() {
     // mid-stream.
     let s = session();
     let _ptys = ptys();
-    let dir = temp_dir("reboot");
+    let dir = temp_dir("faults", "reboot");
     let (host, dev) = serialport::TTYPort::pair().unwrap();
     let first = 900usize;
     let wire = Arc::new(Mutex::new(Wire::default()));
@@ -1597,49 +1544,19 @@ fn plug_serial_glove(
     values: Arc<Vec<Vec<u16>>>,
     start: usize,
 ) -> SerialGlove {
-    use mocap_drivers::GloveModel;
     use serialport::SerialPort;
-    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    let (master, slave) = pty_pair();
     let stop = Arc::new(AtomicBool::new(false));
-    let st = stop.clone();
-    let thread = std::thread::spawn(move || {
-        let t = SerialTransport::from_tty(master);
-        let mut k = start;
-        if model == GloveModel::OpenGloves {
-            use mocap_drivers::opengloves::{EmuFrame, EmulatorConfig, GloveEmulator};
-            let src = move |f: &mut EmuFrame| {
-                let v = &values[k % values.len()];
-                k += 1;
-                f.curl.copy_from_slice(&v[..5]);
-                f.splay.copy_from_slice(&v[5..10]);
-                true
-            };
-            let cfg = EmulatorConfig {
-                full_scale,
-                rate_hz: model.nominal_rate_hz(),
-                realtime: true,
-                send_splay: true,
-                ..EmulatorConfig::default()
-            };
-            let _ = GloveEmulator::new(t, src, cfg).run(&st);
-        } else {
-            use mocap_drivers::cyberglove::{EmulatorConfig, GloveEmulator};
-            let src = move |out: &mut [u16]| {
-                let v = &values[k % values.len()];
-                k += 1;
-                let n = out.len().min(v.len());
-                out[..n].copy_from_slice(&v[..n]);
-                true
-            };
-            let cfg = EmulatorConfig {
-                model,
-                realtime: true,
-                rate_hz: model.nominal_rate_hz(),
-                ..EmulatorConfig::default()
-            };
-            let _ = GloveEmulator::new(t, src, cfg).run(&st);
-        }
-    });
+    let rig = GloveRig {
+        model,
+        full_scale,
+        rate_hz: model.nominal_rate_hz(),
+    };
+    let thread = rig.spawn(
+        SerialTransport::from_tty(master),
+        glove::looping(values, start),
+        stop.clone(),
+    );
     let _ = std::fs::remove_file(link);
     std::os::unix::fs::symlink(slave.name().unwrap(), link).unwrap();
     SerialGlove {
@@ -1773,7 +1690,7 @@ fn glove_take(dir: &Path, model: &str) -> Take {
 
 fn gloves_unplugged_and_replugged(test: &str, model: &str, done: &'static AtomicBool) {
     let s = session();
-    let dir = temp_dir(test);
+    let dir = temp_dir("faults", test);
     let take = {
         let _forks = forks();
         glove_take(&dir, model)
@@ -1827,10 +1744,10 @@ fn gloves_unplugged_and_replugged(test: &str, model: &str, done: &'static Atomic
         let mut windows = Vec::new();
         for (i, at) in [(0usize, 750usize), (1, 1750)] {
             wait(at);
-            let gone = now_ns();
+            let gone = wall_ns();
             (plugs[i])(false);
             wait(at + 500);
-            let back = now_ns();
+            let back = wall_ns();
             (plugs[i])(true);
             windows.push((gone, back));
         }
@@ -1954,7 +1871,7 @@ fn vmc_receiver_vanishes_and_comes_back() {
     use std::net::UdpSocket;
     let s = session();
     let _ptys = ptys();
-    let dir = temp_dir("vmc");
+    let dir = temp_dir("faults", "vmc");
     let receiver = UdpSocket::bind("127.0.0.1:0").unwrap();
     let addr = receiver.local_addr().unwrap();
     let mut sinks = Sinks::new();
@@ -2171,8 +2088,8 @@ fn python_mcap_summary(path: &Path) -> Option<serde_json::Value> {
 #[test]
 fn ctrl_c_during_a_take_leaves_a_clean_indexed_file() {
     let s = session();
-    let _forks = forks();
-    let dir = temp_dir("ctrlc");
+    let _alone = alone();
+    let dir = temp_dir("faults", "ctrlc");
     let (p, _) = plug(&dir, "suit0", s.samples.clone(), emulator_cfg(1_000, true));
     let mut child = mocapd_run(&dir, &[], &[]);
     let lines = collect_stderr(&mut child);
@@ -2211,8 +2128,8 @@ fn ctrl_c_during_a_take_leaves_a_clean_indexed_file() {
 #[test]
 fn kill_9_during_a_take_recovers_up_to_the_last_chunk() {
     let s = session();
-    let _forks = forks();
-    let dir = temp_dir("kill9");
+    let _alone = alone();
+    let dir = temp_dir("faults", "kill9");
     let (p, _) = plug(&dir, "suit0", s.samples.clone(), emulator_cfg(1_000, true));
     let mut child = mocapd_run(&dir, &[], &[]);
     let lines = collect_stderr(&mut child);
@@ -2244,8 +2161,8 @@ fn kill_9_during_a_take_recovers_up_to_the_last_chunk() {
 fn disk_full_during_a_take_capture_goes_on_and_says_so() {
     use std::net::UdpSocket;
     let s = session();
-    let _forks = forks();
-    let dir = temp_dir("diskfull");
+    let _alone = alone();
+    let dir = temp_dir("faults", "diskfull");
     let mut twice = s.samples.clone();
     twice.extend_from_slice(&s.samples);
     let (p, _) = plug(&dir, "suit0", twice, emulator_cfg(1_000, true));

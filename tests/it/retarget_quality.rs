@@ -17,8 +17,7 @@ use mocapd::skeleton::Skeleton;
 use std::path::Path;
 use std::sync::OnceLock;
 
-#[path = "support/six_channel.rs"]
-mod six_channel;
+use crate::support::six_channel;
 
 const CHARACTERS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/characters");
 const MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
@@ -342,6 +341,7 @@ fn the_meter_measures_a_known_slide_and_a_known_violation() {
 
 #[test]
 fn eval_character_reports_the_quality_as_json() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let take = concat!(env!("CARGO_MANIFEST_DIR"), "/recordings/exo1-walk.mcap");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .args(["eval", take, "--json", "--character"])

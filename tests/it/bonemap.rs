@@ -2,6 +2,7 @@
 //! rig conventions with helper joints in the way, VRM files map from their extensions, and a mapping that
 //! misses core bones is an error unless `--partial`.
 
+use crate::support::temp_dir;
 use glam::Vec3;
 use mocapd::bonemap::{BoneMap, MappedBy, CORE};
 use mocapd::character::Character;
@@ -845,13 +846,6 @@ use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::process::Command;
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-bonemap-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 fn glb_split(b: &[u8]) -> (Value, Vec<u8>) {
     let jl = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
     let json: Value = serde_json::from_slice(&b[20..20 + jl]).unwrap();
@@ -947,7 +941,8 @@ const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data");
 
 #[test]
 fn vrm_files_map_from_their_extension_exactly() {
-    let d = tmp("vrm-map");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("bonemap", "vrm-map");
     let soldier = load(&format!(
         "{DATA}/characters/quaternius_modular_women_Soldier.glb"
     ));
@@ -1147,7 +1142,8 @@ fn validate(files: &[PathBuf]) -> Option<Vec<Value>> {
 
 #[test]
 fn every_humanoid_and_both_vrms_walk_with_planted_feet_within_the_limits() {
-    let d = tmp("quality");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("bonemap", "quality");
     let mut cases: Vec<(String, PathBuf)> = [
         "RiggedFigure.glb",
         "CesiumMan.glb",
@@ -1268,7 +1264,8 @@ fn bvh_without(text: &str, cut: &[&str]) -> String {
 
 #[test]
 fn retarget_onto_a_character_missing_core_bones_fails_unless_partial() {
-    let d = tmp("partial");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let d = temp_dir("bonemap", "partial");
     let cmu = std::fs::read_to_string(format!("{MOTION_DIR}/cmu_max_jumping_jacks.bvh")).unwrap();
     let armless = d.join("armless.bvh");
     std::fs::write(&armless, bvh_without(&cmu, &["LeftCollar", "RightCollar"])).unwrap();

@@ -1,7 +1,9 @@
 //! Live capture without hardware: a suit emulator on one end of a pseudo-terminal pair, the live path on the
 //! other, checked against replay of the same bytes; and `mocapd demo` end to end.
 
-use mocap_drivers::exo1::{default_layout, EmulatorConfig, SuitEmulator, VecSource};
+use crate::support::suit::{pty_pair, VirtualSuit};
+use crate::support::temp_dir;
+use mocap_drivers::exo1::{default_layout, EmulatorConfig};
 use mocap_drivers::SerialTransport;
 use mocapd::bvh::Bvh;
 use mocapd::layout::descriptor_json;
@@ -19,14 +21,6 @@ fn motion(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/data/motion")
         .join(name)
-}
-
-/// A fresh folder for one test.
-fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-live-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 /// A synthesized session at `rate` Hz. At 250 Hz the suit clock of every sample is a whole number of µs, so the
@@ -67,7 +61,7 @@ fn assert_same_poses(what: &str, got: &[(u64, glam::Vec3, Vec<glam::Quat>)], wan
 
 #[test]
 fn live_capture_over_a_pty_gives_the_poses_of_replay() {
-    let dir = temp_dir("pty");
+    let dir = temp_dir("live", "pty");
     let s = synthesize("cmu_max_jumping_jacks.bvh", 3.0, 250);
     let (descriptor, samples) =
         live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
@@ -75,8 +69,7 @@ fn live_capture_over_a_pty_gives_the_poses_of_replay() {
     assert_eq!(samples.len(), s.truth.len());
 
     // The virtual suit on the pty's slave end, as fast as the port takes it; the live path on the master end.
-    let (host, suit) = serialport::TTYPort::pair().unwrap();
-    let emu_stop = Arc::new(AtomicBool::new(false));
+    // The suit end stays open until the capture is done (see `support::suit`).
     let cfg = EmulatorConfig {
         descriptor,
         realtime: false,
@@ -84,24 +77,7 @@ fn live_capture_over_a_pty_gives_the_poses_of_replay() {
         t0_us: s.options.suit_t0_us,
         status_every_s: 1.0,
     };
-    let stop = emu_stop.clone();
-    // The suit end stays open until the capture is done: serialport reports a hang-up before the bytes still
-    // buffered in the pty, so closing it at once would cut off the tail.
-    let emulator = std::thread::Builder::new()
-        .name("test-suit".into())
-        .spawn(move || {
-            let mut emu = SuitEmulator::new(
-                SerialTransport::from_tty(suit),
-                VecSource::new(samples, false),
-                cfg,
-            );
-            let stats = emu.run(&stop).unwrap();
-            while !stop.load(Ordering::Relaxed) {
-                std::thread::sleep(Duration::from_millis(5));
-            }
-            stats
-        })
-        .unwrap();
+    let (host, emulator) = VirtualSuit::on_pty(samples, false, cfg);
     let take_path = dir.join("live.mcap");
     let opts = CaptureOptions {
         record: Some(take_path.clone()),
@@ -120,8 +96,7 @@ fn live_capture_over_a_pty_gives_the_poses_of_replay() {
         }
     })
     .unwrap();
-    emu_stop.store(true, Ordering::Relaxed);
-    let emulated = emulator.join().unwrap();
+    let emulated = emulator.finish();
     assert_eq!(emulated.samples, s.truth.len() as u64);
     assert_eq!(
         report.samples,
@@ -213,7 +188,8 @@ fn live_capture_over_a_pty_gives_the_poses_of_replay() {
 
 #[test]
 fn demo_runs_end_to_end() {
-    let dir = temp_dir("demo");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let dir = temp_dir("live", "demo");
     let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE);
     let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mocapd"));
     let record = dir.join("d.mcap");
@@ -264,7 +240,8 @@ fn stderr_lines(child: &mut std::process::Child) -> Arc<std::sync::Mutex<Vec<Str
 
 #[test]
 fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receiver() {
-    let dir = temp_dir("demo-loop");
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let dir = temp_dir("live", "demo-loop");
     let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE);
     let length_s = {
         let t = Take::open(&bundled).unwrap();
@@ -414,6 +391,7 @@ fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receive
 
 #[test]
 fn devices_lists_without_hardware() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .arg("devices")
         .output()
@@ -433,14 +411,14 @@ fn devices_lists_without_hardware() {
     assert_eq!(live::driver_for(0x046d, 0xc52b), "-");
 }
 
-/// Runs a virtual suit playing `samples` on the slave end of a new pty pair, keeping it open until `release`
-/// says so; returns the host end.
+/// A virtual suit playing `samples` on the slave end of a new pty pair, kept open until `release` says so; returns
+/// the host end.
 fn virtual_suit(
     descriptor: mocap_drivers::Descriptor,
     samples: Vec<mocap_drivers::Sample>,
     release: impl Fn() -> bool + Send + 'static,
-) -> (SerialTransport, std::thread::JoinHandle<u64>) {
-    let (host, suit) = serialport::TTYPort::pair().unwrap();
+) -> (SerialTransport, VirtualSuit) {
+    let (host, suit) = pty_pair();
     let cfg = EmulatorConfig {
         descriptor,
         realtime: false,
@@ -448,26 +426,15 @@ fn virtual_suit(
         t0_us: 0,
         status_every_s: 1.0,
     };
-    let t = std::thread::spawn(move || {
-        let never = AtomicBool::new(false);
-        let mut emu = SuitEmulator::new(
-            SerialTransport::from_tty(suit),
-            VecSource::new(samples, false),
-            cfg,
-        );
-        let stats = emu.run(&never).unwrap();
-        let deadline = std::time::Instant::now() + Duration::from_secs(30);
-        while !release() && std::time::Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        stats.samples
-    });
-    (SerialTransport::from_tty(host), t)
+    let suit = VirtualSuit::spawn_released(SerialTransport::from_tty(suit), samples, cfg, release);
+    (SerialTransport::from_tty(host), suit)
 }
 
 #[test]
 fn unplugging_the_suit_keeps_the_calibration() {
-    let dir = temp_dir("reconnect");
+    // The unplug must hang the pty up: no child process may hold its end meanwhile.
+    let _ptys = crate::support::ptys();
+    let dir = temp_dir("live", "reconnect");
     let s = synthesize("cmu_max_jumping_jacks.bvh", 3.0, 250);
     let (descriptor, samples) =
         live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
@@ -513,7 +480,7 @@ fn unplugging_the_suit_keeps_the_calibration() {
     })
     .unwrap();
     done.store(true, Ordering::Relaxed);
-    let sent: Vec<u64> = suits.into_iter().map(|t| t.join().unwrap()).collect();
+    let sent: Vec<u64> = suits.into_iter().map(|t| t.join().samples).collect();
     assert_eq!(sent, vec![first as u64, second as u64]);
     assert_eq!(report.reconnects, 1, "{report:?}");
     assert_eq!(poses.len(), first + second, "{report:?}");

@@ -1,7 +1,7 @@
 //! The VMC sender with real third-party receivers (Python `vmcp`, osc.js), and capture with a VMC receiver that
 //! never reads: the take still has every sample.
 
-use mocap_drivers::exo1::{default_layout, EmulatorConfig, SuitEmulator, VecSource};
+use mocap_drivers::exo1::{default_layout, EmulatorConfig};
 use mocap_drivers::SerialTransport;
 use mocapd::bvh::Bvh;
 use mocapd::humanoid::BONES;
@@ -19,8 +19,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-#[path = "support/checkers.rs"]
-mod support_checkers;
+use crate::support::checkers as support_checkers;
+use crate::support::suit::VirtualSuit;
 use support_checkers::free_udp_port;
 
 fn checkers() -> Option<PathBuf> {
@@ -90,6 +90,7 @@ fn receive_with(mut cmd: Command, what: &str, max_datagram: usize) -> Value {
 
 #[test]
 fn vmcp_receives_every_bone_each_frame() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers() else { return };
     // 8 KB bundles (one per frame) and 1 KB ones (a frame split over several).
     for max in [mocapd::sinks::vmc::MAX_DATAGRAM, 1024] {
@@ -119,6 +120,7 @@ fn vmcp_receives_every_bone_each_frame() {
 
 #[test]
 fn osc_js_sees_only_s_f_i_type_tags() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers() else { return };
     let mut cmd = Command::new("node");
     cmd.env("MOCAPD_CHECKERS", &dir)
@@ -178,8 +180,6 @@ fn a_vmc_receiver_that_never_reads_loses_nothing_from_the_take() {
     }
 
     // The suit at full speed (not paced) over a pty, as tests/live.rs does.
-    let (host, suit) = serialport::TTYPort::pair().unwrap();
-    let emu_stop = Arc::new(AtomicBool::new(false));
     let cfg = EmulatorConfig {
         descriptor,
         realtime: false,
@@ -187,19 +187,7 @@ fn a_vmc_receiver_that_never_reads_loses_nothing_from_the_take() {
         t0_us: s.options.suit_t0_us,
         status_every_s: 1.0,
     };
-    let stop = emu_stop.clone();
-    let emulator = std::thread::spawn(move || {
-        let mut emu = SuitEmulator::new(
-            SerialTransport::from_tty(suit),
-            VecSource::new(samples, false),
-            cfg,
-        );
-        let stats = emu.run(&stop).unwrap();
-        while !stop.load(Ordering::Relaxed) {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        stats
-    });
+    let (host, emulator) = VirtualSuit::on_pty(samples, false, cfg);
     let take_path = dir.join("deaf.mcap");
     let opts = CaptureOptions {
         record: Some(take_path.clone()),
@@ -219,8 +207,7 @@ fn a_vmc_receiver_that_never_reads_loses_nothing_from_the_take() {
         }
     })
     .unwrap();
-    emu_stop.store(true, Ordering::Relaxed);
-    emulator.join().unwrap();
+    emulator.finish();
     let stats = sinks.stats();
     sinks.finish();
     assert_eq!(report.samples, expected as u64, "{report:?}");
@@ -277,6 +264,7 @@ fn vmc_flag_defaults_to_the_marionette_port() {
 
 #[test]
 fn demo_streams_vmc_and_shows_the_counters() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let dir = std::env::temp_dir().join(format!("mocapd-vmc-demo-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -327,6 +315,7 @@ fn demo_streams_vmc_and_shows_the_counters() {
 
 #[test]
 fn demo_without_sink_flags_streams_to_every_sink_and_says_where() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let dir = std::env::temp_dir().join(format!("mocapd-vmc-all-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -370,6 +359,7 @@ fn demo_without_sink_flags_streams_to_every_sink_and_says_where() {
 
 #[test]
 fn udev_rules_cover_the_suit_and_the_gloves() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let out = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .arg("udev-rules")
         .output()

@@ -3,7 +3,9 @@
 //! Chromium (the skeleton's pixels, its record buttons, the mid-stream take replaying); a WebSocket client that
 //! stalls while capture runs at 1000 Hz; and the listener's token, origin and bind rules.
 
-use mocap_drivers::exo1::{default_layout, EmulatorConfig, SuitEmulator, VecSource};
+use crate::support::suit::VirtualSuit;
+use crate::support::temp_dir;
+use mocap_drivers::exo1::{default_layout, EmulatorConfig};
 use mocap_drivers::SerialTransport;
 use mocapd::bvh::Bvh;
 use mocapd::humanoid::BONES;
@@ -22,13 +24,6 @@ use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-web-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 /// Where `.ci/install-checkers` put the checkers. Missing ones fail the test in CI (`CI` set); elsewhere the test
 /// says why it skips.
@@ -101,6 +96,7 @@ fn bones_with_root() -> Vec<String> {
 
 #[test]
 fn a_foxglove_client_gets_schema_valid_frame_transforms_from_the_demo_and_the_take_has_them_too() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers(&[
         "foxglove-node/node_modules/@foxglove/ws-protocol",
         "foxglove-node/node_modules/@foxglove/schemas",
@@ -109,7 +105,7 @@ fn a_foxglove_client_gets_schema_valid_frame_transforms_from_the_demo_and_the_ta
     ]) else {
         return;
     };
-    let tmp = temp_dir("demo");
+    let tmp = temp_dir("web", "demo");
     let take = tmp.join("d.mcap");
     let mut child = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .args(["demo", "--seconds", "8", "--web", "127.0.0.1:0", "--record"])
@@ -236,9 +232,8 @@ fn a_foxglove_client_gets_schema_valid_frame_transforms_from_the_demo_and_the_ta
 /// `expected` poses.
 struct Live {
     stop: Arc<AtomicBool>,
-    emu_stop: Arc<AtomicBool>,
     capture: std::thread::JoinHandle<(CaptureReport, u64)>,
-    emulator: std::thread::JoinHandle<u64>,
+    emulator: VirtualSuit,
     stats: Vec<Arc<SinkStats>>,
     addr: std::net::SocketAddr,
     token: String,
@@ -297,8 +292,6 @@ fn live_with_vmc(
             .spawn(VmcSender::new(cfg).unwrap(), SINK_QUEUE)
             .unwrap();
     }
-    let (host, suit) = serialport::TTYPort::pair().unwrap();
-    let emu_stop = Arc::new(AtomicBool::new(false));
     let cfg = EmulatorConfig {
         descriptor,
         realtime: true,
@@ -306,19 +299,7 @@ fn live_with_vmc(
         t0_us: s.options.suit_t0_us,
         status_every_s: 1.0,
     };
-    let es = emu_stop.clone();
-    let emulator = std::thread::spawn(move || {
-        let mut emu = SuitEmulator::new(
-            SerialTransport::from_tty(suit),
-            VecSource::new(samples, looping),
-            cfg,
-        );
-        let st = emu.run(&es).unwrap();
-        while !es.load(Ordering::Relaxed) {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        st.samples
-    });
+    let (host, emulator) = VirtualSuit::on_pty(samples, looping, cfg);
     let stop = Arc::new(AtomicBool::new(false));
     let stats = sinks.stats();
     let (st, fd) = (stop.clone(), feed.clone());
@@ -349,7 +330,6 @@ fn live_with_vmc(
     (
         Live {
             stop,
-            emu_stop,
             capture,
             emulator,
             stats,
@@ -370,8 +350,7 @@ impl Live {
         }
         self.stop.store(true, Ordering::Relaxed);
         let (report, poses) = self.capture.join().unwrap();
-        self.emu_stop.store(true, Ordering::Relaxed);
-        let sent = self.emulator.join().unwrap();
+        let sent = self.emulator.finish().samples;
         (report, poses, sent, self.stats)
     }
 }
@@ -400,13 +379,14 @@ fn skeleton_pixels(png_path: &Path, width: u32) -> (usize, Vec<bool>) {
 #[test]
 fn the_page_in_headless_chromium_shows_a_moving_skeleton_and_its_buttons_record_a_take_that_replays(
 ) {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers(&[
         "page-node/node_modules/playwright-core",
         "/usr/bin/chromium",
     ]) else {
         return;
     };
-    let tmp = temp_dir("page");
+    let tmp = temp_dir("web", "page");
     let takes = tmp.join("takes");
     std::fs::create_dir_all(&takes).unwrap();
     let (l, _) = live(
@@ -587,7 +567,7 @@ fn read_response_head(s: &mut TcpStream) -> String {
 #[test]
 fn a_stalled_websocket_client_and_a_deaf_vmc_receiver_slow_nothing_and_the_take_keeps_every_sample()
 {
-    let tmp = temp_dir("stall");
+    let tmp = temp_dir("web", "stall");
     let take_path = tmp.join("stall.mcap");
     // Every pose goes out (1000 /tf messages a second, about 10 MB/s) to a client that never reads.
     let web = WebConfig {
@@ -871,7 +851,7 @@ fn web_flags_default_to_loopback_and_a_busy_port_fails_run_but_not_demo() {
 
 #[test]
 fn a_calibrate_action_retakes_the_suit_zeros_from_the_next_half_second() {
-    let tmp = temp_dir("recal");
+    let tmp = temp_dir("web", "recal");
     let take_path = tmp.join("recal.mcap");
     let (l, expected) = live(
         "cmu_max_jumping_jacks.bvh",

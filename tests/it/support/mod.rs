@@ -1,0 +1,94 @@
+//! Test support shared by every module of the integration binary, each piece defined once: virtual suits and
+//! gloves on pseudo-terminals ([`suit`], [`glove`]), temp folders, the seeded rng, the host clock, the third-party checkers
+//! ([`checkers`]) and the six-channel BVH rewrite
+//! ([`six_channel`]).
+//!
+//! Pseudo-terminals are opened without `O_CLOEXEC` (serialport's `pair()`), so a child process spawned while one is
+//! open keeps it open for its whole life, and closing "our" end no longer hangs the pty up. One binary runs every
+//! test, so the lock lives here: tests that spawn children hold [`forks`], tests with ptys whose unplug matters hold
+//! [`ptys`], a test that is both holds [`alone`].
+
+#![allow(dead_code, unused_imports, unreachable_pub)] // each test module uses a part
+
+pub mod checkers;
+pub mod glove;
+pub mod six_channel;
+pub mod suit;
+
+use std::path::PathBuf;
+use std::sync::{Condvar, Mutex};
+
+pub use checkers::{checkers, free_udp_port};
+/// The host clock, ns since the UNIX epoch (the drivers' receive-time stamp).
+pub use mocap_drivers::wall_ns;
+/// The seeded PRNG of the synthesizer (splitmix64), for test data.
+pub use mocap_solve::rng::Rng;
+
+/// A fresh, empty folder `mocapd-<group>-<pid>-<test>` under the system's temp folder.
+pub fn temp_dir(group: &str, test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mocapd-{group}-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Who holds the pty/fork lock: tests with ptys whose unplug matters, tests spawning children, or one test alone.
+#[derive(Default)]
+struct Holders {
+    ptys: usize,
+    forks: usize,
+    alone: bool,
+}
+
+static HOLDERS: Mutex<Holders> = Mutex::new(Holders {
+    ptys: 0,
+    forks: 0,
+    alone: false,
+});
+static RELEASED: Condvar = Condvar::new();
+
+/// A held share of the pty/fork lock (see the module docs); released when dropped.
+#[must_use = "the lock is released when this is dropped"]
+pub struct Held(fn(&mut Holders));
+
+impl Drop for Held {
+    fn drop(&mut self) {
+        let mut h = HOLDERS.lock().unwrap_or_else(|e| e.into_inner());
+        (self.0)(&mut h);
+        RELEASED.notify_all();
+    }
+}
+
+fn hold(blocked: fn(&Holders) -> bool, take: fn(&mut Holders), give: fn(&mut Holders)) -> Held {
+    let mut h = HOLDERS.lock().unwrap_or_else(|e| e.into_inner());
+    while blocked(&h) {
+        h = RELEASED.wait(h).unwrap_or_else(|e| e.into_inner());
+    }
+    take(&mut h);
+    Held(give)
+}
+
+/// Held by a test whose ptys must hang up when it closes them: no child process starts meanwhile (other such
+/// tests may run).
+pub fn ptys() -> Held {
+    hold(|h| h.forks > 0 || h.alone, |h| h.ptys += 1, |h| h.ptys -= 1)
+}
+
+/// Held by a test while it spawns child processes: no [`ptys`] test runs meanwhile (other spawning tests may).
+pub fn forks() -> Held {
+    hold(
+        |h| h.ptys > 0 || h.alone,
+        |h| h.forks += 1,
+        |h| h.forks -= 1,
+    )
+}
+
+/// Held by a test that spawns children while its own ptys must hang up: it runs with no [`ptys`] or [`forks`]
+/// test.
+pub fn alone() -> Held {
+    hold(
+        |h| h.ptys > 0 || h.forks > 0 || h.alone,
+        |h| h.alone = true,
+        |h| h.alone = false,
+    )
+}
