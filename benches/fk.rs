@@ -23,6 +23,8 @@
 //! The machine's speed drifts, so each pass runs ours, then Pinocchio, then k, and ratios are taken within a
 //! pass; three passes (`FK_PASSES=n`), then the median ratios.
 
+#![forbid(unsafe_code)]
+
 use glam::{DAffine3, DQuat, DVec3};
 use k::nalgebra as na;
 use mocapd::ik::{log6_distance, JointTree, Motion, TreeJoint};

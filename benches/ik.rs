@@ -45,6 +45,8 @@
 //!
 //! Pinocchio's `clik_pin` covers the panda only, so the human arm and the limb rows compare ours with k.
 
+#![forbid(unsafe_code)]
+
 use glam::{DAffine3, DQuat, DVec3, EulerRot, Vec3};
 use k::nalgebra as na;
 use mocapd::ik::{

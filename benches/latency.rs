@@ -19,6 +19,8 @@
 //! Baseline, same process: the bare pty round trip (a SAMPLE frame written on the master, read on the slave
 //! through the same `SerialTransport`), paced at 1000 Hz. The table gives our latency ÷ the baseline's.
 
+#![forbid(unsafe_code)]
+
 use mocap_drivers::exo1::{encode, EmulatorConfig, Message, StreamDecoder, MAX_FRAME};
 use mocap_drivers::{GloveModel, SerialTransport, Transport, TransportError};
 use mocapd::cli::SinkArgs;

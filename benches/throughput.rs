@@ -6,6 +6,8 @@
 //!
 //! Run with `cargo bench --bench throughput`.
 
+#![forbid(unsafe_code)]
+
 use glam::Quat;
 use mocap_drivers::exo1::{self, Message, Sample, StreamDecoder};
 use mocapd::bvh::Bvh;

@@ -8,6 +8,8 @@
 //! `... calibration OUT_DIR TAKE.mcap` writes the calibration a replay of the take finds, whole
 //! (`body.json`) and its gloves alone (`gloves.json`), as `--calibration` reads them.
 
+#![forbid(unsafe_code)]
+
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};

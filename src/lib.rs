@@ -4,6 +4,9 @@
 //! (replay, export, evaluation, synthesis) and the command-line entry points. The model and the solve are the
 //! `mocap-solve` crate; device protocols and transports live in the `mocap-drivers` crate.
 
+// The unit tests count allocations with a GlobalAlloc (src/retarget/ik/tests.rs); the library itself has no unsafe.
+#![cfg_attr(not(test), forbid(unsafe_code))]
+
 pub mod formats;
 pub mod recording;
 pub mod retarget;

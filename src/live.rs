@@ -19,10 +19,13 @@
 //! messages are fixed-size; JSON only on the rare paths: descriptor, calibration, events, status lines).
 
 mod calibrate;
+#[allow(unreachable_pub)] // owner: capture, tightened at integration
 mod devices;
+#[allow(unreachable_pub)] // owner: capture, tightened at integration
 mod gloves;
 mod ports;
 mod recorder;
+#[allow(unreachable_pub)] // owner: capture, tightened at integration
 mod status;
 
 pub use calibrate::{calibrate, HOLD};

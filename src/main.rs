@@ -1,6 +1,8 @@
 //! The mocapd binary: parses the command line and runs it; an error prints as one line, its whole
 //! context chain joined with `: ` (the outermost context names the file or device).
 
+#![forbid(unsafe_code)]
+
 use clap::{CommandFactory, FromArgMatches};
 
 fn main() -> std::process::ExitCode {

@@ -16,7 +16,9 @@
 //! | `/tf` | `json` (`jsonschema` `foxglove.FrameTransforms`) | live takes: each solved pose for Foxglove/Lichtblick (see [`crate::foxglove`]) |
 
 mod pose;
+#[allow(unreachable_pub)] // owner: capture, tightened at integration
 mod reader;
+#[allow(unreachable_pub)] // owner: capture, tightened at integration
 mod writer;
 
 pub use pose::{

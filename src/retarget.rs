@@ -30,6 +30,7 @@ pub mod bonemap;
 pub mod character;
 pub mod ik;
 mod ik_stage;
+#[allow(unreachable_pub)] // owner: capture, tightened at integration
 mod live;
 pub mod motion;
 mod quality;

@@ -2,13 +2,13 @@
 //! from it (`lo + (hi − lo)·rand()/RAND_MAX` per joint), so the same stream gives the same configurations.
 
 /// glibc `rand()` (TYPE_3 additive feedback), as seeded by default (`srand(1)`).
-pub struct GlibcRand {
+pub(crate) struct GlibcRand {
     r: [u32; 34],
     i: usize,
 }
 
 impl GlibcRand {
-    pub fn new() -> Self {
+    pub(crate) fn new() -> Self {
         let mut r = [0i64; 34];
         r[0] = 1;
         for i in 1..31 {
@@ -37,14 +37,14 @@ impl GlibcRand {
         self.i += 1;
         v
     }
-    pub fn rand(&mut self) -> i32 {
+    pub(crate) fn rand(&mut self) -> i32 {
         (self.step() >> 1) as i32
     }
 }
 
 impl GlibcRand {
     /// `lo + (hi − lo)·rand()/RAND_MAX`, as Pinocchio draws a bounded joint value.
-    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+    pub(crate) fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
         lo + ((hi - lo) * self.rand() as f64) / 2147483647.0
     }
 }

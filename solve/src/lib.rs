@@ -7,6 +7,8 @@
 //! that and hands this crate bytes, receive times and calibrations. The compiler enforces it: this crate
 //! depends on `mocap-drivers` and plain data crates only.
 
+#![forbid(unsafe_code)]
+
 pub mod gloves;
 pub mod hand;
 pub mod humanoid;

@@ -1,5 +1,14 @@
 //! Reading input files with a size bound: a hostile or mistaken path (`/dev/zero`, a huge file)
 //! fails with a one-line error instead of exhausting memory. Each reader names its own bound.
+//!
+//! The rule every reader keeps (sizes and counts bounded before anything is allocated): file sizes here and for
+//! take files; MCAP record and chunk lengths against the bytes left; BVH joints (1024), channels per joint (6) and
+//! rows against the text left; glTF node depth (1024), joints (4096) and every inverse bind matrix inside its
+//! buffer view and buffer; synthesized takes (2^20 samples); calibrations (64 zeros, 24 sensors per glove); JSON
+//! and TOML nesting stops at the parsers' recursion limits. No reader recurses in proportion to the input's
+//! nesting: BVH and glTF trees are walked with explicit stacks, and a glTF node with two parents or on a cycle is
+//! an error. Values that are not finite are refused where they are read (BVH numbers, glTF transforms, mapping
+//! rotations, calibrations).
 
 use std::io::Read;
 use std::path::Path;

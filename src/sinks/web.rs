@@ -16,7 +16,9 @@
 //! this listener is refused. On loopback the `Host` header must be a loopback name with our port (DNS
 //! rebinding). Tokens compare in constant time.
 
+#[allow(unreachable_pub)] // owner: capture, tightened at integration
 mod http;
+#[allow(unreachable_pub)] // owner: capture, tightened at integration
 mod protocol;
 
 pub use http::{parse_head, read_head, tokens_equal, HeadError, Policy, Request, MAX_HEAD};

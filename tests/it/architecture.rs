@@ -17,16 +17,20 @@ use std::path::{Path, PathBuf};
 /// Imports (from → to, top-level modules) that break the rules on this branch, and who removes them. Emptied at
 /// integration.
 const ALLOWED: &[(&str, &str, &str)] = &[
-    // owner: capture — the domain takes clap structs (live::run(&RunArgs), SinkArgs); the plan moves to cli/.
+    // The domain takes clap structs (`live::run(&RunArgs)`, `SinkArgs`) and config.rs merges into them; the plan
+    // (flags over studio.toml) moves into cli/ and the domain takes it.
+    ("config", "cli", "capture"),
     ("live", "cli", "capture"),
     ("live", "config", "capture"),
-    ("sinks", "cli", "capture"),
-    // owner: capture — sinks/web takes live's wall_ns (mocap_drivers::wall_ns replaces it).
+    // sinks/web takes the capture's `wall_ns` (`mocap_drivers::wall_ns` replaces it).
     ("sinks", "live", "capture"),
-    // owner: offline — retarget calls export's clip helpers; export moves to offline/ above retarget.
+    // retarget's `write_character_take` calls `export::character_bvh` (one pose type from take to file, in
+    // offline/), and its quality meter takes `eval::Stats`.
     ("retarget", "export", "offline"),
-    // owner: offline — synth (offline) is above the domain; live's demo uses it for its virtual devices.
-    ("live", "synth", "capture"),
+    ("retarget", "eval", "offline"),
+    // formats' glTF and FBX writers take a `retarget::character::Character`: the character (a glTF/BVH reading)
+    // and `CharacterPose` move down into formats/.
+    ("formats", "retarget", "structure"),
 ];
 
 /// The repository root.
@@ -173,7 +177,11 @@ fn first_segments(code: &str, prefix: &str) -> Vec<String> {
 fn root_aliases(lib: &str) -> BTreeMap<String, String> {
     let mut out = BTreeMap::new();
     for stmt in code_only(lib).split(';') {
-        let Some(path) = stmt.trim().strip_prefix("pub use ") else {
+        let Some(path) = stmt
+            .find("pub use ")
+            .filter(|k| *k == 0 || stmt[..*k].ends_with(char::is_whitespace))
+            .map(|k| stmt[k + "pub use ".len()..].trim())
+        else {
             continue;
         };
         let Some((head, tail)) = path.split_once("::") else {
@@ -195,13 +203,16 @@ fn root_aliases(lib: &str) -> BTreeMap<String, String> {
     out
 }
 
-/// Edges between top-level modules: (from, to) → the files that make them.
-fn import_graph() -> (BTreeSet<String>, BTreeMap<(String, String), Vec<String>>) {
+/// Imports between top-level modules: (from, to) → the files that make them.
+type Edges = BTreeMap<(String, String), Vec<String>>;
+
+/// The top-level modules and the imports between them.
+fn import_graph() -> (BTreeSet<String>, Edges) {
     let lib = std::fs::read_to_string(root().join("src/lib.rs")).unwrap();
     let aliases = root_aliases(&lib);
     let mut modules: BTreeSet<String> = BTreeSet::new();
-    for stmt in code_only(&lib).split(';') {
-        let s = stmt.trim();
+    for line in code_only(&lib).lines() {
+        let s = line.trim();
         let s = s.strip_prefix("pub ").unwrap_or(s);
         if let Some(m) = s.strip_prefix("mod ") {
             modules.insert(ident_at(m.trim()).to_string());
@@ -215,12 +226,16 @@ fn import_graph() -> (BTreeSet<String>, BTreeMap<(String, String), Vec<String>>)
             aliases.get(name).cloned()
         }
     };
-    let mut edges: BTreeMap<(String, String), Vec<String>> = BTreeMap::new();
+    let mut edges = Edges::new();
     let mut files = Vec::new();
     rust_files(&root().join("src"), &mut files);
     rust_files(&root().join("solve/src"), &mut files);
     for f in files {
-        let rel = f.strip_prefix(root()).unwrap().to_string_lossy().into_owned();
+        let rel = f
+            .strip_prefix(root())
+            .unwrap()
+            .to_string_lossy()
+            .into_owned();
         let code = code_only(&std::fs::read_to_string(&f).unwrap());
         let parts: Vec<&str> = rel.trim_end_matches(".rs").split('/').collect();
         let (from, targets) = if parts[0] == "solve" {
@@ -238,19 +253,29 @@ fn import_graph() -> (BTreeSet<String>, BTreeMap<(String, String), Vec<String>>)
             let mut t = first_segments(&code, "crate");
             // `super::` from src/m/a.rs climbs out of `m` with two steps, from src/m/a/b.rs with three.
             let depth = parts.len() - 2;
-            t.extend(first_segments(&code, "super::".repeat(depth + 1).trim_end_matches("::")));
+            t.extend(first_segments(
+                &code,
+                "super::".repeat(depth + 1).trim_end_matches("::"),
+            ));
             (m, t)
         };
         let mut targets = targets;
         if from != "solve" {
-            targets.extend(first_segments(&code, "mocap_solve").iter().map(|_| "solve".to_string()));
+            targets.extend(
+                first_segments(&code, "mocap_solve")
+                    .iter()
+                    .map(|_| "solve".to_string()),
+            );
         }
         for t in targets {
             let Some(to) = resolve(&t) else {
                 continue; // a crate-root item (`crate::skeleton_json`) or an std path
             };
             if to != from {
-                edges.entry((from.clone(), to)).or_default().push(rel.clone());
+                edges
+                    .entry((from.clone(), to))
+                    .or_default()
+                    .push(rel.clone());
             }
         }
     }
@@ -331,8 +356,8 @@ fn top_level_modules_import_down_the_layers_without_cycles() {
         .iter()
         .map(|(a, b, _)| (a.to_string(), b.to_string()))
         .collect();
-    for m in modules.iter().chain(["main".to_string()].iter()) {
-        if m != "main" && !layers.contains_key(m) {
+    for m in &modules {
+        if !layers.contains_key(m) {
             problems.push(format!("module {m} is in no layer of ARCHITECTURE.md"));
         }
     }
@@ -342,7 +367,9 @@ fn top_level_modules_import_down_the_layers_without_cycles() {
         }
         let (Some((lf, nf)), Some((lt, nt))) = (layers.get(from), layers.get(to)) else {
             if from != "main" {
-                problems.push(format!("{from} → {to}: a module outside the layers ({files:?})"));
+                problems.push(format!(
+                    "{from} → {to}: a module outside the layers ({files:?})"
+                ));
             }
             continue;
         };

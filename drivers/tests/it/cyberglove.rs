@@ -32,7 +32,7 @@ const V16: [u16; 22] = [
 
 /// A decoded item, owned.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Item {
+pub(crate) enum Item {
     Rec {
         values: Vec<u16>,
         status: Option<u8>,
@@ -1088,7 +1088,7 @@ fn pty_sixteen_bit_stream() {
 
 /// A replayable session: the handshake replies of a 22-sensor glove, then `count` stream
 /// records.
-pub fn replay_session(count: u64) -> Vec<u8> {
+pub(crate) fn replay_session(count: u64) -> Vec<u8> {
     let mut v = data("replies.bin");
     // The replies file answers ?U with 1 and echoes U 0: the driver follows it; drop the
     // trailing ?T / T so the session ends in ?V then records.
@@ -1099,7 +1099,7 @@ pub fn replay_session(count: u64) -> Vec<u8> {
 }
 
 /// A 16-bit stream of `count` records.
-pub fn sixteen_bit_stream(count: u64) -> Vec<u8> {
+pub(crate) fn sixteen_bit_stream(count: u64) -> Vec<u8> {
     stream(&fmt16(), 0, count).0
 }
 

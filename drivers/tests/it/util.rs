@@ -2,45 +2,45 @@
 
 use mocap_drivers::exo1::{DecodeError, Message, StreamDecoder};
 
-pub const CAPTURE: &str = concat!(
+pub(crate) const CAPTURE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/tests/data/captures/exo1-walk.bin"
 );
 
-pub fn capture() -> Vec<u8> {
+pub(crate) fn capture() -> Vec<u8> {
     std::fs::read(CAPTURE).expect("read exo1-walk.bin")
 }
 
-pub fn hex(s: &str) -> Vec<u8> {
+pub(crate) fn hex(s: &str) -> Vec<u8> {
     s.split_whitespace()
         .map(|b| u8::from_str_radix(b, 16).expect("hex byte"))
         .collect()
 }
 
 /// xorshift64*: deterministic, good enough for fault injection.
-pub struct Rng(pub u64);
+pub(crate) struct Rng(pub u64);
 
 impl Rng {
-    pub fn next(&mut self) -> u64 {
+    pub(crate) fn next(&mut self) -> u64 {
         self.0 ^= self.0 >> 12;
         self.0 ^= self.0 << 25;
         self.0 ^= self.0 >> 27;
         self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
     }
-    pub fn below(&mut self, n: u64) -> u64 {
+    pub(crate) fn below(&mut self, n: u64) -> u64 {
         self.next() % n
     }
 }
 
 /// An owned copy of a decoded message (or error), for comparing runs.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Owned {
+pub(crate) enum Owned {
     Msg(String),
     Sample(mocap_drivers::exo1::Sample),
     Err(DecodeError),
 }
 
-pub fn own(m: Result<Message<'_>, DecodeError>) -> Owned {
+pub(crate) fn own(m: Result<Message<'_>, DecodeError>) -> Owned {
     match m {
         Ok(Message::Sample(s)) => Owned::Sample(s),
         Ok(m) => Owned::Msg(format!("{m:?}")),
@@ -49,7 +49,7 @@ pub fn own(m: Result<Message<'_>, DecodeError>) -> Owned {
 }
 
 /// Decodes `bytes` pushed in chunks of `chunk` bytes.
-pub fn decode_chunked(bytes: &[u8], chunk: usize) -> (Vec<Owned>, StreamDecoder) {
+pub(crate) fn decode_chunked(bytes: &[u8], chunk: usize) -> (Vec<Owned>, StreamDecoder) {
     let mut d = StreamDecoder::new();
     let mut out = Vec::new();
     for c in bytes.chunks(chunk) {

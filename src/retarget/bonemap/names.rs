@@ -253,7 +253,7 @@ fn is_finger(p: Option<Part>) -> bool {
 }
 
 /// Whether a name's part fits a humanoid body bone (by its HumanBodyBones index).
-pub fn fits(part: Option<Part>, bone: usize) -> bool {
+pub(crate) fn fits(part: Option<Part>, bone: usize) -> bool {
     use mocap_solve::humanoid::idx;
     let Some(p) = part else { return false };
     let arm = |k: usize| bone == idx::L_SHOULDER + k || bone == idx::R_SHOULDER + k;
@@ -279,7 +279,7 @@ pub fn fits(part: Option<Part>, bone: usize) -> bool {
 }
 
 /// The finger a part names: 0 thumb .. 4 little.
-pub fn finger(part: Option<Part>) -> Option<usize> {
+pub(crate) fn finger(part: Option<Part>) -> Option<usize> {
     Some(match part? {
         Part::Thumb => 0,
         Part::Index => 1,

@@ -8,7 +8,7 @@ use mocap_solve::humanoid::idx;
 
 /// What the structure gave.
 #[derive(Debug, Clone)]
-pub struct Found {
+pub(crate) struct Found {
     pub bones: JointMap,
     /// The joint's name fits the bone it plays (the report says `name`, else `structure`).
     pub by_name: [bool; 55],
@@ -88,7 +88,7 @@ impl Tree<'_> {
 }
 
 /// Maps the body (and five-finger hands) by structure; `None` when the tree is not a humanoid's.
-pub fn map(
+pub(crate) fn map(
     names_: &[&str],
     parents: &[Option<usize>],
     pos: &[Vec3],

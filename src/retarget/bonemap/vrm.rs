@@ -9,7 +9,7 @@ use mocap_solve::humanoid::bone_index;
 use serde_json::Value;
 
 /// (humanoid bone, character joint) for every bone the file's VRM extension names; `None` without one.
-pub fn human_bones(c: &Character) -> anyhow::Result<Option<Vec<(usize, usize)>>> {
+pub(crate) fn human_bones(c: &Character) -> anyhow::Result<Option<Vec<(usize, usize)>>> {
     let CharacterSource::Gltf { document, .. } = &c.source else {
         return Ok(None);
     };

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 /// The checkers folder (`$MOCAPD_CHECKERS`, default `target/checkers`), asserting that each of `needs` (paths
 /// inside it) is installed; `None` when `MOCAPD_SKIP_CHECKERS=1`. `what` names them in the messages.
-pub fn checkers(what: &str, needs: &[&str]) -> Option<PathBuf> {
+pub(crate) fn checkers(what: &str, needs: &[&str]) -> Option<PathBuf> {
     if std::env::var("MOCAPD_SKIP_CHECKERS").as_deref() == Ok("1") {
         eprintln!("third-party {what} skipped (MOCAPD_SKIP_CHECKERS=1)");
         return None;
@@ -25,7 +25,7 @@ pub fn checkers(what: &str, needs: &[&str]) -> Option<PathBuf> {
 
 /// A UDP port on loopback that nothing listens on now.
 #[allow(dead_code)]
-pub fn free_udp_port() -> u16 {
+pub(crate) fn free_udp_port() -> u16 {
     std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()

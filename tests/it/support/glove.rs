@@ -13,7 +13,7 @@ use std::thread::JoinHandle;
 
 /// How a virtual glove reports.
 #[derive(Debug, Clone, Copy)]
-pub struct GloveRig {
+pub(crate) struct GloveRig {
     pub model: GloveModel,
     /// The wire's full scale (OpenGloves: the board's `ANALOG_MAX`).
     pub full_scale: u16,
@@ -23,7 +23,7 @@ pub struct GloveRig {
 
 impl GloveRig {
     /// A glove of `model` at its default full scale and nominal rate.
-    pub fn new(model: GloveModel) -> Self {
+    pub(crate) fn new(model: GloveModel) -> Self {
         GloveRig {
             model,
             full_scale: model.default_full_scale(),
@@ -32,12 +32,12 @@ impl GloveRig {
     }
 
     /// The same at `rate_hz` reports per second.
-    pub fn at(self, rate_hz: f32) -> Self {
+    pub(crate) fn at(self, rate_hz: f32) -> Self {
         GloveRig { rate_hz, ..self }
     }
 
     /// Runs the emulator on `device`, in real time, until `stop` (or the source ends); the thread ends with it.
-    pub fn spawn(
+    pub(crate) fn spawn(
         self,
         device: SerialTransport,
         mut source: impl FnMut(&mut [u16]) -> bool + Send + 'static,
@@ -87,7 +87,7 @@ impl GloveRig {
     /// Runs the emulator on the slave end of a new pty pair (see [`GloveRig::spawn`]); returns the glove as the
     /// daemon is given it (`--glove` spec: the slave's path, no hand, this full scale) and an opener handing the
     /// master end over once.
-    pub fn on_pty(
+    pub(crate) fn on_pty(
         self,
         source: impl FnMut(&mut [u16]) -> bool + Send + 'static,
         stop: Arc<AtomicBool>,
@@ -112,7 +112,7 @@ impl GloveRig {
 }
 
 /// A source that plays recorded reports (`values[k]`, from `start` on, over and over).
-pub fn looping(
+pub(crate) fn looping(
     values: Arc<Vec<Vec<u16>>>,
     start: usize,
 ) -> impl FnMut(&mut [u16]) -> bool + Send + 'static {

@@ -8,24 +8,24 @@
 //! test, so the lock lives here: tests that spawn children hold [`forks`], tests with ptys whose unplug matters hold
 //! [`ptys`], a test that is both holds [`alone`].
 
-#![allow(dead_code, unused_imports, unreachable_pub)] // each test module uses a part
+#![allow(dead_code, unused_imports)] // each test module uses a part
 
-pub mod checkers;
-pub mod glove;
-pub mod six_channel;
-pub mod suit;
+pub(crate) mod checkers;
+pub(crate) mod glove;
+pub(crate) mod six_channel;
+pub(crate) mod suit;
 
 use std::path::PathBuf;
 use std::sync::{Condvar, Mutex};
 
-pub use checkers::{checkers, free_udp_port};
+pub(crate) use checkers::{checkers, free_udp_port};
 /// The host clock, ns since the UNIX epoch (the drivers' receive-time stamp).
-pub use mocap_drivers::wall_ns;
+pub(crate) use mocap_drivers::wall_ns;
 /// The seeded PRNG of the synthesizer (splitmix64), for test data.
-pub use mocap_solve::rng::Rng;
+pub(crate) use mocap_solve::rng::Rng;
 
 /// A fresh, empty folder `mocapd-<group>-<pid>-<test>` under the system's temp folder.
-pub fn temp_dir(group: &str, test: &str) -> PathBuf {
+pub(crate) fn temp_dir(group: &str, test: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("mocapd-{group}-{}-{test}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
@@ -49,7 +49,7 @@ static RELEASED: Condvar = Condvar::new();
 
 /// A held share of the pty/fork lock (see the module docs); released when dropped.
 #[must_use = "the lock is released when this is dropped"]
-pub struct Held(fn(&mut Holders));
+pub(crate) struct Held(fn(&mut Holders));
 
 impl Drop for Held {
     fn drop(&mut self) {
@@ -70,12 +70,12 @@ fn hold(blocked: fn(&Holders) -> bool, take: fn(&mut Holders), give: fn(&mut Hol
 
 /// Held by a test whose ptys must hang up when it closes them: no child process starts meanwhile (other such
 /// tests may run).
-pub fn ptys() -> Held {
+pub(crate) fn ptys() -> Held {
     hold(|h| h.forks > 0 || h.alone, |h| h.ptys += 1, |h| h.ptys -= 1)
 }
 
 /// Held by a test while it spawns child processes: no [`ptys`] test runs meanwhile (other spawning tests may).
-pub fn forks() -> Held {
+pub(crate) fn forks() -> Held {
     hold(
         |h| h.ptys > 0 || h.alone,
         |h| h.forks += 1,
@@ -85,7 +85,7 @@ pub fn forks() -> Held {
 
 /// Held by a test that spawns children while its own ptys must hang up: it runs with no [`ptys`] or [`forks`]
 /// test.
-pub fn alone() -> Held {
+pub(crate) fn alone() -> Held {
     hold(
         |h| h.ptys > 0 || h.forks > 0 || h.alone,
         |h| h.alone = true,

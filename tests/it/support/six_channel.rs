@@ -15,7 +15,7 @@ use glam::{Quat, Vec3};
 use mocapd::bvh::{quat_to_euler, Bvh, Channel};
 
 /// CMU "3dsMax-friendly" joint → the Bandai-style name it becomes; CMU joints not listed are folded away.
-pub const BANDAI_NAMES: [(&str, &str); 21] = [
+pub(crate) const BANDAI_NAMES: [(&str, &str); 21] = [
     ("Hips", "Hips"),
     ("lowerback", "Spine"),
     ("Chest", "Chest"),
@@ -40,12 +40,12 @@ pub const BANDAI_NAMES: [(&str, &str); 21] = [
 ];
 
 /// CMU's length unit in centimetres (the database's unit is inches / 0.45).
-pub const CMU_TO_CM: f32 = 2.54 / 0.45;
+pub(crate) const CMU_TO_CM: f32 = 2.54 / 0.45;
 
 /// The Bandai-style rewrite of `cmu` (a clip on the CMU 3dsMax skeleton), every `step`-th frame, lengths times
 /// `scale`. Returns the BVH text and, per joint of the new clip, the index of its joint in `cmu` (`None` for
 /// `joint_Root`).
-pub fn bandai_style(cmu: &Bvh, scale: f32, step: usize) -> (String, Vec<Option<usize>>) {
+pub(crate) fn bandai_style(cmu: &Bvh, scale: f32, step: usize) -> (String, Vec<Option<usize>>) {
     let index = |name: &str| {
         cmu.joints
             .iter()

@@ -13,11 +13,11 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 /// How long a released suit ([`VirtualSuit::spawn_released`]) waits for its release at the most.
-pub const RELEASE_TIMEOUT: Duration = Duration::from_secs(30);
+pub(crate) const RELEASE_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// A new pseudo-terminal pair, as `TTYPort::pair()` gives it: (master, slave); only the slave has a path
 /// (`/dev/pts/N`) that a daemon can open by name.
-pub fn pty_pair() -> (serialport::TTYPort, serialport::TTYPort) {
+pub(crate) fn pty_pair() -> (serialport::TTYPort, serialport::TTYPort) {
     serialport::TTYPort::pair().expect("a pseudo-terminal pair")
 }
 
@@ -26,7 +26,7 @@ pub fn pty_pair() -> (serialport::TTYPort, serialport::TTYPort) {
 type Outcome<T> = (Result<EmulatorStats, TransportError>, Option<T>);
 
 /// A suit emulator running on its own thread (see the module docs); dropping it stops it.
-pub struct VirtualSuit<T: Transport + Send + 'static = SerialTransport> {
+pub(crate) struct VirtualSuit<T: Transport + Send + 'static = SerialTransport> {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<Outcome<T>>>,
 }
@@ -34,7 +34,7 @@ pub struct VirtualSuit<T: Transport + Send + 'static = SerialTransport> {
 impl VirtualSuit<SerialTransport> {
     /// A suit on the slave end of a new pty pair, playing `samples` (`looping`: over and over until stopped);
     /// returns the master end, for the host.
-    pub fn on_pty(
+    pub(crate) fn on_pty(
         samples: Vec<Sample>,
         looping: bool,
         cfg: EmulatorConfig,
@@ -48,13 +48,18 @@ impl VirtualSuit<SerialTransport> {
 impl<T: Transport + Send + 'static> VirtualSuit<T> {
     /// A suit playing `samples` on `device` (`looping`: over and over until stopped), staying connected after
     /// them until stopped.
-    pub fn spawn(device: T, samples: Vec<Sample>, looping: bool, cfg: EmulatorConfig) -> Self {
+    pub(crate) fn spawn(
+        device: T,
+        samples: Vec<Sample>,
+        looping: bool,
+        cfg: EmulatorConfig,
+    ) -> Self {
         Self::start(device, samples, looping, cfg, None, false)
     }
 
     /// Like [`Self::spawn`], and [`Self::finish_with_transport`] hands the device transport back (a wrapper that
     /// recorded what went through it).
-    pub fn spawn_keeping(
+    pub(crate) fn spawn_keeping(
         device: T,
         samples: Vec<Sample>,
         looping: bool,
@@ -65,7 +70,7 @@ impl<T: Transport + Send + 'static> VirtualSuit<T> {
 
     /// A suit playing `samples` once on `device`, staying connected after them until `release` says so (or
     /// [`RELEASE_TIMEOUT`] passed, or it is stopped). Stopping does not cut its samples short.
-    pub fn spawn_released(
+    pub(crate) fn spawn_released(
         device: T,
         samples: Vec<Sample>,
         cfg: EmulatorConfig,
@@ -109,20 +114,20 @@ impl<T: Transport + Send + 'static> VirtualSuit<T> {
     }
 
     /// The flag that stops the suit (to hand to code that outlives this handle's borrow).
-    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+    pub(crate) fn stop_flag(&self) -> Arc<AtomicBool> {
         self.stop.clone()
     }
 
     /// Stops the suit (pulls the plug: its end of the link closes) and returns what it sent; panics if the
     /// emulator failed.
-    pub fn finish(self) -> EmulatorStats {
+    pub(crate) fn finish(self) -> EmulatorStats {
         self.finish_with_transport()
             .0
             .expect("the suit emulator failed")
     }
 
     /// Stops the suit and returns the emulator's result and its transport (`Some` for [`Self::spawn_keeping`]).
-    pub fn finish_with_transport(mut self) -> Outcome<T> {
+    pub(crate) fn finish_with_transport(mut self) -> Outcome<T> {
         self.stop.store(true, Ordering::Relaxed);
         self.thread
             .take()
@@ -132,7 +137,7 @@ impl<T: Transport + Send + 'static> VirtualSuit<T> {
     }
 
     /// Waits for a released suit ([`Self::spawn_released`]) to be released, and returns what it sent.
-    pub fn join(mut self) -> EmulatorStats {
+    pub(crate) fn join(mut self) -> EmulatorStats {
         self.thread
             .take()
             .expect("running")
