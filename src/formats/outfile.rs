@@ -71,7 +71,3 @@ mod tests {
         assert_eq!(list(TAKE), ".mcap");
     }
 }
-
-// Scratch: a deliberate cycle for the architecture test (reverted).
-#[allow(unused_imports)]
-use crate::sinks::SINK_QUEUE;
