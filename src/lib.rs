@@ -36,4 +36,6 @@ pub mod config;
 pub mod eval;
 pub mod export;
 pub mod fbx;
-pub mod live;
+pub mod capture;
+// transitional path, removed at integration
+pub use capture as live;

@@ -17,6 +17,7 @@
 
 mod pose;
 mod reader;
+pub mod recorder;
 mod writer;
 
 pub use pose::{
@@ -66,4 +67,28 @@ pub fn raw_topic(device: &str) -> String {
 /// Topic of a device's descriptor channel.
 pub fn descriptor_topic(device: &str) -> String {
     format!("/device/{device}/descriptor")
+}
+
+/// Host clock, ns since the UNIX epoch.
+pub fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// A new take's path in `dir` (created if missing): `take-YYYYMMDD-HHMMSS.mcap` (UTC), with `-2`, `-3`, ... when
+/// a take of that second is already there.
+pub fn new_take_in(dir: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
+    use anyhow::Context;
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("creating the recording folder {}", dir.display()))?;
+    let name = take_file_name(std::time::SystemTime::now());
+    let mut path = dir.join(&name);
+    let stem = name.trim_end_matches(".mcap");
+    let mut n = 2;
+    while path.exists() {
+        path = dir.join(format!("{stem}-{n}.mcap"));
+        n += 1;
+    }
+    Ok(path)
 }

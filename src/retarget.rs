@@ -27,12 +27,11 @@
 //! violations of the character and of the performer side by side; [`LiveRetarget`] retargets a live capture.
 
 mod ik_stage;
-mod live;
 mod quality;
 mod rig;
 
 pub use ik_stage::{CharacterIk, IkSettings, IkStats};
-pub use live::{LiveRetarget, LiveRetargetOptions};
+pub use crate::sinks::retarget::{LiveRetarget, LiveRetargetOptions}; // transitional path, removed at integration
 pub use quality::{metres_per_unit, MotionQuality, QualityMeter, QualityReport};
 pub use rig::{
     clamp_to_limits, limit_excess, LimitOrigin, LimitsInfo, Rig, Violations, LIMIT_TOLERANCE,

@@ -10,6 +10,7 @@
 pub mod body;
 pub mod feed;
 pub mod pace;
+pub mod retarget;
 pub mod rokoko;
 pub mod udp;
 pub mod vmc;

@@ -26,7 +26,7 @@ use super::feed::{Control, LiveFeed, SensorFrame};
 use super::pace::{recv_paced, Paced, Pacer, STOP_POLL};
 use super::{Sink, SinkStats};
 use crate::foxglove::{self, TfEncoder};
-use crate::live::wall_ns;
+use crate::recording::wall_ns;
 use crate::solver::SolvedPose;
 use anyhow::{bail, Context};
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};

@@ -22,14 +22,14 @@ mod calibrate;
 mod devices;
 mod gloves;
 mod ports;
-mod recorder;
 mod status;
 
 pub use calibrate::{calibrate, HOLD};
 pub use devices::{driver_for, sysfs_usb, UsbIdent};
 pub use gloves::{hardware_opener, GloveSpec, Opener, GLOVE_QUEUE, HAND_HISTORY};
 pub use ports::{wildcard_match, SuitPorts, SUIT_USB_ID};
-pub use recorder::{Recorder, FLUSH_EVERY, QUEUE_CAPACITY, RAW_CHUNK};
+pub use crate::recording::recorder::{Recorder, FLUSH_EVERY, QUEUE_CAPACITY, RAW_CHUNK};
+pub use crate::recording::{new_take_in, wall_ns};
 
 use crate::cli::RunArgs;
 use crate::layout::descriptor_json;
@@ -50,7 +50,7 @@ use status::{Counters, Status};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 /// How long one driver poll waits for bytes.
 pub const POLL_TIMEOUT: Duration = Duration::from_millis(20);
@@ -231,13 +231,6 @@ pub fn capture_reconnecting<T: Transport>(
     sink: &mut dyn FnMut(&SolvedPose),
 ) -> anyhow::Result<CaptureReport> {
     capture_inner(transport, Some(reopen), Vec::new(), opts, stop, sink)
-}
-
-/// Host clock, ns since the UNIX epoch.
-pub(crate) fn wall_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Driver counters summed over the drivers of one capture (one per connection).
@@ -1822,20 +1815,4 @@ SUBSYSTEM=="tty", ATTRS{idVendor}=="0403", ATTRS{idProduct}=="6015", ENV{ID_MM_D
 /// `mocapd devices`: serial ports and HID devices with VID:PID and the driver that would claim each.
 pub fn devices() -> anyhow::Result<()> {
     devices::list()
-}
-
-/// A new take's path in `dir` (created if missing): `take-YYYYMMDD-HHMMSS.mcap` (UTC), with `-2`, `-3`, ... when
-/// a take of that second is already there.
-pub fn new_take_in(dir: &Path) -> anyhow::Result<PathBuf> {
-    std::fs::create_dir_all(dir)
-        .with_context(|| format!("creating the recording folder {}", dir.display()))?;
-    let name = recording::take_file_name(SystemTime::now());
-    let mut path = dir.join(&name);
-    let stem = name.trim_end_matches(".mcap");
-    let mut n = 2;
-    while path.exists() {
-        path = dir.join(format!("{stem}-{n}.mcap"));
-        n += 1;
-    }
-    Ok(path)
 }

@@ -242,7 +242,7 @@ impl Recorder {
         if self.unreported > 0 && self.backlog.is_empty() && !tx.is_full() {
             let time_ns = match &rec {
                 Record::Raw { rx_ns, .. } => *rx_ns,
-                _ => super::wall_ns(),
+                _ => crate::recording::wall_ns(),
             };
             if tx
                 .try_send(Record::Dropped {
@@ -288,7 +288,7 @@ impl Recorder {
             if self.unreported > 0 {
                 let _ = tx.send_deadline(
                     Record::Dropped {
-                        time_ns: super::wall_ns(),
+                        time_ns: crate::recording::wall_ns(),
                         count: self.unreported,
                     },
                     deadline,

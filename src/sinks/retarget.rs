@@ -10,7 +10,7 @@
 //! the buffers kept for `--export` and the quality figures. At the end: the quality figures, and with
 //! `--export` the character take written on the suit clock's uniform timeline (.glb, .gltf or .bvh).
 
-use super::{
+use crate::retarget::{
     write_character_take, CharacterIk, CharacterPose, QualityMeter, RetargetInput, Retargeter,
 };
 use crate::bonemap::{BoneMap, MappingFile};
@@ -92,7 +92,7 @@ impl LiveRetarget {
     /// Loads and maps the character (printing the mapping report), checks the export path.
     pub fn new(opts: LiveRetargetOptions) -> anyhow::Result<LiveRetarget> {
         if let Some(out) = &opts.export {
-            super::check_output(out)?;
+            crate::retarget::check_output(out)?;
         }
         let character = Character::load(&opts.character)?;
         let file = opts.map.as_deref().map(MappingFile::load).transpose()?;
