@@ -14,6 +14,8 @@ use clap::{Parser, Subcommand};
 use glam::{Quat, Vec3};
 use std::path::{Path, PathBuf};
 
+pub mod plan;
+
 #[derive(Parser, Debug)]
 #[command(
     name = "mocapd",
@@ -124,7 +126,7 @@ pub enum Command {
     Calibrate {
         /// A glove: MODEL:PATH[:left|right] as for `run`.
         #[arg(long, value_name = "MODEL:PATH", required = true)]
-        glove: Vec<crate::live::GloveSpec>,
+        glove: Vec<crate::capture::GloveSpec>,
         /// Where to write the calibration (JSON).
         #[arg(long)]
         out: PathBuf,
@@ -315,7 +317,7 @@ pub struct RunArgs {
     /// PATH a serial port, a hidraw path, or `auto` to find it by USB id. Give it once per hand (the first glove
     /// without a hand is the left one).
     #[arg(long, value_name = "MODEL:PATH")]
-    pub glove: Vec<crate::live::GloveSpec>,
+    pub glove: Vec<crate::capture::GloveSpec>,
     /// Full scale of OpenGloves boards: 4095 (ESP32) or 1023 (AVR).
     #[arg(long, default_value_t = 4095)]
     pub glove_full_scale: u16,
@@ -425,18 +427,14 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             map,
             partial,
         } => eval_character_cmd(&take, &character, map.as_deref(), partial, json),
-        Command::Run(mut args) => {
-            if let Some(path) = args.config.clone() {
-                let cfg = crate::config::StudioConfig::load(&path)?;
-                cfg.apply_run(&mut args, given)
-                    .with_context(|| format!("{}", path.display()))?;
-            }
-            if let Some(r) = &args.record {
+        Command::Run(args) => {
+            let plan = plan::run_plan(&args, given)?;
+            if let crate::capture::Record::To(r) = &plan.record {
                 crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
             }
-            crate::live::run(&args)
+            crate::capture::run(&plan)
         }
-        Command::Devices => crate::live::devices(),
+        Command::Devices => crate::capture::devices(),
         Command::Calibrate {
             glove,
             out,
@@ -444,40 +442,37 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             step_timeout,
         } => {
             crate::outfile::check(&out, crate::outfile::CALIBRATION, "--out")?;
-            crate::live::calibrate_cmd(&glove, glove_full_scale, step_timeout, &out)
+            crate::capture::calibrate_cmd(&glove, glove_full_scale, step_timeout, &out)
         }
         Command::Demo {
             seconds,
-            mut record,
-            mut record_dir,
+            record,
+            record_dir,
             config,
             no_sinks,
             take,
-            mut retarget,
-            mut sinks,
+            retarget,
+            sinks,
         } => {
-            if let Some(path) = &config {
-                let cfg = crate::config::StudioConfig::load(path)?;
-                cfg.apply_character(&mut retarget)
-                    .with_context(|| format!("{}", path.display()))?;
-                cfg.apply_sinks(&mut sinks, given);
-                record_dir = record_dir.or_else(|| cfg.recording.folder.clone());
-            }
-            if no_sinks {
-                sinks.clear();
-            } else if !sinks.any() {
-                sinks.fill_defaults();
-            }
+            let file = plan::file(config.as_deref())?;
             if let Some(r) = &record {
                 crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
             }
-            if let (None, Some(dir)) = (&record, &record_dir) {
-                record = Some(crate::live::new_take_in(dir)?);
-            }
-            crate::live::demo(seconds, record, record_dir, take, &retarget, &sinks)
+            let plan = file.demo_plan(
+                seconds,
+                record,
+                record_dir,
+                take,
+                no_sinks,
+                &retarget,
+                &sinks,
+                given,
+                config.as_deref(),
+            )?;
+            crate::capture::demo(&plan)
         }
         Command::UdevRules => {
-            print!("{}", crate::live::UDEV_RULES);
+            print!("{}", crate::capture::UDEV_RULES);
             Ok(())
         }
     }

@@ -32,10 +32,11 @@ pub fn skeleton_json(s: &skeleton::Skeleton) -> serde_json::Value {
     serde_json::to_value(s).expect("skeleton serialises")
 }
 pub mod cli;
-pub mod config;
+// transitional path, removed at integration
+pub use cli::plan as config;
+pub mod capture;
 pub mod eval;
 pub mod export;
 pub mod fbx;
-pub mod capture;
 // transitional path, removed at integration
 pub use capture as live;

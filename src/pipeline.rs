@@ -64,7 +64,9 @@ impl SuitPipeline {
         }
     }
 
-    /// Handles one driver event; poses go to `pose`, other news to `note`.
+    /// Handles one driver event; poses go to `pose`, other news to `note` (replay's entry; live capture calls
+    /// [`SuitPipeline::on_descriptor`], [`SuitPipeline::on_sample`] and [`SuitPipeline::new_timeline`] from its
+    /// own match).
     pub fn on_event(
         &mut self,
         ev: &DriverEvent<'_>,
@@ -73,16 +75,7 @@ impl SuitPipeline {
     ) {
         match ev {
             DriverEvent::Descriptor(d) => {
-                let same = self.descriptor.as_ref() == Some(*d);
-                if !same {
-                    let mut cfg = self.cfg.clone();
-                    // A stored or earlier calibration applies only to the same suit with the same layout.
-                    cfg.calibration = self.kept.clone().filter(|c| {
-                        c.serial == d.ident.serial_str() && c.zeros.len() == d.channels.len()
-                    });
-                    self.solver = Some(Solver::new(d, cfg));
-                    self.descriptor = Some((*d).clone());
-                }
+                self.on_descriptor(d);
                 note(Note::Descriptor(d));
             }
             DriverEvent::Sample {
@@ -91,22 +84,55 @@ impl SuitPipeline {
                 t_us,
                 lost,
             } => {
-                if let Some(s) = self.solver.as_mut() {
-                    if s.push(*seq, *t_us, *lost, sample, pose) {
-                        if let Some(c) = s.calibration() {
-                            self.kept = Some(c.clone());
-                            note(Note::Calibrated(c));
-                        }
-                    }
+                if let Some(c) = self.on_sample(*seq, *t_us, *lost, sample, pose) {
+                    note(Note::Calibrated(c));
                 }
             }
             DriverEvent::Rebooted => {
-                if let Some(s) = self.solver.as_mut() {
-                    s.reset_timeline();
-                }
+                self.new_timeline();
                 note(Note::Rebooted);
             }
             _ => {}
+        }
+    }
+
+    /// A (new or repeated) descriptor: a new solver unless it is the one already in use.
+    pub fn on_descriptor(&mut self, d: &Descriptor) {
+        if self.descriptor.as_ref() == Some(d) {
+            return;
+        }
+        let mut cfg = self.cfg.clone();
+        // A stored or earlier calibration applies only to the same suit with the same layout.
+        cfg.calibration = self
+            .kept
+            .clone()
+            .filter(|c| c.serial == d.ident.serial_str() && c.zeros.len() == d.channels.len());
+        self.solver = Some(Solver::new(d, cfg));
+        self.descriptor = Some(d.clone());
+    }
+
+    /// One sample; its poses go to `pose`. Returns the calibration when this sample completed one.
+    pub fn on_sample(
+        &mut self,
+        seq: u64,
+        t_us: u64,
+        lost: u64,
+        sample: &mocap_drivers::exo1::Sample,
+        pose: &mut dyn FnMut(&SolvedPose),
+    ) -> Option<&Calibration> {
+        let s = self.solver.as_mut()?;
+        if !s.push(seq, t_us, lost, sample, pose) {
+            return None;
+        }
+        let c = s.calibration()?;
+        self.kept = Some(c.clone());
+        Some(c)
+    }
+
+    /// A new suit clock (a reboot, a new connection): keeps the calibration, forgets the timeline.
+    pub fn new_timeline(&mut self) {
+        if let Some(s) = self.solver.as_mut() {
+            s.reset_timeline();
         }
     }
 }

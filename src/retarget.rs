@@ -30,8 +30,8 @@ mod ik_stage;
 mod quality;
 mod rig;
 
-pub use ik_stage::{CharacterIk, IkSettings, IkStats};
 pub use crate::sinks::retarget::{LiveRetarget, LiveRetargetOptions}; // transitional path, removed at integration
+pub use ik_stage::{CharacterIk, IkSettings, IkStats};
 pub use quality::{metres_per_unit, MotionQuality, QualityMeter, QualityReport};
 pub use rig::{
     clamp_to_limits, limit_excess, LimitOrigin, LimitsInfo, Rig, Violations, LIMIT_TOLERANCE,

@@ -1440,8 +1440,18 @@ fn a_different_suit_on_the_new_path_is_reported_not_recorded() {
         .iter()
         .filter(|e| e["kind"] == "other suit")
         .collect();
-    assert!(!other.is_empty());
+    assert_eq!(other.len(), 1, "{:?}", r.take.events);
     assert_eq!(other[0]["serial"], "EXO1-000777");
+    // The other suit's port is opened again every REOPEN_EVERY while it sits there: none of those is a
+    // reconnect, in the report or in `/events` (one `reconnected`: ours coming back).
+    let reconnected = r
+        .take
+        .events
+        .iter()
+        .filter(|e| e["kind"] == "reconnected")
+        .count();
+    assert_eq!(reconnected, 1, "{:?}", r.take.events);
+    assert_eq!(reconnected as u64, r.report.reconnects);
     assert_eq!(other[0]["expected"], "EXO1-000001");
     // Nothing of the other suit in the take: one descriptor per connection of ours, all of our serial.
     let d = &r.take.devices[0].descriptors;

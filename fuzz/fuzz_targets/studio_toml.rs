@@ -1,5 +1,5 @@
 //! `run --config` studio files: `StudioConfig::parse` of any text never panics, and an accepted config resolves
-//! its paths, lists its gloves and fills the command line's sink and character options without panicking.
+//! its paths, lists its gloves and makes the sink and character plans without panicking.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -13,11 +13,9 @@ fuzz_target!(|data: &[u8]| {
     };
     cfg.resolve_paths(std::path::Path::new("/studio"));
     let _ = cfg.gloves();
-    let mut sinks = SinkArgs::default();
-    cfg.apply_sinks(&mut sinks, &Given::default());
+    let _ = cfg.sinks_plan(&SinkArgs::default(), &Given::default());
     if let Some(v) = &cfg.sinks.vmc {
         assert!(v.rate.is_none_or(|r| r.is_finite() && r > 0.0 && r <= 1000.0));
     }
-    let mut character = LiveCharacterArgs::default();
-    let _ = cfg.apply_character(&mut character);
+    let _ = cfg.character_plan(&LiveCharacterArgs::default());
 });

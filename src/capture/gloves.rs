@@ -5,9 +5,9 @@
 //! on the status line and in the take's `/events`. Messages are fixed-size, so the per-sample path does not
 //! allocate; only the rare ones (device info, connect/disconnect) carry heap data.
 
-use crate::recording::recorder::RAW_CHUNK;
 use super::{POLL_TIMEOUT, REOPEN_EVERY};
 use crate::pipeline::{glove_driver, HandSolved};
+use crate::recording::recorder::RAW_CHUNK;
 use anyhow::{bail, Context};
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use mocap_drivers::fivedt;

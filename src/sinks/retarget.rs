@@ -1,6 +1,12 @@
 //! Live retargeting for `mocapd run` and `mocapd demo` with `--character`: every solved pose onto the
 //! character as it arrives, through the IK stage, into one reused [`CharacterPose`].
 //!
+//! It is a sink like the others: [`spawn`] runs the [`LiveRetarget`] on its own thread (`mocapd-sink-retarget`)
+//! behind a drop-oldest queue of [`RETARGET_QUEUE`] poses ([`super::Sinks`]' overflow policy, counted in its
+//! `dropped`; `sent` counts the poses retargeted), so the IK never runs on the capture thread. At the end it
+//! takes every pose still queued, then [`RetargetHandle::finish`] gets the retargeter back for the figures and
+//! the export.
+//!
 //! The character is loaded and mapped before the capture starts (the mapping report is printed then). The
 //! retargeter itself is built at the first pose, once the performer is known: from the proportions of a
 //! stored calibration (or of the recording a demo plays) when given, otherwise estimated from that first pose
@@ -10,17 +16,19 @@
 //! the buffers kept for `--export` and the quality figures. At the end: the quality figures, and with
 //! `--export` the character take written on the suit clock's uniform timeline (.glb, .gltf or .bvh).
 
-use crate::retarget::{
-    write_character_take, CharacterIk, CharacterPose, QualityMeter, RetargetInput, Retargeter,
-};
 use crate::bonemap::{BoneMap, MappingFile};
 use crate::character::Character;
 use crate::humanoid::{self, contact_points, idx, Proportions};
+use crate::retarget::{
+    write_character_take, CharacterIk, CharacterPose, QualityMeter, RetargetInput, Retargeter,
+};
 use crate::skeleton::{Skeleton, WorldTransform};
 use crate::solver::SolvedPose;
 use anyhow::Context;
+use crossbeam_channel::{Receiver, Sender};
 use glam::{Quat, Vec3};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// What to retarget onto, live.
 #[derive(Debug, Clone, Default)]
@@ -291,5 +299,61 @@ impl LiveRetarget {
             );
         }
         Ok(())
+    }
+}
+
+/// Poses queued for the live retarget: about 4 s at 240 Hz, 1 s at 1 kHz.
+pub const RETARGET_QUEUE: usize = 1024;
+
+/// The live retarget running as a sink (see the module doc).
+struct RetargetSink {
+    live: Option<LiveRetarget>,
+    back: Sender<LiveRetarget>,
+}
+
+impl super::Sink for RetargetSink {
+    fn name(&self) -> String {
+        "retarget".into()
+    }
+
+    /// Every pose until the capture ends (the queue's sender goes away, `stop` notwithstanding: what is queued
+    /// belongs to the export), then hands the retargeter back.
+    fn run(&mut self, rx: &Receiver<SolvedPose>, _stop: &AtomicBool, stats: &super::SinkStats) {
+        let Some(mut live) = self.live.take() else {
+            return;
+        };
+        for p in rx.iter() {
+            live.push(&p);
+            stats.sent.fetch_add(1, Ordering::Relaxed);
+        }
+        let _ = self.back.send(live);
+    }
+}
+
+/// The running live retarget: its retargeter comes back when the sinks have finished.
+pub struct RetargetHandle {
+    back: Receiver<LiveRetarget>,
+}
+
+/// Starts `live` as one of `sinks`.
+pub fn spawn(sinks: &mut super::Sinks, live: LiveRetarget) -> anyhow::Result<RetargetHandle> {
+    let (back, rx) = crossbeam_channel::bounded(1);
+    sinks.spawn(
+        RetargetSink {
+            live: Some(live),
+            back,
+        },
+        RETARGET_QUEUE,
+    )?;
+    Ok(RetargetHandle { back: rx })
+}
+
+impl RetargetHandle {
+    /// After [`super::Sinks::finish`]: prints the quality figures and writes the export, if asked for.
+    pub fn finish(self) -> anyhow::Result<()> {
+        self.back
+            .recv()
+            .context("the live retarget's thread ended without its retargeter")?
+            .finish()
     }
 }

@@ -1,6 +1,7 @@
 //! Unit tests of the studio config: parsing, error lines, path resolution and the merge of flags over the file.
 
 use super::*;
+use crate::capture::Record;
 use crate::cli::{Command, Given};
 use std::path::Path;
 
@@ -79,27 +80,40 @@ fn every_section_parses_and_relative_paths_join_the_config_folder() {
 
 #[test]
 fn the_file_fills_what_the_command_line_left_out() {
-    let (mut args, given) = run_args(&["mocapd", "run", "--config", "studio.toml"]);
-    full().apply_run(&mut args, &given).unwrap();
-    assert_eq!(args.exo.as_deref(), Some("/dev/ttyACM0"));
-    assert_eq!(args.glove_full_scale, 1023);
-    assert_eq!(args.glove.len(), 2);
-    assert_eq!(args.performer.as_deref(), Some("Ana"));
-    assert_eq!(args.sinks.vmc.as_deref(), Some("127.0.0.1:40000"));
-    assert_eq!(args.sinks.vmc_rate, 90.0);
+    let (args, given) = run_args(&["mocapd", "run", "--config", "studio.toml"]);
+    let plan = full().run_plan(&args, &given).unwrap();
+    assert_eq!(plan.exo, "/dev/ttyACM0");
+    // The file's full scale on its OpenGloves board; the CyberGlove keeps its own.
+    assert_eq!(plan.gloves.len(), 2);
+    assert_eq!(plan.gloves[0].model, GloveModel::CyberGlove22);
+    assert_eq!(plan.gloves[0].full_scale, 254);
+    assert_eq!(plan.gloves[1].model, GloveModel::OpenGloves);
+    assert_eq!(plan.gloves[1].full_scale, 1023);
+    assert_eq!(plan.performer.as_deref(), Some("Ana"));
+    assert_eq!(plan.sinks.vmc.as_deref(), Some("127.0.0.1:40000"));
+    assert_eq!(plan.sinks.vmc_rate, 90.0);
     // [sinks.web] without listen: the --web default.
-    assert_eq!(args.sinks.web.as_deref(), Some(DEFAULT_WEB_LISTEN));
-    assert_eq!(args.sinks.web_token.as_deref(), Some("secret"));
+    assert_eq!(plan.sinks.web.as_deref(), Some(DEFAULT_WEB_LISTEN));
+    assert_eq!(plan.sinks.web_token.as_deref(), Some("secret"));
+    let ch = plan.character.as_ref().expect("[character]");
     assert_eq!(
-        args.retarget.map.as_deref(),
+        ch.map.as_deref(),
         Some(Path::new("/studio/chars/robot-map.toml"))
     );
-    assert!(args.record_new && args.record.is_none());
+    assert_eq!(
+        plan.calibration.as_deref(),
+        Some(Path::new("/studio/ana-gloves.json"))
+    );
+    assert_eq!(plan.record, Record::NewTake);
+    assert_eq!(
+        plan.record_dir.as_deref(),
+        Some(Path::new("/studio/takes/"))
+    );
 }
 
 #[test]
 fn a_flag_beats_the_file_even_when_it_repeats_the_default() {
-    let (mut args, given) = run_args(&[
+    let (args, given) = run_args(&[
         "mocapd",
         "run",
         "--config",
@@ -117,44 +131,58 @@ fn a_flag_beats_the_file_even_when_it_repeats_the_default() {
         "--character",
         "other.glb",
     ]);
-    full().apply_run(&mut args, &given).unwrap();
-    assert_eq!(args.exo.as_deref(), Some("/dev/ttyACM7"));
+    let plan = full().run_plan(&args, &given).unwrap();
+    assert_eq!(plan.exo, "/dev/ttyACM7");
     // 60 and 4095 are the defaults: only the value source tells them from "not given".
-    assert_eq!(args.sinks.vmc_rate, 60.0);
-    assert_eq!(args.glove_full_scale, 4095);
-    assert_eq!(args.glove.len(), 1);
-    assert_eq!(args.glove[0].model, GloveModel::FiveDt14);
-    assert_eq!(args.record.as_deref(), Some(Path::new("here.mcap")));
-    assert!(!args.record_new);
+    assert_eq!(plan.sinks.vmc_rate, 60.0);
+    assert_eq!(plan.gloves.len(), 1);
+    assert_eq!(plan.gloves[0].model, GloveModel::FiveDt14);
+    assert_eq!(plan.record, Record::To("here.mcap".into()));
     // Another character: the file's map and export belong to its own character.
-    assert_eq!(
-        args.retarget.character.as_deref(),
-        Some(Path::new("other.glb"))
-    );
-    assert_eq!(args.retarget.map, None);
-    assert_eq!(args.retarget.export, None);
+    let ch = plan.character.as_ref().expect("--character");
+    assert_eq!(ch.character, Path::new("other.glb"));
+    assert_eq!(ch.map, None);
+    assert_eq!(ch.export, None);
     // Keys the command line did not touch still come from the file.
-    assert_eq!(args.sinks.vmc.as_deref(), Some("127.0.0.1:40000"));
-    assert_eq!(args.performer.as_deref(), Some("Ana"));
+    assert_eq!(plan.sinks.vmc.as_deref(), Some("127.0.0.1:40000"));
+    assert_eq!(plan.performer.as_deref(), Some("Ana"));
+    // --glove-full-scale 4095 given beats the file's 1023 on an OpenGloves board.
+    let (args, given) = run_args(&[
+        "mocapd",
+        "run",
+        "--config",
+        "s.toml",
+        "--glove-full-scale",
+        "4095",
+    ]);
+    let plan = full().run_plan(&args, &given).unwrap();
+    assert_eq!(plan.gloves[1].model, GloveModel::OpenGloves);
+    assert_eq!(plan.gloves[1].full_scale, 4095);
 }
 
 #[test]
 fn defaults_when_neither_flag_nor_file_says() {
-    let (mut args, given) = run_args(&["mocapd", "run", "--config", "s.toml"]);
-    StudioConfig::parse("[devices]\nexo = \"/dev/ttyACM0\"\n")
+    let (args, given) = run_args(&[
+        "mocapd",
+        "run",
+        "--config",
+        "s.toml",
+        "--glove",
+        "opengloves:auto",
+    ]);
+    let plan = StudioConfig::parse("[devices]\nexo = \"/dev/ttyACM0\"\n")
         .unwrap()
-        .apply_run(&mut args, &given)
+        .run_plan(&args, &given)
         .unwrap();
-    assert_eq!(args.glove_full_scale, 4095);
-    assert_eq!(args.sinks.vmc_rate, crate::sinks::vmc::DEFAULT_RATE_HZ);
-    assert_eq!(args.sinks.vmc, None);
-    assert_eq!(args.sinks.web, None);
-    assert!(args.glove.is_empty() && !args.record_new && args.record_dir.is_none());
+    assert_eq!(plan.gloves[0].full_scale, 4095);
+    assert_eq!(plan.sinks.vmc_rate, crate::sinks::vmc::DEFAULT_RATE_HZ);
+    assert_eq!(plan.sinks.vmc, None);
+    assert_eq!(plan.sinks.web, None);
+    assert!(plan.gloves.len() == 1 && plan.record == Record::Off && plan.record_dir.is_none());
     // An empty [sinks.vmc] turns VMC on at the default target.
-    let mut s = SinkArgs::default();
-    StudioConfig::parse("[sinks.vmc]\n")
+    let s = StudioConfig::parse("[sinks.vmc]\n")
         .unwrap()
-        .apply_sinks(&mut s, &Given::default());
+        .sinks_plan(&SinkArgs::default(), &Given::default());
     assert_eq!(s.vmc.as_deref(), Some(crate::sinks::vmc::DEFAULT_TARGET));
 }
 
@@ -162,7 +190,7 @@ fn defaults_when_neither_flag_nor_file_says() {
 fn a_map_without_its_character_is_refused() {
     let c = StudioConfig::parse("[character]\nmap = \"m.toml\"\n").unwrap();
     let e = c
-        .apply_character(&mut LiveCharacterArgs::default())
+        .character_plan(&LiveCharacterArgs::default())
         .unwrap_err()
         .to_string();
     assert!(e.contains("[character]") && e.contains("path"), "{e}");
@@ -170,11 +198,14 @@ fn a_map_without_its_character_is_refused() {
 
 #[test]
 fn no_suit_port_names_both_ways_to_give_one() {
-    let (args, _) = run_args(&["mocapd", "run", "--config", "s.toml"]);
-    let e = require_exo(&args).unwrap_err().to_string();
+    let (args, given) = run_args(&["mocapd", "run", "--config", "s.toml"]);
+    let e = StudioConfig::default()
+        .run_plan(&args, &given)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--exo") && e.contains("[devices]"), "{e}");
-    let (args, _) = run_args(&["mocapd", "run"]);
-    let e = require_exo(&args).unwrap_err().to_string();
+    let (args, given) = run_args(&["mocapd", "run"]);
+    let e = run_plan(&args, &given).unwrap_err().to_string();
     assert!(e.contains("--exo") && e.contains("--config"), "{e}");
 }
 
@@ -199,7 +230,7 @@ fn errors_are_one_line_with_line_table_and_key() {
 
 #[test]
 fn the_shipped_example_parses() {
-    let c = StudioConfig::parse(include_str!("../../dist/studio.toml")).unwrap();
+    let c = StudioConfig::parse(include_str!("../../../dist/studio.toml")).unwrap();
     assert_eq!(c.devices.exo.as_deref(), Some("/dev/ttyACM0"));
     assert_eq!(c.devices.glove.len(), 2);
     assert_eq!(c.performer.name.as_deref(), Some("Ana"));
@@ -215,26 +246,70 @@ fn rokoko_and_vrchat_tables_turn_their_sinks_on_and_carry_the_performer() {
         "[performer]\nname = \"Ana\"\n[sinks.rokoko]\nrate = 90\n[sinks.vrchat]\ntarget = \"127.0.0.1:9100\"\n",
     )
     .unwrap();
-    let (mut args, given) = run_args(&["mocapd", "run", "--exo", "/dev/x"]);
-    c.apply_run(&mut args, &given).unwrap();
+    let (args, given) = run_args(&["mocapd", "run", "--exo", "/dev/x"]);
+    let plan = c.run_plan(&args, &given).unwrap();
     assert_eq!(
-        args.sinks.rokoko.as_deref(),
+        plan.sinks.rokoko.as_deref(),
         Some(crate::sinks::rokoko::DEFAULT_TARGET)
     );
-    assert_eq!(args.sinks.rokoko_rate, 90.0);
-    assert_eq!(args.sinks.vrchat.as_deref(), Some("127.0.0.1:9100"));
+    assert_eq!(plan.sinks.rokoko_rate, 90.0);
+    assert_eq!(plan.sinks.vrchat.as_deref(), Some("127.0.0.1:9100"));
     assert_eq!(
-        args.sinks.vrchat_rate,
+        plan.sinks.vrchat_rate,
         crate::sinks::vrchat::DEFAULT_RATE_HZ
     );
-    assert_eq!(args.sinks.performer.as_deref(), Some("Ana"));
-    assert_eq!(args.performer.as_deref(), Some("Ana"));
+    assert_eq!(plan.sinks.performer.as_deref(), Some("Ana"));
+    assert_eq!(plan.performer.as_deref(), Some("Ana"));
     // A flag beats the file.
-    let (mut args, given) = run_args(&["mocapd", "run", "--exo", "/dev/x", "--rokoko-rate", "30"]);
-    c.apply_run(&mut args, &given).unwrap();
-    assert_eq!(args.sinks.rokoko_rate, 30.0);
+    let (args, given) = run_args(&["mocapd", "run", "--exo", "/dev/x", "--rokoko-rate", "30"]);
+    let plan = c.run_plan(&args, &given).unwrap();
+    assert_eq!(plan.sinks.rokoko_rate, 30.0);
     // Faster than Blender's receiver reads: refused, on one line naming the key.
     let e = StudioConfig::parse("[sinks.rokoko]\nrate = 120\n").unwrap_err();
     assert!(e.starts_with(":2: [sinks.rokoko] rate: "), "{e}");
     assert!(e.contains("100"), "{e}");
+}
+
+#[test]
+fn demo_takes_the_same_merge_and_turns_every_sink_on_without_one() {
+    let (cli, given) = Given::parse_from(["mocapd", "demo", "--config", "s.toml"]).unwrap();
+    let Command::Demo {
+        retarget, sinks, ..
+    } = cli.command
+    else {
+        panic!("not demo")
+    };
+    let plan = full()
+        .demo_plan(
+            None, None, None, None, false, &retarget, &sinks, &given, None,
+        )
+        .unwrap();
+    // The file's VMC and web sinks; the file names no other, so no default fills in.
+    assert_eq!(plan.sinks.vmc.as_deref(), Some("127.0.0.1:40000"));
+    assert_eq!(plan.sinks.vmc_rate, 90.0);
+    assert_eq!(plan.sinks.rokoko, None);
+    assert_eq!(
+        plan.record_dir.as_deref(),
+        Some(Path::new("/studio/takes/"))
+    );
+    assert!(plan.character.is_some());
+    let plan = StudioConfig::default()
+        .demo_plan(
+            None, None, None, None, false, &retarget, &sinks, &given, None,
+        )
+        .unwrap();
+    assert_eq!(
+        plan.sinks.rokoko.as_deref(),
+        Some(crate::sinks::rokoko::DEFAULT_TARGET)
+    );
+    assert_eq!(
+        plan.sinks.web.as_deref(),
+        Some(crate::sinks::web::DEFAULT_LISTEN)
+    );
+    let plan = full()
+        .demo_plan(
+            None, None, None, None, true, &retarget, &sinks, &given, None,
+        )
+        .unwrap();
+    assert_eq!((plan.sinks.vmc, plan.sinks.web), (None, None));
 }

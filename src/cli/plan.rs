@@ -1,14 +1,17 @@
-//! The studio config (`studio.toml`): the devices, performer, character, sinks and recording folder of a session
-//! in one file, for `mocapd run --config FILE` (and `demo --config FILE`).
+//! The plan of `mocapd run` and `mocapd demo` ([`RunPlan`], [`DemoPlan`]: what capture takes, no clap type in it),
+//! made from the command line and the studio config (`studio.toml`): the devices, performer, character, sinks and
+//! recording folder of a session in one file, for `mocapd run --config FILE` (and `demo --config FILE`).
 //!
-//! Flags given on the command line beat the file, key by key; the file beats the flags' defaults. Relative file
+//! One merge, for both commands ([`StudioConfig::run_plan`], [`StudioConfig::demo_plan`], sharing
+//! [`StudioConfig::sinks_plan`] and [`StudioConfig::character_plan`]): flags given on the command line beat the
+//! file, key by key; the file beats the flags' defaults; without `--config` the file is empty. Relative file
 //! paths (calibration, character, map, export, recording folder) resolve against the config file's folder;
 //! device paths (`exo`, a glove's `path`) are taken as written. Unknown keys are errors, as are bad values: both
 //! name the file, the line, the key and the problem on one line.
 
+use crate::capture::{CharacterPlan, DemoPlan, GloveSpec, Record, RunPlan, SinksPlan};
 use crate::cli::{Given, LiveCharacterArgs, RunArgs, SinkArgs};
-use crate::live::GloveSpec;
-use anyhow::bail;
+use anyhow::{bail, Context};
 use mocap_drivers::{GloveModel, Hand};
 use serde::{Deserialize, Deserializer};
 use std::path::{Path, PathBuf};
@@ -214,121 +217,222 @@ impl StudioConfig {
             .collect()
     }
 
-    /// Fills what the command line of `run` left out from the file (see the module doc).
-    pub fn apply_run(&self, args: &mut RunArgs, given: &Given) -> anyhow::Result<()> {
-        if args.exo.is_none() {
-            args.exo = self.devices.exo.clone();
-        }
-        if !given.has("glove_full_scale") {
-            if let Some(v) = self.devices.glove_full_scale {
-                args.glove_full_scale = v;
+    /// `run`'s plan: its command line over this file (see the module doc).
+    pub fn run_plan(&self, args: &RunArgs, given: &Given) -> anyhow::Result<RunPlan> {
+        let character = named(self.character_plan(&args.retarget), args.config.as_deref())?;
+        let sinks = self.sinks_plan(&args.sinks, given);
+        let glove_full_scale = match (given.has("glove_full_scale"), self.devices.glove_full_scale)
+        {
+            (false, Some(v)) => v,
+            _ => args.glove_full_scale,
+        };
+        // Gloves on the command line replace the file's list (a glove is not one key among many).
+        let mut gloves = if args.glove.is_empty() {
+            self.gloves()
+        } else {
+            args.glove.clone()
+        };
+        for g in &mut gloves {
+            if g.model == GloveModel::OpenGloves {
+                g.full_scale = glove_full_scale;
             }
         }
-        // Gloves on the command line replace the file's list (a glove is not one key among many).
-        if args.glove.is_empty() {
-            args.glove = self.gloves();
+        let record = match &args.record {
+            Some(p) => Record::To(p.clone()),
+            None if self.recording.record => Record::NewTake,
+            None => Record::Off,
+        };
+        let exo = match (&args.exo, &self.devices.exo) {
+            (Some(p), _) | (None, Some(p)) => p.clone(),
+            (None, None) if args.config.is_some() => {
+                bail!("no suit port: give --exo PORT or `exo = \"PORT\"` under [devices] in the config")
+            }
+            (None, None) => {
+                bail!("no suit port: give --exo PORT or --config FILE with [devices] exo")
+            }
+        };
+        Ok(RunPlan {
+            exo,
+            record,
+            record_dir: self.record_dir(&args.record_dir),
+            seconds: args.seconds,
+            calibration: args
+                .calibration
+                .clone()
+                .or_else(|| self.performer.calibration.clone()),
+            quiet: args.quiet,
+            gloves,
+            performer: sinks.performer.clone(),
+            character,
+            sinks,
+        })
+    }
+
+    /// `demo`'s plan: its command line over this file's `[character]`, `[sinks]` and `[recording]`; with no sink
+    /// from either, every sink at its default target unless `no_sinks`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn demo_plan(
+        &self,
+        seconds: Option<f32>,
+        record: Option<PathBuf>,
+        record_dir: Option<PathBuf>,
+        take: Option<PathBuf>,
+        no_sinks: bool,
+        retarget: &LiveCharacterArgs,
+        sink_args: &SinkArgs,
+        given: &Given,
+        config: Option<&Path>,
+    ) -> anyhow::Result<DemoPlan> {
+        let character = named(self.character_plan(retarget), config)?;
+        let mut sinks = self.sinks_plan(sink_args, given);
+        if no_sinks {
+            sinks = SinksPlan {
+                performer: sinks.performer,
+                ..SinksPlan::default()
+            };
+        } else if sinks.vmc.is_none()
+            && sinks.web.is_none()
+            && sinks.rokoko.is_none()
+            && sinks.vrchat.is_none()
+        {
+            sinks.vmc = Some(crate::sinks::vmc::DEFAULT_TARGET.into());
+            sinks.web = Some(crate::sinks::web::DEFAULT_LISTEN.into());
+            sinks.rokoko = Some(crate::sinks::rokoko::DEFAULT_TARGET.into());
+            sinks.vrchat = Some(crate::sinks::vrchat::DEFAULT_TARGET.into());
         }
-        if args.calibration.is_none() {
-            args.calibration = self.performer.calibration.clone();
-        }
-        if args.performer.is_none() {
-            args.performer = self.performer.name.clone();
-        }
-        self.apply_character(&mut args.retarget)?;
-        self.apply_sinks(&mut args.sinks, given);
-        if args.record_dir.is_none() {
-            args.record_dir = self.recording.folder.clone();
-        }
-        if args.record.is_none() && self.recording.record {
-            args.record_new = true;
-        }
-        Ok(())
+        Ok(DemoPlan {
+            seconds,
+            record,
+            record_dir: self.record_dir(&record_dir),
+            take,
+            character,
+            sinks,
+        })
+    }
+
+    fn record_dir(&self, flag: &Option<PathBuf>) -> Option<PathBuf> {
+        flag.clone().or_else(|| self.recording.folder.clone())
     }
 
     /// `[character]` where the command line gave no `--character`: a `--character` on the command line drops
     /// the whole section (its map and export belong to the file's character).
-    pub fn apply_character(&self, args: &mut LiveCharacterArgs) -> anyhow::Result<()> {
-        if args.character.is_some() {
-            return Ok(());
-        }
+    pub fn character_plan(
+        &self,
+        args: &LiveCharacterArgs,
+    ) -> anyhow::Result<Option<CharacterPlan>> {
         let c = &self.character;
-        if c.path.is_none() && (c.map.is_some() || c.export.is_some()) {
-            bail!("[character] map and export need path (the character they belong to)");
-        }
-        args.character = c.path.clone();
-        if args.map.is_none() {
-            args.map = c.map.clone();
-        }
-        if args.export.is_none() {
-            args.export = c.export.clone();
-        }
-        Ok(())
+        let (character, map, export) = match &args.character {
+            Some(ch) => (Some(ch.clone()), args.map.clone(), args.export.clone()),
+            None => {
+                if c.path.is_none() && (c.map.is_some() || c.export.is_some()) {
+                    bail!("[character] map and export need path (the character they belong to)");
+                }
+                (
+                    c.path.clone(),
+                    args.map.clone().or_else(|| c.map.clone()),
+                    args.export.clone().or_else(|| c.export.clone()),
+                )
+            }
+        };
+        Ok(character.map(|character| CharacterPlan {
+            character,
+            map,
+            export,
+            partial: args.partial,
+        }))
     }
 
-    /// `[sinks.*]` under the sink flags: a flag given beats the file's key.
-    pub fn apply_sinks(&self, args: &mut SinkArgs, given: &Given) {
+    /// `[sinks.*]` under the sink flags: a flag given beats the file's key; a sink's table turns it on.
+    pub fn sinks_plan(&self, args: &SinkArgs, given: &Given) -> SinksPlan {
+        let mut p = SinksPlan::from(args);
+        let on = |flag: &mut Option<String>, file: Option<&String>, default: &str| {
+            if flag.is_none() {
+                *flag = Some(file.cloned().unwrap_or_else(|| default.into()));
+            }
+        };
+        let rate = |flag: &mut f32, file: Option<f32>, id: &str| {
+            if let (Some(r), false) = (file, given.has(id)) {
+                *flag = r;
+            }
+        };
         if let Some(v) = &self.sinks.vmc {
-            if args.vmc.is_none() {
-                args.vmc = Some(
-                    v.target
-                        .clone()
-                        .unwrap_or_else(|| crate::sinks::vmc::DEFAULT_TARGET.into()),
-                );
-            }
-            if let (Some(rate), false) = (v.rate, given.has("vmc_rate")) {
-                args.vmc_rate = rate;
-            }
+            on(
+                &mut p.vmc,
+                v.target.as_ref(),
+                crate::sinks::vmc::DEFAULT_TARGET,
+            );
+            rate(&mut p.vmc_rate, v.rate, "vmc_rate");
         }
         if let Some(w) = &self.sinks.web {
-            if args.web.is_none() {
-                args.web = Some(
-                    w.listen
-                        .clone()
-                        .unwrap_or_else(|| DEFAULT_WEB_LISTEN.into()),
-                );
-            }
-            if args.web_token.is_none() {
-                args.web_token = w.token.clone();
+            on(&mut p.web, w.listen.as_ref(), DEFAULT_WEB_LISTEN);
+            if p.web_token.is_none() {
+                p.web_token = w.token.clone();
             }
         }
         if let Some(r) = &self.sinks.rokoko {
-            if args.rokoko.is_none() {
-                args.rokoko = Some(
-                    r.target
-                        .clone()
-                        .unwrap_or_else(|| crate::sinks::rokoko::DEFAULT_TARGET.into()),
-                );
-            }
-            if let (Some(rate), false) = (r.rate, given.has("rokoko_rate")) {
-                args.rokoko_rate = rate;
-            }
+            on(
+                &mut p.rokoko,
+                r.target.as_ref(),
+                crate::sinks::rokoko::DEFAULT_TARGET,
+            );
+            rate(&mut p.rokoko_rate, r.rate, "rokoko_rate");
         }
         if let Some(v) = &self.sinks.vrchat {
-            if args.vrchat.is_none() {
-                args.vrchat = Some(
-                    v.target
-                        .clone()
-                        .unwrap_or_else(|| crate::sinks::vrchat::DEFAULT_TARGET.into()),
-                );
-            }
-            if let (Some(rate), false) = (v.rate, given.has("vrchat_rate")) {
-                args.vrchat_rate = rate;
-            }
+            on(
+                &mut p.vrchat,
+                v.target.as_ref(),
+                crate::sinks::vrchat::DEFAULT_TARGET,
+            );
+            rate(&mut p.vrchat_rate, v.rate, "vrchat_rate");
         }
-        if args.performer.is_none() {
-            args.performer = self.performer.name.clone();
+        if p.performer.is_none() {
+            p.performer = self.performer.name.clone();
+        }
+        p
+    }
+}
+
+/// `run`'s plan from its command line and, with `--config`, the studio config.
+pub fn run_plan(args: &RunArgs, given: &Given) -> anyhow::Result<RunPlan> {
+    file(args.config.as_deref())?.run_plan(args, given)
+}
+
+/// The studio config of a `--config` flag (its errors name it), or the empty one.
+pub fn file(config: Option<&Path>) -> anyhow::Result<StudioConfig> {
+    Ok(config
+        .map(StudioConfig::load)
+        .transpose()?
+        .unwrap_or_default())
+}
+
+/// An error about the file's content, named by the file.
+fn named<T>(r: anyhow::Result<T>, config: Option<&Path>) -> anyhow::Result<T> {
+    match config {
+        Some(p) => r.with_context(|| format!("{}", p.display())),
+        None => r,
+    }
+}
+
+/// The sink flags as they are, with no studio config.
+impl From<&SinkArgs> for SinksPlan {
+    fn from(a: &SinkArgs) -> Self {
+        SinksPlan {
+            vmc: a.vmc.clone(),
+            vmc_rate: a.vmc_rate,
+            web: a.web.clone(),
+            web_token: a.web_token.clone(),
+            rokoko: a.rokoko.clone(),
+            rokoko_rate: a.rokoko_rate,
+            vrchat: a.vrchat.clone(),
+            vrchat_rate: a.vrchat_rate,
+            performer: a.performer.clone(),
         }
     }
 }
 
-/// Checks that what `run` needs is there once flags and file are merged.
-pub fn require_exo(args: &RunArgs) -> anyhow::Result<&str> {
-    match &args.exo {
-        Some(p) => Ok(p),
-        None if args.config.is_some() => {
-            bail!("no suit port: give --exo PORT or `exo = \"PORT\"` under [devices] in the config")
-        }
-        None => bail!("no suit port: give --exo PORT or --config FILE with [devices] exo"),
+impl From<SinkArgs> for SinksPlan {
+    fn from(a: SinkArgs) -> Self {
+        SinksPlan::from(&a)
     }
 }
 
