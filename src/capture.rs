@@ -1,10 +1,10 @@
 //! Live capture, the demo and device listing: `mocapd run`, `mocapd demo`, `mocapd devices` and `mocapd udev-rules`.
 //!
-//! [`capture`] is the live path, on the calling thread: [`run::Capture`] is the loop (a state machine of small
-//! steps), [`link::Link`] the suit's port (open, reopen, identify: the take's suit, another suit, lost, no
-//! answer), [`session::Session`] the one match over the suit's driver events, feeding the [`crate::pipeline::SuitPipeline`]
-//! shared with replay, each pose to a sink and everything worth keeping to the [`Recorder`] thread, with a status
-//! line every second. `run` (in `cmd`) captures a suit on a serial port and reopens it when it is unplugged
+//! [`capture`] is the live path, on the calling thread: `run::Capture` is the loop (a state machine of small
+//! steps), `link::Link` the suit's port (open, reopen, identify: the take's suit, another suit, lost, no
+//! answer), `session::Session` the one match over the suit's driver events, feeding the `SuitPipeline` shared
+//! with replay, each pose to a sink and everything worth keeping to the [`Recorder`] thread, with a status line
+//! every second. `run` (in `cmd`) captures a suit on a serial port and reopens it when it is unplugged
 //! (keeping the calibration); `demo` plays a bundled recording through a suit emulator on a pseudo-terminal and
 //! captures it exactly as `run` would.
 //!

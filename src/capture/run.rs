@@ -99,10 +99,10 @@ impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
 
     /// Says once that the take's writer failed (the capture goes on; the status line counts what is lost).
     fn check_recorder(&mut self) {
-        let failure = self.s.rec.as_ref().and_then(|r| r.failure());
+        let failure = self.s.take.rec.as_ref().and_then(|r| r.failure());
         match (self.record_failed, failure) {
             // A take started since (from the page) is being written.
-            (true, None) if self.s.rec.is_some() => self.record_failed = false,
+            (true, None) if self.s.take.rec.is_some() => self.record_failed = false,
             (false, Some(e)) => {
                 self.record_failed = true;
                 self.s.warn(format_args!(
@@ -123,7 +123,7 @@ impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
 
     fn status_line(&mut self, now: Instant) {
         let opts = self.s.opts;
-        if (opts.quiet && opts.feed.is_none()) || !self.s.status.due(now) {
+        if (opts.quiet && opts.feed.is_none()) || !self.s.suit.status.due(now) {
             return;
         }
         let t = self.link.totals();
@@ -132,7 +132,7 @@ impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
             poses: self.s.poses,
             decode_errors: t.decode_errors,
             lost: t.lost,
-            recorder_drops: self.s.rec.as_ref().map_or(0, |r| r.dropped()),
+            recorder_drops: self.s.take.rec.as_ref().map_or(0, |r| r.dropped()),
         };
         let connected = self.link.is_open();
         let mut state = self.s.state(connected);
@@ -142,7 +142,7 @@ impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
         for st in &opts.sink_stats {
             state += &format!(" | {}", st.summary());
         }
-        let line = self.s.status.line(now, &c, &state);
+        let line = self.s.suit.status.line(now, &c, &state);
         if !opts.quiet {
             eprintln!("{line}");
         }
@@ -219,16 +219,21 @@ impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
             g.stop();
         }
         let s = &mut self.s;
-        let gloves = s.gloves.iter().map(|g| (g.name(), g.pipe.solved)).collect();
+        let gloves = s
+            .hands
+            .gloves
+            .iter()
+            .map(|g| (g.name(), g.pipe.solved))
+            .collect();
         let t = self.link.totals();
-        let recorder_drops = s.rec.as_ref().map_or(0, |r| r.dropped());
+        let recorder_drops = s.take.rec.as_ref().map_or(0, |r| r.dropped());
         let mut record_error = None;
-        let record = s.rec.take().and_then(|r| {
+        let record = s.take.rec.take().and_then(|r| {
             r.finish()
                 .map_err(|e| record_error = Some(format!("{e:#}")))
                 .ok()
         });
-        let mut takes = std::mem::take(&mut s.takes);
+        let mut takes = std::mem::take(&mut s.take.done);
         let record = record.or_else(|| takes.last().cloned());
         if let Some(r) = &record {
             if takes.last() != Some(r) {

@@ -3,7 +3,7 @@
 //!
 //! [`Session::on`] is the one place that reads the suit's driver events (and the link's news among them): raw
 //! reads to the take, the descriptor and samples to the [`SuitPipeline`], each pose joined with the gloves'
-//! hands to the take and the sink. The loop around it is [`super::run`]; the port is [`super::link`].
+//! hands to the take and the sink. The loop around it is `super::run`; the port is `super::link`.
 
 use super::gloves::{GloveMsg, GloveSpec, HandHistory};
 use super::link::{News, Seen, Totals};
@@ -23,39 +23,55 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-/// The capture thread's state besides the port.
+/// The capture thread's state besides the port: the suit's, the gloves', the take's, and what is reported.
 pub(crate) struct Session<'a> {
     pub opts: &'a CaptureOptions,
-    pub pipe: SuitPipeline,
-    pub rec: Option<Recorder>,
-    pub status: Status,
     sink: &'a mut dyn FnMut(&SolvedPose),
-    /// Receive time of the current read.
-    rx_ns: u64,
+    feed: Option<Arc<LiveFeed>>,
+    pub suit: Suit,
+    pub hands: Hands,
+    pub take: Takes,
     pub poses: u64,
-    skeleton_sent: bool,
     pub calibration: Option<Calibration>,
-    pub gloves: Vec<LiveGlove>,
-    /// The humanoid template, for the finger bones' parents.
-    hand_skel: crate::skeleton::Skeleton,
+    pub other_suits: Vec<String>,
+    /// What the last control action did.
+    message: String,
+}
+
+/// The suit's side of the session: its pipeline, clock and connection.
+pub(crate) struct Suit {
+    pub pipe: SuitPipeline,
     /// The suit's clock on the host's, from sample receive times (joins gloves to poses).
     clock: HostClock,
+    pub status: Status,
+    /// The suit's latest STATUS.
+    last_status: Option<mocap_drivers::exo1::Status>,
+    /// Receive time of the current read.
+    rx_ns: u64,
+    handshake: Handshake,
     /// A reopened port whose IDENT has not come yet: its raw reads wait here until the link says whose it is.
     held: Option<Vec<(u64, Vec<u8>)>>,
     /// When the current connection's port opened (host clock), for its `reconnected` event.
     opened_ns: u64,
-    pub other_suits: Vec<String>,
-    feed: Option<Arc<LiveFeed>>,
-    handshake: Handshake,
-    /// The suit's latest STATUS.
-    suit_status: Option<mocap_drivers::exo1::Status>,
-    /// What the last control action did.
-    message: String,
-    /// The take being written.
-    recording: Option<PathBuf>,
-    pub takes: Vec<TakeSummary>,
+}
+
+/// The gloves' side: each glove's state and the template whose finger bones they move.
+pub(crate) struct Hands {
+    pub gloves: Vec<LiveGlove>,
+    /// The humanoid template, for the finger bones' parents.
+    skel: crate::skeleton::Skeleton,
     /// Glove samples at the last status publication (for their rates).
-    glove_counts: Vec<u64>,
+    counts: Vec<u64>,
+}
+
+/// The take being written, and those finished.
+pub(crate) struct Takes {
+    pub rec: Option<Recorder>,
+    /// Its path.
+    recording: Option<PathBuf>,
+    /// Finished by a `record/stop` control action.
+    pub done: Vec<TakeSummary>,
+    skeleton_sent: bool,
 }
 
 /// The suit's reads from connection until its descriptor was complete, with receive times: written first into a
@@ -141,27 +157,33 @@ impl<'a> Session<'a> {
     ) -> Self {
         Session {
             opts,
-            pipe: SuitPipeline::new(opts.solver.clone()),
-            rec,
-            status: Status::new(opts.status_interval),
             sink,
-            rx_ns: 0,
-            poses: 0,
-            skeleton_sent: false,
-            calibration: None,
-            gloves,
-            hand_skel: crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.75)),
-            clock: HostClock::default(),
-            held: None,
-            opened_ns: wall_ns(),
-            other_suits: Vec::new(),
             feed: opts.feed.clone(),
-            handshake: Handshake::default(),
-            suit_status: None,
+            suit: Suit {
+                pipe: SuitPipeline::new(opts.solver.clone()),
+                clock: HostClock::default(),
+                status: Status::new(opts.status_interval),
+                last_status: None,
+                rx_ns: 0,
+                handshake: Handshake::default(),
+                held: None,
+                opened_ns: wall_ns(),
+            },
+            hands: Hands {
+                gloves,
+                skel: crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.75)),
+                counts: Vec::new(),
+            },
+            take: Takes {
+                rec,
+                recording: opts.record.clone(),
+                done: Vec::new(),
+                skeleton_sent: false,
+            },
+            poses: 0,
+            calibration: None,
+            other_suits: Vec::new(),
             message: String::new(),
-            recording: opts.record.clone(),
-            takes: Vec::new(),
-            glove_counts: Vec::new(),
         }
     }
 }
@@ -188,7 +210,7 @@ impl Session<'_> {
     }
 
     fn event_at(&mut self, t_ns: u64, kind: &str) {
-        if let Some(r) = &mut self.rec {
+        if let Some(r) = &mut self.take.rec {
             r.event(t_ns, kind);
         }
     }
@@ -196,18 +218,18 @@ impl Session<'_> {
     /// The link opened a port again: a new connection with its own handshake and a new clock (the calibration
     /// is kept, the timeline forgotten). Its bytes wait for its IDENT when `verify`.
     pub fn opened(&mut self, verify: bool) {
-        self.handshake = Handshake::default();
-        self.pipe.new_timeline();
-        self.clock.reset();
-        self.status.clear_offset();
-        self.opened_ns = wall_ns();
+        self.suit.handshake = Handshake::default();
+        self.suit.pipe.new_timeline();
+        self.suit.clock.reset();
+        self.suit.status.clear_offset();
+        self.suit.opened_ns = wall_ns();
         if verify {
-            self.held = Some(Vec::new());
+            self.suit.held = Some(Vec::new());
         }
     }
 
     fn flush_held(&mut self) {
-        if let (Some(held), Some(r)) = (self.held.take(), self.rec.as_mut()) {
+        if let (Some(held), Some(r)) = (self.suit.held.take(), self.take.rec.as_mut()) {
             for (t, b) in held {
                 r.raw(t, &b);
             }
@@ -224,9 +246,9 @@ impl Session<'_> {
             DriverEvent::Raw { bytes, rx_time_ns } => self.on_raw(*rx_time_ns, bytes),
             DriverEvent::Descriptor(d) => {
                 self.flush_held();
-                self.handshake.done = true;
-                if let Some(r) = &mut self.rec {
-                    r.descriptor(self.rx_ns, descriptor_json(d));
+                self.suit.handshake.done = true;
+                if let Some(r) = &mut self.take.rec {
+                    r.descriptor(self.suit.rx_ns, descriptor_json(d));
                 }
                 let id = &d.ident;
                 self.say(format_args!(
@@ -237,7 +259,7 @@ impl Session<'_> {
                     d.channels.len(),
                     id.rate_hz
                 ));
-                self.pipe.on_descriptor(d);
+                self.suit.pipe.on_descriptor(d);
                 self.note_calibration();
             }
             DriverEvent::Sample {
@@ -246,14 +268,14 @@ impl Session<'_> {
                 sample,
                 lost,
             } => {
-                self.status.on_sample(self.rx_ns, *t_us);
-                self.clock.observe(*t_us, self.rx_ns);
+                self.suit.status.on_sample(self.suit.rx_ns, *t_us);
+                self.suit.clock.observe(*t_us, self.suit.rx_ns);
                 if let Some(f) = &self.feed {
                     f.publish_sensors(&SensorFrame::new(
                         0,
                         *seq,
                         *t_us,
-                        self.rx_ns,
+                        self.suit.rx_ns,
                         sample.words(),
                         sample.quat,
                         sample.feet,
@@ -261,14 +283,14 @@ impl Session<'_> {
                 }
                 self.on_sample(*seq, *t_us, *lost, sample);
             }
-            DriverEvent::Status(st) => self.suit_status = Some(**st),
-            DriverEvent::ClockOffset { offset_us, .. } => self.status.set_offset(*offset_us),
+            DriverEvent::Status(st) => self.suit.last_status = Some(**st),
+            DriverEvent::ClockOffset { offset_us, .. } => self.suit.status.set_offset(*offset_us),
             DriverEvent::Log(text) => self.say(format_args!("suit log: {text}")),
             DriverEvent::Rebooted => {
-                self.pipe.new_timeline();
-                self.clock.reset();
+                self.suit.pipe.new_timeline();
+                self.suit.clock.reset();
                 // A new suit clock: latency waits for the next PING's offset.
-                self.status.clear_offset();
+                self.suit.status.clear_offset();
                 self.event("rebooted");
                 self.say(format_args!("the suit rebooted; calibration kept"));
             }
@@ -277,19 +299,19 @@ impl Session<'_> {
     }
 
     fn on_raw(&mut self, rx_ns: u64, bytes: &[u8]) {
-        self.rx_ns = rx_ns;
-        if let Some(held) = &mut self.held {
+        self.suit.rx_ns = rx_ns;
+        if let Some(held) = &mut self.suit.held {
             held.push((rx_ns, bytes.to_vec()));
             if held.iter().map(|(_, b)| b.len()).sum::<usize>() > MAX_UNVERIFIED {
                 // Nothing identified the suit for a long while: keep its bytes after all.
                 self.flush_held();
             }
-        } else if let Some(r) = &mut self.rec {
+        } else if let Some(r) = &mut self.take.rec {
             r.raw(rx_ns, bytes);
         }
         // Only until the descriptor is complete (the rare connection path).
-        if !self.handshake.done && self.handshake.reads.len() < MAX_HANDSHAKE_READS {
-            self.handshake.reads.push((rx_ns, bytes.to_vec()));
+        if !self.suit.handshake.done && self.suit.handshake.reads.len() < MAX_HANDSHAKE_READS {
+            self.suit.handshake.reads.push((rx_ns, bytes.to_vec()));
         }
     }
 
@@ -297,25 +319,29 @@ impl Session<'_> {
     /// to the take and the sink.
     fn on_sample(&mut self, seq: u64, t_us: u64, lost: u64, sample: &mocap_drivers::exo1::Sample) {
         let Session {
-            pipe,
-            rec,
-            status,
+            suit,
+            hands,
+            take,
             sink,
             poses,
-            rx_ns,
-            gloves,
-            hand_skel,
-            clock,
             ..
         } = self;
+        let Suit {
+            pipe,
+            clock,
+            status,
+            rx_ns,
+            ..
+        } = suit;
+        let rec = &mut take.rec;
         let calibrated = pipe
             .on_sample(seq, t_us, lost, sample, &mut |p| {
                 *poses += 1;
                 let host = clock.host_ns(p.t_us);
                 let mut p = *p;
-                for g in gloves.iter() {
+                for g in &hands.gloves {
                     if let Some(h) = g.history.at(host) {
-                        apply_hand(&mut p, hand_skel, g.hand, &h.angles);
+                        apply_hand(&mut p, &hands.skel, g.hand, &h.angles);
                     }
                 }
                 if let Some(r) = rec.as_mut() {
@@ -333,7 +359,7 @@ impl Session<'_> {
         match news {
             News::Connected { back: false } => {}
             News::Connected { back: true } => {
-                self.event_at(self.opened_ns, "reconnected");
+                self.event_at(self.suit.opened_ns, "reconnected");
                 self.say(format_args!("{} is back", self.opts.port));
             }
             News::Foreign {
@@ -341,7 +367,7 @@ impl Session<'_> {
                 expected,
             } => {
                 // Not the take's suit: left stopped, its port closed, its bytes not recorded.
-                self.held = None;
+                self.suit.held = None;
                 if self.other_suits.contains(&other) {
                     return;
                 }
@@ -349,7 +375,7 @@ impl Session<'_> {
                     "the suit on {} is {other}, not {expected}: not recorded; still looking for {expected}",
                     self.opts.port
                 ));
-                if let Some(r) = &mut self.rec {
+                if let Some(r) = &mut self.take.rec {
                     r.json(
                         recording::TOPIC_EVENTS,
                         wall_ns(),
@@ -373,7 +399,7 @@ impl Session<'_> {
     /// Records a calibration the solver did not have before (from the T-pose hold, or a stored one that applies
     /// to this suit), and the skeleton once per take.
     pub fn note_calibration(&mut self) {
-        let Some(solver) = self.pipe.solver() else {
+        let Some(solver) = self.suit.pipe.solver() else {
             return;
         };
         let Some(c) = solver.calibration() else {
@@ -381,6 +407,7 @@ impl Session<'_> {
         };
         let mut c = c.clone();
         c.gloves = self
+            .hands
             .gloves
             .iter()
             .filter_map(|g| g.pipe.calibration().cloned())
@@ -391,15 +418,15 @@ impl Session<'_> {
         if let Some(f) = &self.feed {
             f.set_skeleton(solver.skeleton());
         }
-        if let Some(r) = &mut self.rec {
-            r.json(recording::TOPIC_CALIBRATION, self.rx_ns, c.to_json());
-            if !self.skeleton_sent {
+        if let Some(r) = &mut self.take.rec {
+            r.json(recording::TOPIC_CALIBRATION, self.suit.rx_ns, c.to_json());
+            if !self.take.skeleton_sent {
                 r.json(
                     recording::TOPIC_SKELETON,
-                    self.rx_ns,
+                    self.suit.rx_ns,
                     crate::skeleton_json(solver.skeleton()),
                 );
-                self.skeleton_sent = true;
+                self.take.skeleton_sent = true;
             }
         }
         let body_new = self
@@ -426,7 +453,9 @@ impl Session<'_> {
                     len,
                     bytes,
                 } => {
-                    if let (Some(r), Some(g)) = (&mut self.rec, self.gloves.get(glove as usize)) {
+                    if let (Some(r), Some(g)) =
+                        (&mut self.take.rec, self.hands.gloves.get(glove as usize))
+                    {
                         r.raw_on(g.dev, rx_ns, &bytes[..len as usize]);
                     }
                 }
@@ -435,7 +464,7 @@ impl Session<'_> {
                     rx_ns,
                     sample,
                 } => {
-                    let Some(g) = self.gloves.get_mut(glove as usize) else {
+                    let Some(g) = self.hands.gloves.get_mut(glove as usize) else {
                         continue;
                     };
                     if let Some(f) = &self.feed {
@@ -471,19 +500,19 @@ impl Session<'_> {
                     }
                 }
                 GloveMsg::Info { glove, info } => {
-                    let Some(g) = self.gloves.get_mut(glove as usize) else {
+                    let Some(g) = self.hands.gloves.get_mut(glove as usize) else {
                         continue;
                     };
                     g.info = Some(info);
                     let (dev, desc, label, summary) =
                         (g.dev, g.descriptor(), g.label(), g.summary());
-                    if let Some(r) = &mut self.rec {
+                    if let Some(r) = &mut self.take.rec {
                         r.descriptor_on(dev, wall_ns(), desc);
                     }
                     self.say_as(&label, format_args!("{summary}"));
                 }
                 GloveMsg::Connected { glove } => {
-                    let Some(g) = self.gloves.get_mut(glove as usize) else {
+                    let Some(g) = self.hands.gloves.get_mut(glove as usize) else {
                         continue;
                     };
                     g.connected = true;
@@ -493,7 +522,7 @@ impl Session<'_> {
                     self.event(&kind);
                 }
                 GloveMsg::Disconnected { glove, why } => {
-                    let Some(g) = self.gloves.get_mut(glove as usize) else {
+                    let Some(g) = self.hands.gloves.get_mut(glove as usize) else {
                         continue;
                     };
                     let was = std::mem::replace(&mut g.connected, false);
@@ -514,32 +543,32 @@ impl Session<'_> {
     pub fn control(&mut self, c: Control) {
         self.message = match c {
             Control::Calibrate => {
-                if self.pipe.recalibrate(RECALIBRATE_HOLD_S) {
+                if self.suit.pipe.recalibrate(RECALIBRATE_HOLD_S) {
                     self.event("recalibrate");
                     format!("calibrating: hold the T-pose for {RECALIBRATE_HOLD_S} s")
                 } else {
                     "no calibrated suit yet (its first T-pose hold calibrates it)".into()
                 }
             }
-            Control::StartRecording => match &self.recording {
+            Control::StartRecording => match &self.take.recording {
                 Some(p) => format!("already recording {}", p.display()),
                 None => match self.start_take() {
                     Ok(p) => {
                         let m = format!("recording {}", p.display());
-                        self.recording = Some(p);
+                        self.take.recording = Some(p);
                         m
                     }
                     Err(e) => format!("cannot start recording: {e:#}"),
                 },
             },
-            Control::StopRecording => match self.rec.take() {
+            Control::StopRecording => match self.take.rec.take() {
                 None => "not recording".into(),
                 Some(r) => {
-                    self.recording = None;
+                    self.take.recording = None;
                     match r.finish() {
                         Ok(t) => {
                             let m = format!("wrote {} ({} messages)", t.path.display(), t.messages);
-                            self.takes.push(t);
+                            self.take.done.push(t);
                             m
                         }
                         Err(e) => format!("finishing the take failed: {e:#}"),
@@ -555,15 +584,15 @@ impl Session<'_> {
     /// skeleton, so the take replays without a T-pose hold.
     fn start_take(&mut self) -> anyhow::Result<PathBuf> {
         let path = new_take_in(self.opts.record_dir.as_deref().unwrap_or(Path::new(".")))?;
-        let mut r = super::run::open_recorder(&path, self.opts, &self.gloves, true)?;
-        for (t, bytes) in &self.handshake.reads {
+        let mut r = super::run::open_recorder(&path, self.opts, &self.hands.gloves, true)?;
+        for (t, bytes) in &self.suit.handshake.reads {
             r.raw(*t, bytes);
         }
-        if let Some(d) = self.pipe.descriptor() {
-            r.descriptor(self.rx_ns, descriptor_json(d));
+        if let Some(d) = self.suit.pipe.descriptor() {
+            r.descriptor(self.suit.rx_ns, descriptor_json(d));
         }
-        self.rec = Some(r);
-        self.skeleton_sent = false;
+        self.take.rec = Some(r);
+        self.take.skeleton_sent = false;
         self.calibration = None;
         self.note_calibration();
         Ok(path)
@@ -571,8 +600,8 @@ impl Session<'_> {
 
     /// The status snapshot for the live feed.
     pub fn live_status(&mut self, connected: bool, c: &Counters, t: &Totals) -> LiveStatus {
-        let iv = self.status.figures;
-        let suit_state = match self.pipe.solver() {
+        let iv = self.suit.status.figures;
+        let suit_state = match self.suit.pipe.solver() {
             _ if !connected => "disconnected",
             None => "waiting for the suit",
             Some(s) if s.is_recalibrating() => "recalibrating (T-pose)",
@@ -588,16 +617,16 @@ impl Session<'_> {
             samples: t.samples,
             lost: t.lost,
             decode_errors: t.decode_errors,
-            battery_mv: self.suit_status.map(|s| s.battery_mv),
-            temperature_c: self.suit_status.map(|s| f32::from(s.temp_c10) / 10.0),
-            device_dropped: self.suit_status.map(|s| s.dropped),
+            battery_mv: self.suit.last_status.map(|s| s.battery_mv),
+            temperature_c: self.suit.last_status.map(|s| f32::from(s.temp_c10) / 10.0),
+            device_dropped: self.suit.last_status.map(|s| s.dropped),
             latency_p50_ms: iv.latency_p50_ms,
             latency_max_ms: iv.latency_max_ms,
         }];
-        self.glove_counts.resize(self.gloves.len(), 0);
+        self.hands.counts.resize(self.hands.gloves.len(), 0);
         // Over the same interval as the suit's rate (its real length, not the nominal one).
         let dt = iv.dt_s.max(1e-6);
-        for (g, last) in self.gloves.iter().zip(self.glove_counts.iter_mut()) {
+        for (g, last) in self.hands.gloves.iter().zip(self.hands.counts.iter_mut()) {
             let n = g.pipe.samples;
             devices.push(DeviceStatus {
                 name: g.name(),
@@ -620,14 +649,18 @@ impl Session<'_> {
                 .iter()
                 .map(|s| SinkStatus::from(s.as_ref()))
                 .collect(),
-            recording: self.recording.as_ref().map(|p| p.display().to_string()),
+            recording: self
+                .take
+                .recording
+                .as_ref()
+                .map(|p| p.display().to_string()),
             recorder_drops: c.recorder_drops,
             record_dir: self
                 .opts
                 .record_dir
                 .as_ref()
                 .map_or_else(|| ".".into(), |p| p.display().to_string()),
-            last_take: self.takes.last().map(|t| t.path.display().to_string()),
+            last_take: self.take.done.last().map(|t| t.path.display().to_string()),
             calibration: self.calibration.as_ref().map(|c| c.source.clone()),
             message: self.message.clone(),
             performer: self.opts.performer.clone(),
@@ -635,14 +668,14 @@ impl Session<'_> {
     }
 
     pub fn state(&self, connected: bool) -> String {
-        let suit = match self.pipe.solver() {
+        let suit = match self.suit.pipe.solver() {
             _ if !connected => "disconnected",
             None => "waiting for the suit",
             Some(s) if s.is_calibrated() => "calibrated",
             Some(_) => "calibrating (T-pose)",
         };
         let mut s = suit.to_string();
-        for g in &self.gloves {
+        for g in &self.hands.gloves {
             s += &format!(
                 " | {} {} ({} samples)",
                 g.label(),
