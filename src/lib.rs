@@ -25,7 +25,10 @@ pub fn skeleton_json(s: &skeleton::Skeleton) -> serde_json::Value {
     serde_json::to_value(s).expect("skeleton serialises")
 }
 pub mod cli;
-pub mod config;
+// transitional path, removed at integration
+pub use cli::plan as config;
+pub mod capture;
 pub mod eval;
 pub mod export;
-pub mod live;
+// transitional path, removed at integration
+pub use capture as live;

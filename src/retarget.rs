@@ -30,14 +30,12 @@ pub mod bonemap;
 pub mod character;
 pub mod ik;
 mod ik_stage;
-#[allow(unreachable_pub)] // owner: capture, tightened at integration
-mod live;
 pub mod motion;
 mod quality;
 mod rig;
 
+pub use crate::sinks::retarget::{LiveRetarget, LiveRetargetOptions}; // transitional path, removed at integration
 pub use ik_stage::{CharacterIk, IkSettings, IkStats};
-pub use live::{LiveRetarget, LiveRetargetOptions};
 pub use quality::{metres_per_unit, MotionQuality, QualityMeter, QualityReport};
 pub use rig::{
     clamp_to_limits, limit_excess, LimitOrigin, LimitsInfo, Rig, Violations, LIMIT_TOLERANCE,
