@@ -25,7 +25,6 @@ pub mod sinks;
 pub mod skeleton;
 pub mod solver;
 pub mod stages;
-pub mod synth;
 
 /// A skeleton as JSON, for recordings.
 pub fn skeleton_json(s: &skeleton::Skeleton) -> serde_json::Value {
@@ -33,7 +32,8 @@ pub fn skeleton_json(s: &skeleton::Skeleton) -> serde_json::Value {
 }
 pub mod cli;
 pub mod config;
-pub mod eval;
-pub mod export;
 pub mod fbx;
 pub mod live;
+pub mod offline;
+// transitional path, removed at integration
+pub use offline::{eval, export, synth};
