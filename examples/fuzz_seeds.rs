@@ -93,7 +93,7 @@ fn leap(out: &str, input: &str, frames: usize) -> anyhow::Result<()> {
 
 fn calibration(out: &str, take: &str) -> anyhow::Result<()> {
     let t = mocapd::recording::Take::open(Path::new(take))?;
-    let r = mocapd::cli::resolve(&t, None)?;
+    let r = mocapd::offline::resolve(&t, None)?;
     let c = r.calibration.context("the replay found no calibration")?;
     let out = Path::new(out);
     std::fs::write(

@@ -1,18 +1,13 @@
 //! The command line: `synth`, `run`, `replay`, `export`, `eval`, `retarget`, `devices`, `demo`, `calibrate`, `udev-rules` (a contract: tools and checks
 //! call these exactly as documented in the README).
 
-use crate::bvh::Bvh;
-use crate::eval;
-use crate::export::{self, TimedPose};
-use crate::layout::SuitLayout;
-use crate::pipeline;
-use crate::recording::{self, Take, TakeWriter};
-use crate::solver::{Calibration, SolverConfig, BONES};
-use crate::synth::{self, SynthOptions};
-use anyhow::{bail, Context};
+use crate::offline;
+use anyhow::Context;
 use clap::{Parser, Subcommand};
-use glam::{Quat, Vec3};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
+
+// transitional path, removed at integration
+pub(crate) use crate::offline::load_calibration;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -381,13 +376,13 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             glove,
             glove_full_scale,
         } => {
-            let gloves = glove_synth(
+            let gloves = offline::commands::glove_synth(
                 left_hand.as_deref(),
                 right_hand.as_deref(),
                 glove,
                 glove_full_scale,
             )?;
-            synth_cmd(&motion, &out, rate, seed, seconds, gloves)
+            offline::synth_take(&motion, &out, rate, seed, seconds, gloves)
         }
         Command::Replay {
             take,
@@ -397,12 +392,14 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             partial,
             out,
             calibration,
-        } => replay_cmd(
+        } => offline::replay(
             &take,
-            export.as_deref(),
-            character.as_deref().map(|c| (c, map.as_deref(), partial)),
-            out.as_deref(),
-            calibration.as_deref(),
+            offline::ReplayRequest {
+                export: export.as_deref(),
+                character: character.as_deref().map(|c| (c, map.as_deref(), partial)),
+                out: out.as_deref(),
+                calibration: calibration.as_deref(),
+            },
         ),
         Command::Retarget {
             motion,
@@ -410,21 +407,23 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             out,
             map,
             partial,
-        } => retarget_cmd(&motion, &character, &out, map.as_deref(), partial),
-        Command::Export { take, out } => export_cmd(&take, &out),
+        } => {
+            offline::character::retarget_motion(&motion, &character, &out, map.as_deref(), partial)
+        }
+        Command::Export { take, out } => offline::export_take(&take, &out),
         Command::Eval {
             take,
             json,
             character: None,
             ..
-        } => eval_cmd(&take, json),
+        } => offline::eval_take(&take, json),
         Command::Eval {
             take,
             json,
             character: Some(character),
             map,
             partial,
-        } => eval_character_cmd(&take, &character, map.as_deref(), partial, json),
+        } => offline::character::eval_character(&take, &character, map.as_deref(), partial, json),
         Command::Run(mut args) => {
             if let Some(path) = args.config.clone() {
                 let cfg = crate::config::StudioConfig::load(&path)?;
@@ -483,98 +482,6 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
     }
 }
 
-/// The gloves `synth` was asked for: a model and at least one hand clip, or neither.
-fn glove_synth(
-    left: Option<&Path>,
-    right: Option<&Path>,
-    model: Option<mocap_drivers::GloveModel>,
-    full_scale: u16,
-) -> anyhow::Result<Option<synth::GloveSynth>> {
-    let Some(model) = model else {
-        if left.is_some() || right.is_some() {
-            bail!("--left-hand/--right-hand need --glove MODEL (5dt14, 5dt5, cyberglove22, cyberglove18, opengloves)");
-        }
-        return Ok(None);
-    };
-    if left.is_none() && right.is_none() {
-        bail!("--glove {model} needs --left-hand L.json and/or --right-hand R.json");
-    }
-    if model == mocap_drivers::GloveModel::OpenGloves && !matches!(full_scale, 1023 | 4095) {
-        bail!(
-            "--glove-full-scale {full_scale}: OpenGloves boards report 1023 (AVR) or 4095 (ESP32)"
-        );
-    }
-    let mut gs = synth::GloveSynth::new(model);
-    gs.full_scale = full_scale;
-    gs.left = left.map(crate::leap::load).transpose()?;
-    gs.right = right.map(crate::leap::load).transpose()?;
-    Ok(Some(gs))
-}
-
-fn synth_cmd(
-    motion: &Path,
-    out: &Path,
-    rate: u16,
-    seed: u64,
-    seconds: Option<f32>,
-    gloves: Option<synth::GloveSynth>,
-) -> anyhow::Result<()> {
-    let bvh = Bvh::from_path(motion)?;
-    if rate == 0 || rate > 1000 {
-        bail!("--rate {rate}: the suit streams at 1..1000 Hz");
-    }
-    let mut desc = mocap_drivers::exo1::default_layout();
-    desc.ident.rate_hz = rate;
-    let opts = SynthOptions {
-        rate_hz: rate,
-        seed,
-        seconds,
-        descriptor: desc,
-        gloves,
-        ..SynthOptions::default()
-    };
-    let name = motion
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let s = synth::synthesize(&bvh, &name, &opts)
-        .with_context(|| format!("synthesizing {}", motion.display()))?;
-    let mut command = format!(
-        "mocapd synth {} --out {} --rate {rate} --seed {seed}",
-        motion.display(),
-        out.display()
-    );
-    if let Some(g) = &opts.gloves {
-        command += &format!(" --glove {}", g.model);
-    }
-    for g in &s.gloves {
-        eprintln!(
-            "{}: {} {} glove, {} samples at {} Hz from {}",
-            g.device,
-            g.hand,
-            g.model,
-            g.truth.len(),
-            g.rate_hz,
-            g.clip
-        );
-    }
-    crate::outfile::check(out, crate::outfile::TAKE, "--out")?;
-    synth::write_take(&s, out, &command)?;
-    let bytes: usize = s.chunks.iter().map(|c| c.1.len()).sum();
-    eprintln!(
-        "{}: {} samples at {rate} Hz ({:.1} s, {} of T-pose hold), {} bytes, clip {} ({}, {} m/unit)",
-        out.display(),
-        s.truth.len(),
-        s.truth.len() as f32 / rate as f32,
-        opts.hold_s,
-        bytes,
-        name,
-        s.motion.up_axis,
-        s.motion.unit_scale
-    );
-    Ok(())
-}
-
 /// An error as the one line `mocapd` prints: `error: ` and the context chain joined with `: `
 /// (`error: FILE: what: cause`), line breaks inside messages turned into spaces, and a context
 /// that already ends with its cause's text, or that its cause starts with, not repeated.
@@ -600,598 +507,4 @@ pub fn error_line(e: &anyhow::Error) -> String {
         parts.push(text);
     }
     format!("error: {}", parts.join(": "))
-}
-
-/// A stored calibration file: a take's `/calibration` (suit and gloves), or the gloves alone as
-/// `mocapd calibrate` writes them (`{"gloves": [...]}`).
-#[derive(Debug, Clone, Default)]
-pub struct StoredCalibration {
-    pub body: Option<Calibration>,
-    pub gloves: Vec<crate::gloves::GloveCalibration>,
-}
-
-/// Reads a stored calibration file (see [`StoredCalibration`]).
-pub(crate) fn load_calibration(path: Option<&Path>) -> anyhow::Result<StoredCalibration> {
-    let Some(p) = path else {
-        return Ok(StoredCalibration::default());
-    };
-    let text = crate::files::read_text(p, crate::files::MAX_JSON_BYTES)?;
-    parse_calibration(&text).with_context(|| format!("{}", p.display()))
-}
-
-/// Parses a stored calibration's JSON (see [`StoredCalibration`]).
-pub fn parse_calibration(text: &str) -> anyhow::Result<StoredCalibration> {
-    let v: serde_json::Value = serde_json::from_str(text).context("not JSON")?;
-    if v.get("zeros").is_none() {
-        if let Some(g) = v.get("gloves") {
-            let gloves: Vec<crate::gloves::GloveCalibration> =
-                serde_json::from_value(g.clone()).context("not a glove calibration")?;
-            for g in &gloves {
-                g.validate().context("not a usable glove calibration")?;
-            }
-            return Ok(StoredCalibration { body: None, gloves });
-        }
-    }
-    let body = Calibration::from_json(&v).context("not a calibration")?;
-    body.validate().context("not a usable calibration")?;
-    Ok(StoredCalibration {
-        gloves: body.gloves.clone(),
-        body: Some(body),
-    })
-}
-
-/// Re-solves the suit and gloves of a take (a stored calibration's gloves apply to the gloves they name).
-pub fn resolve(
-    take: &Take,
-    calibration: Option<Calibration>,
-) -> anyhow::Result<pipeline::Replayed> {
-    let gloves = calibration
-        .as_ref()
-        .map(|c| c.gloves.clone())
-        .unwrap_or_default();
-    resolve_with(
-        take,
-        StoredCalibration {
-            body: calibration,
-            gloves,
-        },
-    )
-}
-
-/// As [`resolve`], from a stored calibration file's contents.
-pub fn resolve_with(take: &Take, stored: StoredCalibration) -> anyhow::Result<pipeline::Replayed> {
-    let mut stored = stored;
-    // A take started mid-stream (from the page) has no T-pose hold: it solves with the calibration it recorded.
-    let mid_stream = take
-        .meta
-        .as_ref()
-        .and_then(|m| m.get("mid_stream"))
-        .and_then(|v| v.as_bool())
-        == Some(true);
-    if mid_stream && stored.body.is_none() {
-        if let Some(c) = take
-            .calibration
-            .as_ref()
-            .and_then(|v| Calibration::from_json(v).ok())
-        {
-            if stored.gloves.is_empty() {
-                stored.gloves = c.gloves.clone();
-            }
-            stored.body = Some(c);
-        }
-    }
-    let cfg = SolverConfig {
-        calibration: stored.body,
-        gloves: stored.gloves,
-        proportions: performer_of(take),
-        ..SolverConfig::default()
-    };
-    let bar = progress_bar(
-        take.devices
-            .iter()
-            .find(|d| d.name == "exo")
-            .map(|d| d.raw.len())
-            .unwrap_or(0) as u64,
-        "solving",
-    );
-    let r = pipeline::replay_take(take, cfg, |done, _| bar.set_position(done as u64))?;
-    bar.finish_and_clear();
-    Ok(r)
-}
-
-/// The performer profile recorded in a take (body measurements an operator entered), if any.
-pub fn performer_of(take: &Take) -> Option<crate::humanoid::Proportions> {
-    let v = take.meta.as_ref()?.get("performer")?;
-    serde_json::from_value(v.clone()).ok()
-}
-
-/// Frames between progress bar updates in per-frame loops (the bar is drawn at most a few times a second anyway).
-const PROGRESS_EVERY: usize = 256;
-
-/// A progress bar on stderr; hidden when stderr is not a terminal (indicatif's default draw target).
-fn progress_bar(len: u64, msg: &'static str) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(len);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len}")
-            .expect("template")
-            .progress_chars("=> "),
-    );
-    bar.set_message(msg);
-    bar
-}
-
-fn replay_cmd(
-    path: &Path,
-    export: Option<&Path>,
-    character: Option<(&Path, Option<&Path>, bool)>,
-    out: Option<&Path>,
-    calibration: Option<&Path>,
-) -> anyhow::Result<()> {
-    // Every input is read before the replay starts, so a bad one fails with nothing else printed.
-    if let (None, Some(e)) = (character, export) {
-        crate::outfile::check(e, crate::outfile::TAKE_EXPORT, "--export")?;
-    }
-    if let Some(o) = out {
-        crate::outfile::check(o, crate::outfile::TAKE, "--out")?;
-    }
-    let calibration = load_calibration(calibration)?;
-    let loaded = match (character, export) {
-        (Some((c, map, partial)), Some(e)) => {
-            crate::retarget::check_output(e)?;
-            Some(load_character(c, map, partial)?)
-        }
-        _ => None,
-    };
-    let take = Take::open(path)?;
-    let r = resolve_with(&take, calibration).with_context(|| format!("{}", path.display()))?;
-    let d = &r.driver;
-    eprintln!(
-        "{}: {} poses from {} samples; decode errors {}, lost samples {}, calibration: {}",
-        path.display(),
-        r.poses.len(),
-        d.samples,
-        d.decode.errors,
-        d.lost_samples,
-        r.calibration
-            .as_ref()
-            .map(|c| c.source.as_str())
-            .unwrap_or("none")
-    );
-    if r.poses.is_empty() {
-        bail!(
-            "{}: no poses (no descriptor or no samples after the calibration hold)",
-            path.display()
-        );
-    }
-    if let Some(e) = export {
-        let skel = r.skeleton.as_ref().context("no skeleton")?;
-        let rate = r
-            .descriptor
-            .as_ref()
-            .map(|d| d.ident.rate_hz as f64)
-            .unwrap_or(240.0);
-        if let Some(loaded) = &loaded {
-            let (frames, feet) = take_frames(&r, rate)?;
-            let name = path
-                .file_stem()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            return retarget_and_write(
-                skel,
-                &frames,
-                feet.as_deref(),
-                1.0 / rate,
-                loaded,
-                e,
-                &name,
-            );
-        }
-        write_bvh(skel, &timed_poses(&r), rate, e)?;
-    }
-    if let Some(o) = out {
-        copy_with_poses(&take, &r, o)?;
-        eprintln!("wrote {}", o.display());
-    }
-    Ok(())
-}
-
-fn write_bvh(
-    skel: &crate::skeleton::Skeleton,
-    timed: &[TimedPose<'_>],
-    rate: f64,
-    out: &Path,
-) -> anyhow::Result<()> {
-    let bvh = export::to_bvh(skel, timed, rate)?;
-    if crate::outfile::check(out, crate::outfile::TAKE_EXPORT, "the export")? == "fbx" {
-        let name = out
-            .file_stem()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        crate::fbx::write(&bvh, &crate::fbx::FbxOptions::metres(), &name, out)?;
-    } else {
-        std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
-    }
-    eprintln!(
-        "{}: {} frames at {rate} Hz",
-        out.display(),
-        bvh.num_frames()
-    );
-    Ok(())
-}
-
-/// Writes a copy of a take with re-solved poses, calibration and skeleton.
-fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::Result<()> {
-    let mut w = TakeWriter::create(out)?;
-    if let Some(m) = &take.meta {
-        w.write_json(recording::TOPIC_META, 0, m)?;
-    }
-    for dev in &take.devices {
-        let ch = w.add_device(&dev.name, &dev.driver, &dev.port)?;
-        for d in &dev.descriptors {
-            w.write_descriptor(&ch, 0, d)?;
-        }
-        for (t, b) in &dev.raw {
-            w.write_raw(&ch, *t, b)?;
-        }
-    }
-    if let Some(c) = &r.calibration {
-        w.write_json(recording::TOPIC_CALIBRATION, 0, &c.to_json())?;
-    }
-    if let Some(s) = &r.skeleton {
-        w.write_json(recording::TOPIC_SKELETON, 0, &crate::skeleton_json(s))?;
-    }
-    for t in &take.truth {
-        w.write_pose(
-            recording::TOPIC_POSE_TRUTH,
-            0,
-            t.seq,
-            t.t_us,
-            t.flags,
-            t.root,
-            &t.rotations,
-        )?;
-    }
-    for (p, &host_ns) in r.poses.iter().zip(&r.host_ns) {
-        w.write_pose(
-            recording::TOPIC_POSE_SOLVED,
-            host_ns,
-            p.seq,
-            p.t_us,
-            p.flags,
-            p.root,
-            &p.local,
-        )?;
-    }
-    w.finish()?;
-    Ok(())
-}
-
-/// One frame on a uniform timeline: root, humanoid local rotations.
-pub type Frame = (Vec3, Vec<Quat>);
-
-/// The re-solved poses of a take on a uniform timeline at `rate` (root, local rotations), with the suit's
-/// foot switches at each frame time (the latest pose at or before it), or `None` when the suit never reported
-/// a contact (it sends no foot byte: contact is then detected from the motion).
-pub fn take_frames(
-    r: &pipeline::Replayed,
-    rate: f64,
-) -> anyhow::Result<(Vec<Frame>, Option<Vec<u8>>)> {
-    let timed = timed_poses(r);
-    let timeline = export::timeline(&timed, rate)?;
-    let frames = export::resample(&timed, &timeline);
-    let feet: Vec<u8> = timeline.iter().map(|f| r.poses[f.a].feet).collect();
-    let feet = feet.iter().any(|&b| b != 0).then_some(feet);
-    Ok((frames, feet))
-}
-
-/// Re-solved poses for the export timeline (suit clock, host time, restarts).
-fn timed_poses(r: &pipeline::Replayed) -> Vec<TimedPose<'_>> {
-    r.poses
-        .iter()
-        .zip(&r.host_ns)
-        .map(|(p, &host_ns)| TimedPose {
-            t_us: p.t_us,
-            host_ns: Some(host_ns).filter(|&h| h > 0),
-            restart: p.flags & crate::solver::FLAG_GAP != 0,
-            root: p.root,
-            local: &p.local[..],
-        })
-        .collect()
-}
-
-/// A solved pose of a take, recorded or re-solved.
-struct PoseRow {
-    seq: u64,
-    t_us: u64,
-    flags: u32,
-    /// Host time of the sample (the take's log time), ns since the UNIX epoch, if known.
-    host_ns: Option<u64>,
-    root: Vec3,
-    local: [Quat; BONES],
-}
-
-/// The solved poses of a take: recorded ones when present, else re-solved from the raw bytes.
-fn solved_poses(
-    take: &Take,
-    path: &Path,
-) -> anyhow::Result<(
-    Vec<PoseRow>,
-    crate::skeleton::Skeleton,
-    f64,
-    pipeline::Replayed,
-)> {
-    let r = resolve(take, None).with_context(|| format!("{}", path.display()))?;
-    let rate = r
-        .descriptor
-        .as_ref()
-        .map(|d| d.ident.rate_hz as f64)
-        .unwrap_or(240.0);
-    if !take.solved.is_empty() {
-        let skel: crate::skeleton::Skeleton = match &take.skeleton {
-            Some(v) => serde_json::from_value(v.clone())
-                .with_context(|| format!("{}: bad /skeleton", path.display()))?,
-            None => r.skeleton.clone().context("no skeleton")?,
-        };
-        let poses = take
-            .solved
-            .iter()
-            .enumerate()
-            .map(|(i, p)| {
-                let mut local = [Quat::IDENTITY; BONES];
-                for (d, s) in local.iter_mut().zip(&p.rotations) {
-                    *d = *s;
-                }
-                PoseRow {
-                    seq: p.seq,
-                    t_us: p.t_us,
-                    flags: p.flags,
-                    host_ns: take.solved_log_ns.get(i).copied().filter(|&h| h > 0),
-                    root: p.root,
-                    local,
-                }
-            })
-            .collect();
-        return Ok((poses, skel, rate, r));
-    }
-    eprintln!(
-        "{}: no recorded poses; re-solving from the raw bytes",
-        path.display()
-    );
-    let poses = r
-        .poses
-        .iter()
-        .zip(&r.host_ns)
-        .map(|(p, &host_ns)| PoseRow {
-            seq: p.seq,
-            t_us: p.t_us,
-            flags: p.flags,
-            host_ns: Some(host_ns).filter(|&h| h > 0),
-            root: p.root,
-            local: p.local,
-        })
-        .collect();
-    let skel = r
-        .skeleton
-        .clone()
-        .context("no skeleton: the take has no complete descriptor")?;
-    Ok((poses, skel, rate, r))
-}
-
-fn export_cmd(path: &Path, out: &Path) -> anyhow::Result<()> {
-    crate::outfile::check(out, crate::outfile::TAKE_EXPORT, "--out")?;
-    let take = Take::open(path)?;
-    let (poses, skel, rate, _) = solved_poses(&take, path)?;
-    if poses.is_empty() {
-        bail!("{}: no poses to export", path.display());
-    }
-    let timed: Vec<TimedPose<'_>> = poses
-        .iter()
-        .map(|p| TimedPose {
-            t_us: p.t_us,
-            host_ns: p.host_ns,
-            restart: p.flags & crate::solver::FLAG_GAP != 0,
-            root: p.root,
-            local: &p.local[..],
-        })
-        .collect();
-    write_bvh(&skel, &timed, rate, out)
-}
-
-fn eval_cmd(path: &Path, json: bool) -> anyhow::Result<()> {
-    let take = Take::open(path)?;
-    if take.truth.is_empty() {
-        bail!(
-            "{}: the take has no ground truth (/pose/truth); only synthesized takes do",
-            path.display()
-        );
-    }
-    let (poses, _, _, r) = solved_poses(&take, path)?;
-    let desc = r.descriptor.context("no descriptor in the take")?;
-    let layout = SuitLayout::from_descriptor(&desc);
-    let from = take
-        .meta
-        .as_ref()
-        .and_then(|m| m.get("clip_start_seq"))
-        .and_then(|v| v.as_u64())
-        .unwrap_or(0);
-    let solved: Vec<(u64, Vec3, [Quat; BONES])> =
-        poses.iter().map(|p| (p.seq, p.root, p.local)).collect();
-    let mut report = eval::evaluate(&solved, &take.truth, &layout, from);
-    report.hands = eval::evaluate_hands(&take.hand_truth, &r.gloves);
-    if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        print!("{}", report.to_text());
-    }
-    Ok(())
-}
-
-/// `eval --character`: the take re-solved from its raw bytes, retargeted through IK, and the quality of the
-/// character's motion beside the performer's.
-fn eval_character_cmd(
-    path: &Path,
-    character: &Path,
-    map: Option<&Path>,
-    partial: bool,
-    json: bool,
-) -> anyhow::Result<()> {
-    let (c, bm) = load_character(character, map, partial)?;
-    let take = Take::open(path)?;
-    let r = resolve(&take, None).with_context(|| format!("{}", path.display()))?;
-    if r.poses.is_empty() {
-        bail!("{}: no poses to retarget", path.display());
-    }
-    let skel = r.skeleton.as_ref().context("no skeleton")?;
-    let rate = r
-        .descriptor
-        .as_ref()
-        .map(|d| d.ident.rate_hz as f64)
-        .unwrap_or(240.0);
-    let (frames, feet) = take_frames(&r, rate)?;
-    let report = bm.report(&c).to_text();
-    if json {
-        eprint!("{report}");
-    } else {
-        print!("{report}");
-    }
-    let (_, quality, _) = retarget_frames(skel, &frames, feet.as_deref(), 1.0 / rate, &c, &bm)?;
-    if json {
-        println!("{}", serde_json::to_string_pretty(&quality)?);
-    } else {
-        print!("{}", quality.to_text());
-    }
-    Ok(())
-}
-
-/// Loads a character and maps the humanoid onto it (with the mapping file, if any); core bones that did not
-/// map are an error unless `partial`.
-fn load_character(
-    character: &Path,
-    map: Option<&Path>,
-    partial: bool,
-) -> anyhow::Result<(crate::character::Character, crate::bonemap::BoneMap)> {
-    let c = crate::character::Character::load(character)?;
-    let file = map.map(crate::bonemap::MappingFile::load).transpose()?;
-    let bm = crate::bonemap::BoneMap::new(&c, file.as_ref()).with_context(|| match map {
-        Some(m) => format!(
-            "{}: cannot map the humanoid onto {}",
-            m.display(),
-            character.display()
-        ),
-        None => format!("mapping the humanoid onto {}", character.display()),
-    })?;
-    bm.require_core(&c, partial)
-        .with_context(|| format!("{}", character.display()))?;
-    Ok((c, bm))
-}
-
-/// Retargets `frames` (root, humanoid local rotations; `feet`: the suit's switches per frame) onto a mapped
-/// character through the IK stage, measuring the quality. Returns the poses, the figures and the root scale.
-fn retarget_frames(
-    source: &crate::skeleton::Skeleton,
-    frames: &[(Vec3, Vec<Quat>)],
-    feet: Option<&[u8]>,
-    frame_time: f64,
-    c: &crate::character::Character,
-    bm: &crate::bonemap::BoneMap,
-) -> anyhow::Result<(
-    Vec<crate::retarget::CharacterPose>,
-    crate::retarget::QualityReport,
-    f32,
-)> {
-    use crate::retarget::{CharacterIk, CharacterPose, QualityMeter, RetargetInput, Retargeter};
-    let mut r = Retargeter::new(source, c, bm)
-        .with_context(|| format!("preparing the retarget onto {}", c.name))?;
-    let mut ik = CharacterIk::new(&r);
-    let mut meter = QualityMeter::new(&r, frames.len());
-    let mut poses = Vec::with_capacity(frames.len());
-    let mut local = [Quat::IDENTITY; BONES];
-    let bar = progress_bar(frames.len() as u64, "retargeting");
-    for (f, (root, l)) in frames.iter().enumerate() {
-        if f % PROGRESS_EVERY == 0 {
-            bar.set_position(f as u64);
-        }
-        for (d, s) in local.iter_mut().zip(l) {
-            *d = *s;
-        }
-        let mut p = CharacterPose {
-            local: Vec::new(),
-            translated_joint: 0,
-            translation: Vec3::ZERO,
-        };
-        let input = RetargetInput {
-            root: *root,
-            local: &local,
-            feet: feet.and_then(|v| v.get(f).copied()),
-            dt: frame_time as f32,
-        };
-        r.step(&input, &mut p, Some(&mut ik));
-        meter.push(&r, &input, &p);
-        poses.push(p);
-    }
-    bar.finish_and_clear();
-    Ok((poses, meter.report(Some(ik.stats())), r.scale()))
-}
-
-fn retarget_cmd(
-    motion: &Path,
-    character: &Path,
-    out: &Path,
-    map: Option<&Path>,
-    partial: bool,
-) -> anyhow::Result<()> {
-    let bvh = Bvh::from_path(motion)?;
-    let name = motion
-        .file_stem()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let m = crate::motion::from_bvh(&bvh, &name, crate::motion::Hinges::default())
-        .with_context(|| format!("{}: not usable as humanoid motion", motion.display()))?;
-    let mut local = [Quat::IDENTITY; BONES];
-    let frames: Vec<(Vec3, Vec<Quat>)> = (0..m.frames())
-        .map(|f| {
-            m.local(f, &mut local);
-            (m.root[f], local.to_vec())
-        })
-        .collect();
-    crate::retarget::check_output(out)?;
-    let loaded = load_character(character, map, partial)?;
-    retarget_and_write(
-        &m.skeleton,
-        &frames,
-        None,
-        m.frame_time,
-        &loaded,
-        out,
-        &name,
-    )
-}
-
-/// Loads a character and a mapping, prints the mapping report, retargets `frames` (root, humanoid local
-/// rotations; `feet`: the suit's foot switches per frame, if any) and writes them on the character (.glb,
-/// .gltf or .bvh by the extension of `out`).
-#[allow(clippy::too_many_arguments)]
-fn retarget_and_write(
-    source: &crate::skeleton::Skeleton,
-    frames: &[(Vec3, Vec<Quat>)],
-    feet: Option<&[u8]>,
-    frame_time: f64,
-    (c, bm): &(crate::character::Character, crate::bonemap::BoneMap),
-    out: &Path,
-    name: &str,
-) -> anyhow::Result<()> {
-    print!("{}", bm.report(c).to_text());
-    let (poses, quality, scale) = retarget_frames(source, frames, feet, frame_time, c, bm)?;
-    print!("{}", quality.to_text());
-    crate::retarget::write_character_take(c, &poses, frame_time, name, out)?;
-    eprintln!(
-        "{}: {} frames at {:.1} Hz on {} ({} joints, {:.3} character units per metre)",
-        out.display(),
-        poses.len(),
-        1.0 / frame_time,
-        c.name,
-        c.len(),
-        scale
-    );
-    Ok(())
 }

@@ -1012,37 +1012,43 @@ impl Retargeter {
     }
 }
 
-/// Retargets a whole humanoid clip (local rotations and roots per frame) onto a character, through `ik` if
-/// given (e.g. a [`CharacterIk`] built for `r`).
+/// Retargets a humanoid clip onto a character frame by frame: each frame's root, local rotations and the
+/// suit's foot switches (if it reported any), `dt` seconds apart, through `ik` if given (e.g. a
+/// [`CharacterIk`] built for `r`), measured by `meter` if given; each pose goes to `out` as it is made.
+/// The one retarget loop for clips (the CLI's, the tests').
 pub fn retarget_clip(
     r: &mut Retargeter,
-    frames: impl Iterator<Item = (Vec3, [Quat; 55])>,
+    frames: impl IntoIterator<Item = (Vec3, [Quat; 55], Option<u8>)>,
     dt: f32,
     mut ik: Option<&mut dyn IkStage>,
-) -> Vec<CharacterPose> {
-    let mut out = Vec::new();
-    for (root, local) in frames {
+    mut meter: Option<&mut QualityMeter>,
+    mut out: impl FnMut(CharacterPose),
+) {
+    for (root, local, feet) in frames {
         let mut pose = CharacterPose {
             local: Vec::new(),
             translated_joint: 0,
             translation: Vec3::ZERO,
         };
+        let input = RetargetInput {
+            root,
+            local: &local,
+            feet,
+            dt,
+        };
         r.step(
-            &RetargetInput {
-                root,
-                local: &local,
-                feet: None,
-                dt,
-            },
+            &input,
             &mut pose,
             match ik.as_mut() {
                 Some(s) => Some(&mut **s),
                 None => None,
             },
         );
-        out.push(pose);
+        if let Some(m) = meter.as_mut() {
+            m.push(r, &input, &pose);
+        }
+        out(pose);
     }
-    out
 }
 
 /// Checks that `out` names a character take format (.glb, .gltf, .bvh or .fbx); returns the extension.

@@ -838,9 +838,7 @@ fn named(base: &str, v: &Vocab, f: &dyn Fn(&str) -> String) -> String {
 // ---------------------------------------------------------------------------------------------
 // VRM: the file's own humanoid mapping; quality on every humanoid
 
-use mocapd::retarget::{
-    CharacterIk, CharacterPose, QualityMeter, QualityReport, RetargetInput, Retargeter,
-};
+use mocapd::retarget::{CharacterIk, CharacterPose, QualityMeter, QualityReport, Retargeter};
 use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::process::Command;
@@ -1060,18 +1058,12 @@ fn walks() -> &'static [Walk] {
         };
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/exo1-walk.mcap");
         let take = mocapd::recording::Take::open(&path).unwrap();
-        let r = mocapd::cli::resolve(&take, None).unwrap();
+        let r = mocapd::offline::resolve(&take, None).unwrap();
         let rate = 240.0;
-        let (frames, feet) = mocapd::cli::take_frames(&r, rate).unwrap();
+        let frames = mocapd::offline::take_frames(&r, rate).unwrap();
+        let feet = mocapd::offline::feet_of(&frames);
         assert!(feet.is_some(), "the take has foot switches");
-        let frames = frames
-            .into_iter()
-            .map(|(root, l)| {
-                let mut a = [glam::Quat::IDENTITY; 55];
-                a.copy_from_slice(&l);
-                (root, a)
-            })
-            .collect();
+        let frames = frames.iter().map(|f| (f.root, f.local)).collect();
         let take = Walk {
             name: "exo1-walk take",
             skeleton: r.skeleton.unwrap(),
@@ -1090,22 +1082,19 @@ fn walk_onto(w: &Walk, c: &Character) -> (QualityReport, Vec<CharacterPose>) {
     let mut ik = CharacterIk::new(&r);
     let mut meter = QualityMeter::new(&r, w.frames.len());
     let mut poses = Vec::new();
-    for (f, (root, local)) in w.frames.iter().enumerate() {
-        let mut p = CharacterPose {
-            local: Vec::new(),
-            translated_joint: 0,
-            translation: Vec3::ZERO,
-        };
-        let input = RetargetInput {
-            root: *root,
-            local,
-            feet: w.feet.as_ref().map(|b| b[f]),
-            dt: w.dt as f32,
-        };
-        r.step(&input, &mut p, Some(&mut ik));
-        meter.push(&r, &input, &p);
-        poses.push(p);
-    }
+    let frames = w
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(f, (root, local))| (*root, *local, w.feet.as_ref().map(|b| b[f])));
+    mocapd::retarget::retarget_clip(
+        &mut r,
+        frames,
+        w.dt as f32,
+        Some(&mut ik),
+        Some(&mut meter),
+        |p| poses.push(p),
+    );
     (meter.report(Some(ik.stats())), poses)
 }
 

@@ -186,7 +186,7 @@ fn run_with_a_studio_config_records_a_take_in_its_folder_that_replays() {
     let take = Take::open(&takes[0]).unwrap();
     assert_eq!(take.devices.len(), 3, "suit and two gloves");
     assert_eq!(take.meta.as_ref().unwrap()["performer_name"], "Ana");
-    let r = mocapd::cli::resolve(&take, None).unwrap();
+    let r = mocapd::offline::resolve(&take, None).unwrap();
     assert!(r.poses.len() > 1000, "{} poses replayed", r.poses.len());
     assert_eq!(r.gloves.len(), 2, "both gloves replay");
     let _ = std::fs::remove_dir_all(&dir);

@@ -1676,7 +1676,7 @@ fn virtual_gloves(
     dir: &Path,
     take: &Take,
 ) -> (Vec<VirtualGlove>, Vec<mocapd::gloves::GloveCalibration>) {
-    let replayed = mocapd::cli::resolve(take, None).unwrap();
+    let replayed = mocapd::offline::resolve(take, None).unwrap();
     let mut out = Vec::new();
     let mut cals = Vec::new();
     for (g, r) in mocapd::pipeline::glove_devices(take)

@@ -5,8 +5,8 @@
 
 use mocap_drivers::{GloveModel, Hand};
 use mocapd::bvh::Bvh;
-use mocapd::cli::resolve;
 use mocapd::eval::{evaluate_hands, hand_text, HandReport};
+use mocapd::offline::resolve;
 use mocapd::recording::Take;
 use mocapd::synth::{synthesize, write_take, GloveSynth, SynthOptions};
 use std::path::{Path, PathBuf};

@@ -387,7 +387,7 @@ fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receive
         .solved
         .iter()
         .all(|p| p.rotations.len() == joints.len()));
-    let replayed = mocapd::cli::resolve(&take, None).unwrap();
+    let replayed = mocapd::offline::resolve(&take, None).unwrap();
     assert_eq!(replayed.poses.len(), take.solved.len(), "replay pose count");
     for (r, p) in replayed.poses.iter().zip(&take.solved) {
         assert_eq!((r.seq, r.t_us, r.flags), (p.seq, p.t_us, p.flags));
@@ -399,7 +399,7 @@ fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receive
     }
     // An export keeps both passes, each at the time the host received it (`replay --export`, `export`): as long
     // as the take really was (the reboot's gap held): every pose, and the host's span within 50 ms (read delays).
-    let (frames, _) = mocapd::cli::take_frames(&replayed, 240.0).unwrap();
+    let frames = mocapd::offline::take_frames(&replayed, 240.0).unwrap();
     let (first, last) = (replayed.host_ns[0], *replayed.host_ns.last().unwrap());
     assert!(first > 0 && last > first, "host times {first}..{last}");
     let real = ((last - first) as f64 / 1e9 * 240.0).round() as usize + 1;

@@ -73,7 +73,7 @@ fn demo_captures_two_gloves_that_calibrate_and_move_the_fingers() {
         bends(Hand::Right)
     );
     // The take replays with its gloves: the same drivers, over the replay transport, calibrate again.
-    let r = mocapd::cli::resolve(&take, None).unwrap();
+    let r = mocapd::offline::resolve(&take, None).unwrap();
     assert_eq!(r.gloves.len(), 2);
     assert!(r
         .gloves

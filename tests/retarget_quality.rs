@@ -11,7 +11,7 @@ use mocapd::bonemap::BoneMap;
 use mocapd::bvh::Bvh;
 use mocapd::character::Character;
 use mocapd::retarget::{
-    CharacterIk, CharacterPose, IkStage, QualityMeter, QualityReport, RetargetInput, Retargeter,
+    CharacterIk, CharacterPose, IkStage, QualityMeter, QualityReport, Retargeter,
 };
 use mocapd::skeleton::Skeleton;
 use std::path::Path;
@@ -72,41 +72,12 @@ fn clip_of(file: &str, bvh: &Bvh) -> Walk {
 fn replayed() -> Walk {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/exo1-walk.mcap");
     let take = mocapd::recording::Take::open(&path).expect("take");
-    let r = mocapd::cli::resolve(&take, None).expect("replay");
+    let r = mocapd::offline::resolve(&take, None).expect("replay");
     let rate = 240.0;
-    let timed: Vec<mocapd::export::TimedPose<'_>> = r
-        .poses
-        .iter()
-        .zip(&r.host_ns)
-        .map(|(p, &host_ns)| mocapd::export::TimedPose {
-            t_us: p.t_us,
-            host_ns: Some(host_ns),
-            restart: p.flags & mocapd::solver::FLAG_GAP != 0,
-            root: p.root,
-            local: &p.local[..],
-        })
-        .collect();
-    let uniform = mocapd::export::uniform_frames(&timed, rate).expect("timeline");
-    let t0 = r.poses[0].t_us as f64;
-    let mut k = 0;
-    let feet = (0..uniform.len())
-        .map(|f| {
-            let t = t0 + f as f64 * 1e6 / rate;
-            while k + 1 < r.poses.len() && r.poses[k + 1].t_us as f64 <= t {
-                k += 1;
-            }
-            r.poses[k].feet
-        })
-        .collect::<Vec<u8>>();
+    let uniform = mocapd::offline::take_frames(&r, rate).expect("timeline");
+    let feet = mocapd::offline::feet_of(&uniform).expect("the take has foot switches");
     assert!(feet.iter().any(|&b| b != 0), "the take has foot switches");
-    let frames = uniform
-        .into_iter()
-        .map(|(root, l)| {
-            let mut a = [Quat::IDENTITY; 55];
-            a.copy_from_slice(&l);
-            (root, a)
-        })
-        .collect();
+    let frames = uniform.iter().map(|f| (f.root, f.local)).collect();
     Walk {
         name: "exo1-walk.mcap (replayed)".into(),
         skeleton: r.skeleton.expect("skeleton"),
@@ -139,23 +110,13 @@ fn measure(w: &Walk, c: &Character, ik: bool) -> (QualityReport, Vec<CharacterPo
     let mut stage = CharacterIk::new(&r);
     let mut meter = QualityMeter::new(&r, w.frames.len());
     let mut poses = Vec::with_capacity(w.frames.len());
-    for (f, (root, local)) in w.frames.iter().enumerate() {
-        let mut p = CharacterPose {
-            local: Vec::new(),
-            translated_joint: 0,
-            translation: Vec3::ZERO,
-        };
-        let input = RetargetInput {
-            root: *root,
-            local,
-            feet: w.feet.as_ref().map(|b| b[f]),
-            dt: w.dt,
-        };
-        let s: Option<&mut dyn IkStage> = if ik { Some(&mut stage) } else { None };
-        r.step(&input, &mut p, s);
-        meter.push(&r, &input, &p);
-        poses.push(p);
-    }
+    let frames = w
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(f, (root, local))| (*root, *local, w.feet.as_ref().map(|b| b[f])));
+    let s: Option<&mut dyn IkStage> = if ik { Some(&mut stage) } else { None };
+    mocapd::retarget::retarget_clip(&mut r, frames, w.dt, s, Some(&mut meter), |p| poses.push(p));
     (meter.report(ik.then(|| stage.stats())), poses)
 }
 

@@ -501,7 +501,7 @@ fn the_page_in_headless_chromium_shows_a_moving_skeleton_and_its_buttons_record_
     let take = Take::open(&files[0]).unwrap();
     assert!(take.solved.len() > 100, "{}", take.solved.len());
     assert_eq!(take.meta.as_ref().unwrap()["mid_stream"], true);
-    let replayed = mocapd::cli::resolve(&take, None).unwrap();
+    let replayed = mocapd::offline::resolve(&take, None).unwrap();
     assert!(
         replayed.poses.len() >= take.solved.len() - 2,
         "{} of {}",
@@ -910,7 +910,7 @@ fn a_calibrate_action_retakes_the_suit_zeros_from_the_next_half_second() {
         "the take has it"
     );
     // Replay calibrates from the take's opening hold: the zeros that were replaced.
-    let hold = mocapd::cli::resolve(&take, None)
+    let hold = mocapd::offline::resolve(&take, None)
         .unwrap()
         .calibration
         .unwrap();

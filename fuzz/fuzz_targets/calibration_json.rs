@@ -1,4 +1,4 @@
-//! `--calibration` files: `cli::parse_calibration` of any bytes never panics; an accepted
+//! `--calibration` files: `offline::parse_calibration` of any bytes never panics; an accepted
 //! calibration builds the performer skeleton from its proportions.
 #![no_main]
 
@@ -8,7 +8,7 @@ fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };
-    let Ok(stored) = mocapd::cli::parse_calibration(text) else {
+    let Ok(stored) = mocapd::offline::parse_calibration(text) else {
         return;
     };
     if let Some(body) = &stored.body {

@@ -24,6 +24,9 @@ use serde_json::json;
 pub const MAX_SAMPLES: usize = 1 << 20;
 use std::path::Path;
 
+mod long;
+pub use long::{write_long_take, LongTake};
+
 mod gloves;
 pub use gloves::{
     synthesize_glove, wrist_angles, GloveStream, GloveSynth, HandTimeline, HandTruth, Phase,

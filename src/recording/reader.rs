@@ -1,4 +1,5 @@
-//! [`Take::open`]: reads a whole take into memory, or recovers a take whose writer was killed.
+//! [`Take::open`]: reads a whole take into memory, or recovers a take whose writer was killed; [`visit_take`]
+//! reads one record at a time and hands each message on (the offline commands stream takes through it).
 //!
 //! The file is read in one pass, record by record, with every length checked against what is
 //! actually there before anything is allocated. A finished take (footer and end magic present) must
@@ -154,11 +155,11 @@ fn parse(file: &[u8]) -> Result<(Take, Option<anyhow::Error>)> {
     } else {
         file
     };
-    let mut b = Builder::default();
+    let mut b = Builder::new(Take::default());
     let mut pos = MAGIC.len();
     let mut stop = None;
     while pos < records.len() && !b.footer_seen {
-        match b.record(records, pos) {
+        match b.record_at(records, pos) {
             Ok(next) => pos = next,
             Err(e) => {
                 stop = Some(e.context(format!("offset {pos}")));
@@ -181,14 +182,231 @@ fn parse(file: &[u8]) -> Result<(Take, Option<anyhow::Error>)> {
                 b.messages
             );
         }
-        Ok((b.take, None))
+        Ok((b.out, None))
     } else {
         if !b.header_seen {
             return Err(stop.unwrap_or_else(|| anyhow!("no header record")));
         }
-        b.take.recovered = true;
+        b.out.recovered = true;
         let reason = stop.unwrap_or_else(|| anyhow!("offset {pos}: end of file"));
-        Ok((b.take, Some(reason)))
+        Ok((b.out, Some(reason)))
+    }
+}
+
+/// Reads the take at `path` record by record, handing each message to `visitor` as it is read (see
+/// [`TakeVisitor`]): memory holds one record at a time, whatever the take's length. The same checks as
+/// [`Take::open`]: a finished take must parse cleanly; one without a footer is read up to its first
+/// incomplete or damaged record and the result says where it stopped (`None`: the take is complete). An
+/// error found late comes after the messages before it were handed on.
+pub fn visit_take(path: &Path, visitor: &mut impl TakeVisitor) -> Result<Option<String>> {
+    visit_file(path, visitor).map_err(|e| anyhow!("{}: cannot read take: {e:#}", path.display()))
+}
+
+fn visit_file(path: &Path, visitor: &mut impl TakeVisitor) -> Result<Option<String>> {
+    use std::io::{BufReader, Seek, SeekFrom};
+    let mut file = File::open(path)?;
+    let len = file.metadata()?.len();
+    ensure!(
+        len <= MAX_TAKE_FILE_BYTES,
+        "file is {len} bytes, more than the {MAX_TAKE_FILE_BYTES} a take may have"
+    );
+    let tail_len = (MAGIC.len() * 2 + FOOTER_RECORD) as u64;
+    let complete = len >= tail_len && {
+        let mut tail = vec![0u8; tail_len as usize];
+        file.seek(SeekFrom::End(-(tail_len as i64)))?;
+        file.read_exact(&mut tail)?;
+        is_complete(&tail)
+    };
+    file.seek(SeekFrom::Start(0))?;
+    let mut r = BufReader::with_capacity(1 << 16, file);
+    let mut magic = [0u8; MAGIC.len()];
+    ensure!(
+        len >= MAGIC.len() as u64 && r.read_exact(&mut magic).is_ok() && magic == *MAGIC,
+        "not an MCAP file (bad magic)"
+    );
+    let records_end = if complete {
+        len - MAGIC.len() as u64
+    } else {
+        len
+    };
+    let mut b = Builder::new(visitor);
+    let mut pos = MAGIC.len() as u64;
+    let mut stop = None;
+    let mut record = Vec::new();
+    while pos < records_end && !b.footer_seen {
+        let step = next_record(&mut r, records_end - pos, &mut record)
+            .and_then(|()| b.record(record[0], &record[RECORD_PREFIX..], &record));
+        match step {
+            Ok(()) => pos += record.len() as u64,
+            Err(e) => {
+                stop = Some(e.context(format!("offset {pos}")));
+                break;
+            }
+        }
+    }
+    if complete {
+        if let Some(e) = stop {
+            return Err(e);
+        }
+        ensure!(
+            b.footer_seen && pos == records_end,
+            "footer is not the last record"
+        );
+        if let Some(count) = b.summary_message_count {
+            ensure!(
+                count == b.messages,
+                "summary says {count} messages but the data section holds {}",
+                b.messages
+            );
+        }
+        Ok(None)
+    } else {
+        if !b.header_seen {
+            return Err(stop.unwrap_or_else(|| anyhow!("no header record")));
+        }
+        let reason = stop.unwrap_or_else(|| anyhow!("offset {pos}: end of file"));
+        Ok(Some(format!("{reason:#}")))
+    }
+}
+
+/// Reads the next record (prefix and body) into `out`, `left` bytes being left before the records end.
+fn next_record(r: &mut impl Read, left: u64, out: &mut Vec<u8>) -> Result<()> {
+    if left < RECORD_PREFIX as u64 {
+        bail!("record prefix cut off ({left} bytes left)");
+    }
+    out.resize(RECORD_PREFIX, 0);
+    r.read_exact(out)?;
+    let opcode = out[0];
+    let len = u64::from_le_bytes(out[1..RECORD_PREFIX].try_into().expect("8 bytes"));
+    let available = left - RECORD_PREFIX as u64;
+    ensure!(
+        len <= available,
+        "record 0x{opcode:02x} says {len} bytes but {available} are left"
+    );
+    out.resize(RECORD_PREFIX + len as usize, 0);
+    r.read_exact(&mut out[RECORD_PREFIX..])?;
+    Ok(())
+}
+
+/// What a take's messages are about (see [`TakeMessage`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    Raw,
+    Descriptor,
+    Calibration,
+    Skeleton,
+    Meta,
+    Events,
+    HandTruth,
+    Solved,
+    Truth,
+    Other,
+}
+
+/// One message of a take as [`visit_take`] reads it, decoded.
+#[derive(Debug)]
+pub enum TakeMessage<'a> {
+    /// A device's channel: its index (in the order devices appear), name, driver and port (from the channel
+    /// metadata; sent again when a later channel of the device fills in a driver or port).
+    Device {
+        index: usize,
+        name: &'a str,
+        driver: &'a str,
+        port: &'a str,
+    },
+    /// One read of a device: host receive time and the bytes as read.
+    Raw {
+        device: usize,
+        log_ns: u64,
+        data: &'a [u8],
+    },
+    Descriptor {
+        device: usize,
+        value: serde_json::Value,
+    },
+    Calibration(serde_json::Value),
+    Skeleton(serde_json::Value),
+    Meta(serde_json::Value),
+    Event(serde_json::Value),
+    HandTruth(serde_json::Value),
+    /// A `/pose/solved` message and its log time.
+    Solved {
+        log_ns: u64,
+        pose: PoseRecord,
+    },
+    Truth(PoseRecord),
+    /// A message of a topic the visitor does not want ([`TakeVisitor::wants`]), not decoded.
+    Skipped {
+        topic: Topic,
+        log_ns: u64,
+    },
+}
+
+/// Receives a take's messages in file order ([`visit_take`]).
+pub trait TakeVisitor {
+    /// Whether messages of `topic` should be decoded (default: all); others arrive as
+    /// [`TakeMessage::Skipped`].
+    fn wants(&self, topic: Topic) -> bool {
+        let _ = topic;
+        true
+    }
+    /// One message; an error stops the reading.
+    fn message(&mut self, m: TakeMessage<'_>) -> Result<()>;
+}
+
+impl<V: TakeVisitor + ?Sized> TakeVisitor for &mut V {
+    fn wants(&self, topic: Topic) -> bool {
+        (**self).wants(topic)
+    }
+    fn message(&mut self, m: TakeMessage<'_>) -> Result<()> {
+        (**self).message(m)
+    }
+}
+
+/// A whole take in memory is one visitor of its messages.
+impl TakeVisitor for Take {
+    fn message(&mut self, m: TakeMessage<'_>) -> Result<()> {
+        fn at(devices: &mut Vec<DeviceTake>, i: usize) -> &mut DeviceTake {
+            if devices.len() <= i {
+                devices.resize_with(i + 1, DeviceTake::default);
+            }
+            &mut devices[i]
+        }
+        match m {
+            TakeMessage::Device {
+                index,
+                name,
+                driver,
+                port,
+            } => {
+                let d = at(&mut self.devices, index);
+                d.name = name.to_owned();
+                d.driver = driver.to_owned();
+                d.port = port.to_owned();
+            }
+            TakeMessage::Raw {
+                device: d,
+                log_ns,
+                data,
+            } => at(&mut self.devices, d).raw.push((log_ns, data.to_vec())),
+            TakeMessage::Descriptor { device: d, value } => {
+                at(&mut self.devices, d).descriptors.push(value)
+            }
+            TakeMessage::Calibration(v) => self.calibration = Some(v),
+            TakeMessage::Skeleton(v) => {
+                self.skeleton.get_or_insert(v);
+            }
+            TakeMessage::Meta(v) => self.meta = Some(v),
+            TakeMessage::Event(v) => self.events.push(v),
+            TakeMessage::HandTruth(v) => self.hand_truth.push(v),
+            TakeMessage::Solved { log_ns, pose } => {
+                self.solved.push(pose);
+                self.solved_log_ns.push(log_ns);
+            }
+            TakeMessage::Truth(p) => self.truth.push(p),
+            TakeMessage::Skipped { .. } => {}
+        }
+        Ok(())
     }
 }
 
@@ -218,6 +436,23 @@ enum Route {
     Other,
 }
 
+impl Route {
+    fn topic(self) -> Topic {
+        match self {
+            Route::Raw(_) => Topic::Raw,
+            Route::Descriptor(_) => Topic::Descriptor,
+            Route::Calibration => Topic::Calibration,
+            Route::Skeleton => Topic::Skeleton,
+            Route::Meta => Topic::Meta,
+            Route::Events => Topic::Events,
+            Route::HandTruth => Topic::HandTruth,
+            Route::Solved => Topic::Solved,
+            Route::Truth => Topic::Truth,
+            Route::Other => Topic::Other,
+        }
+    }
+}
+
 #[derive(Debug, PartialEq)]
 struct ChannelKey {
     schema_id: u16,
@@ -234,9 +469,10 @@ enum Inner {
     Skipped,
 }
 
-#[derive(Default)]
-struct Builder {
-    take: Take,
+struct Builder<V> {
+    out: V,
+    /// Device name, driver, port, in the order their channels appear.
+    devices: Vec<(String, String, String)>,
     header_seen: bool,
     data_end_seen: bool,
     footer_seen: bool,
@@ -247,10 +483,31 @@ struct Builder {
     summary_message_count: Option<u64>,
 }
 
-impl Builder {
+impl<V: TakeVisitor> Builder<V> {
+    fn new(out: V) -> Self {
+        Builder {
+            out,
+            devices: Vec::new(),
+            header_seen: false,
+            data_end_seen: false,
+            footer_seen: false,
+            schemas: HashSet::new(),
+            channels: HashMap::new(),
+            messages: 0,
+            decoded_bytes: 0,
+            summary_message_count: None,
+        }
+    }
+
     /// Reads the record at `pos`, returns the offset after it.
-    fn record(&mut self, file: &[u8], pos: usize) -> Result<usize> {
+    fn record_at(&mut self, file: &[u8], pos: usize) -> Result<usize> {
         let (opcode, body, end) = frame(file, pos)?;
+        self.record(opcode, body, &file[pos..end])?;
+        Ok(end)
+    }
+
+    /// Applies one record: `body` is its body, `whole` the record with its prefix.
+    fn record(&mut self, opcode: u8, body: &[u8], whole: &[u8]) -> Result<()> {
         if !self.header_seen {
             ensure!(
                 opcode == op::HEADER,
@@ -280,7 +537,7 @@ impl Builder {
             }
             op::CHUNK => {
                 ensure!(!self.data_end_seen, "chunk record in the summary section");
-                for inner in chunk(body, &file[pos..end])? {
+                for inner in chunk(body, whole)? {
                     match inner {
                         Inner::Schema(id) => {
                             self.schemas.insert(id);
@@ -313,7 +570,7 @@ impl Builder {
             // Indexes, attachments, summary offsets, private and future records.
             _ => {}
         }
-        Ok(end)
+        Ok(())
     }
 
     fn add_channel(&mut self, id: u16, key: ChannelKey) -> Result<()> {
@@ -345,12 +602,19 @@ impl Builder {
                 return Ok(Route::Other);
             }
             let device = self.device(name);
-            let d = &mut self.take.devices[device];
-            for (field, k) in [(&mut d.driver, "driver"), (&mut d.port, "port")] {
+            let d = &mut self.devices[device];
+            for (field, k) in [(&mut d.1, "driver"), (&mut d.2, "port")] {
                 if field.is_empty() {
                     field.clone_from(key.metadata.get(k).unwrap_or(&String::new()));
                 }
             }
+            let (name, driver, port) = &self.devices[device];
+            self.out.message(TakeMessage::Device {
+                index: device,
+                name,
+                driver,
+                port,
+            })?;
             if kind == "raw" {
                 (Route::Raw(device), RAW_ENCODING)
             } else {
@@ -377,14 +641,12 @@ impl Builder {
     }
 
     fn device(&mut self, name: &str) -> usize {
-        if let Some(i) = self.take.devices.iter().position(|d| d.name == name) {
+        if let Some(i) = self.devices.iter().position(|d| d.0 == name) {
             return i;
         }
-        self.take.devices.push(DeviceTake {
-            name: name.to_owned(),
-            ..DeviceTake::default()
-        });
-        self.take.devices.len() - 1
+        self.devices
+            .push((name.to_owned(), String::new(), String::new()));
+        self.devices.len() - 1
     }
 
     fn message(&mut self, channel: u16, log_time: u64, data: &[u8]) -> Result<()> {
@@ -397,45 +659,42 @@ impl Builder {
             self.decoded_bytes <= MAX_DECODED_BYTES,
             "messages hold more than {MAX_DECODED_BYTES} bytes"
         );
+        let topic = route.topic();
+        if !self.out.wants(topic) {
+            return self.out.message(TakeMessage::Skipped {
+                topic,
+                log_ns: log_time,
+            });
+        }
         let json = || {
             serde_json::from_slice::<serde_json::Value>(data)
                 .with_context(|| format!("{} message at {log_time} ns: bad JSON", key.topic))
         };
         let pose =
             || decode_pose(data).with_context(|| format!("{} message at {log_time} ns", key.topic));
-        let take = &mut self.take;
-        match *route {
-            Route::Raw(d) => take.devices[d].raw.push((log_time, data.to_vec())),
-            Route::Descriptor(d) => {
-                let value = json()?;
-                take.devices[d].descriptors.push(value);
-            }
-            Route::Calibration => take.calibration = Some(json()?),
-            Route::Skeleton => {
-                let value = json()?;
-                take.skeleton.get_or_insert(value);
-            }
-            Route::Meta => take.meta = Some(json()?),
-            Route::Events => {
-                let value = json()?;
-                take.events.push(value);
-            }
-            Route::HandTruth => {
-                let value = json()?;
-                take.hand_truth.push(value);
-            }
-            Route::Solved => {
-                let value = pose()?;
-                take.solved.push(value);
-                take.solved_log_ns.push(log_time);
-            }
-            Route::Truth => {
-                let value = pose()?;
-                take.truth.push(value);
-            }
-            Route::Other => {}
-        }
-        Ok(())
+        let m = match *route {
+            Route::Raw(device) => TakeMessage::Raw {
+                device,
+                log_ns: log_time,
+                data,
+            },
+            Route::Descriptor(device) => TakeMessage::Descriptor {
+                device,
+                value: json()?,
+            },
+            Route::Calibration => TakeMessage::Calibration(json()?),
+            Route::Skeleton => TakeMessage::Skeleton(json()?),
+            Route::Meta => TakeMessage::Meta(json()?),
+            Route::Events => TakeMessage::Event(json()?),
+            Route::HandTruth => TakeMessage::HandTruth(json()?),
+            Route::Solved => TakeMessage::Solved {
+                log_ns: log_time,
+                pose: pose()?,
+            },
+            Route::Truth => TakeMessage::Truth(pose()?),
+            Route::Other => return Ok(()),
+        };
+        self.out.message(m)
     }
 }
 

@@ -1,0 +1,167 @@
+//! The offline path onto a character: a take's frames or a motion clip retargeted (through the IK stage) and
+//! written on the character (`replay --character`, `retarget`), and the retarget's quality (`eval
+//! --character`). One loop retargets a clip: [`crate::retarget::retarget_clip`].
+
+use super::export::TimedPose;
+use super::replay::{progress_bar, rate_of, resolve, take_frames, PROGRESS_EVERY};
+use crate::bonemap::{BoneMap, MappingFile};
+use crate::bvh::Bvh;
+use crate::character::Character;
+use crate::recording::Take;
+use crate::retarget::{CharacterIk, CharacterPose, QualityMeter, QualityReport, Retargeter};
+use crate::skeleton::Skeleton;
+use anyhow::{bail, Context};
+use std::path::Path;
+
+/// A character and the humanoid mapped onto it.
+pub type LoadedCharacter = (Character, BoneMap);
+
+/// Loads a character and maps the humanoid onto it (with the mapping file, if any); core bones that did not
+/// map are an error unless `partial`.
+pub fn load_character(
+    character: &Path,
+    map: Option<&Path>,
+    partial: bool,
+) -> anyhow::Result<LoadedCharacter> {
+    let c = Character::load(character)?;
+    let file = map.map(MappingFile::load).transpose()?;
+    let bm = BoneMap::new(&c, file.as_ref()).with_context(|| match map {
+        Some(m) => format!(
+            "{}: cannot map the humanoid onto {}",
+            m.display(),
+            character.display()
+        ),
+        None => format!("mapping the humanoid onto {}", character.display()),
+    })?;
+    bm.require_core(&c, partial)
+        .with_context(|| format!("{}", character.display()))?;
+    Ok((c, bm))
+}
+
+/// Retargets `frames` (with their foot switches, if the suit reported any) onto a mapped character through
+/// the IK stage, measuring the quality. Returns the poses, the figures and the root scale.
+pub fn retarget_frames(
+    source: &Skeleton,
+    frames: &[TimedPose],
+    frame_time: f64,
+    c: &Character,
+    bm: &BoneMap,
+) -> anyhow::Result<(Vec<CharacterPose>, QualityReport, f32)> {
+    let mut r = Retargeter::new(source, c, bm)
+        .with_context(|| format!("preparing the retarget onto {}", c.name))?;
+    let mut ik = CharacterIk::new(&r);
+    let mut meter = QualityMeter::new(&r, frames.len());
+    let mut poses = Vec::with_capacity(frames.len());
+    let feet = frames.iter().any(|f| f.feet != 0);
+    let bar = progress_bar(frames.len() as u64, "retargeting");
+    crate::retarget::retarget_clip(
+        &mut r,
+        frames
+            .iter()
+            .map(|f| (f.root, f.local, feet.then_some(f.feet))),
+        frame_time as f32,
+        Some(&mut ik),
+        Some(&mut meter),
+        |p| {
+            if poses.len() % PROGRESS_EVERY == 0 {
+                bar.set_position(poses.len() as u64);
+            }
+            poses.push(p);
+        },
+    );
+    bar.finish_and_clear();
+    Ok((poses, meter.report(Some(ik.stats())), r.scale()))
+}
+
+/// Prints the mapping report, retargets `frames` and writes them on the character (.glb, .gltf, .bvh or .fbx
+/// by the extension of `out`).
+pub fn retarget_and_write(
+    source: &Skeleton,
+    frames: &[TimedPose],
+    frame_time: f64,
+    (c, bm): &LoadedCharacter,
+    out: &Path,
+    name: &str,
+) -> anyhow::Result<()> {
+    print!("{}", bm.report(c).to_text());
+    let (poses, quality, scale) = retarget_frames(source, frames, frame_time, c, bm)?;
+    print!("{}", quality.to_text());
+    crate::retarget::write_character_take(c, &poses, frame_time, name, out)?;
+    eprintln!(
+        "{}: {} frames at {:.1} Hz on {} ({} joints, {:.3} character units per metre)",
+        out.display(),
+        poses.len(),
+        1.0 / frame_time,
+        c.name,
+        c.len(),
+        scale
+    );
+    Ok(())
+}
+
+/// `mocapd retarget MOTION --character C --out OUT`: a BVH clip onto a character.
+pub fn retarget_motion(
+    motion: &Path,
+    character: &Path,
+    out: &Path,
+    map: Option<&Path>,
+    partial: bool,
+) -> anyhow::Result<()> {
+    let bvh = Bvh::from_path(motion)?;
+    let name = motion
+        .file_stem()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let m = crate::motion::from_bvh(&bvh, &name, crate::motion::Hinges::default())
+        .with_context(|| format!("{}: not usable as humanoid motion", motion.display()))?;
+    let mut frames = Vec::with_capacity(m.frames());
+    for f in 0..m.frames() {
+        let mut p = TimedPose {
+            seq: f as u64,
+            t_us: (f as f64 * m.frame_time * 1e6).round() as u64,
+            host_ns: None,
+            flags: 0,
+            root: m.root[f],
+            local: [glam::Quat::IDENTITY; crate::solver::BONES],
+            feet: 0,
+        };
+        m.local(f, &mut p.local);
+        frames.push(p);
+    }
+    crate::retarget::check_output(out)?;
+    let loaded = load_character(character, map, partial)?;
+    retarget_and_write(&m.skeleton, &frames, m.frame_time, &loaded, out, &name)
+}
+
+/// `eval --character`: the take re-solved from its raw bytes, retargeted through IK, and the quality of the
+/// character's motion beside the performer's.
+pub fn eval_character(
+    path: &Path,
+    character: &Path,
+    map: Option<&Path>,
+    partial: bool,
+    json: bool,
+) -> anyhow::Result<()> {
+    let (c, bm) = load_character(character, map, partial)?;
+    let take = Take::open(path)?;
+    let r = resolve(&take, None).with_context(|| format!("{}", path.display()))?;
+    if r.poses.is_empty() {
+        bail!("{}: no poses to retarget", path.display());
+    }
+    let skel = r.skeleton.as_ref().context("no skeleton")?;
+    let rate = rate_of(r.descriptor.as_ref());
+    let frames = take_frames(&r, rate)?;
+    let report = bm.report(&c).to_text();
+    if json {
+        eprint!("{report}");
+    } else {
+        print!("{report}");
+    }
+    let (_, quality, _) = retarget_frames(skel, &frames, 1.0 / rate, &c, &bm)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&quality)?);
+    } else {
+        print!("{}", quality.to_text());
+    }
+    Ok(())
+}

@@ -1,0 +1,518 @@
+//! `replay` and `export`: what they read, which path they take, what they print.
+//!
+//! Both stream where they can: the take is read record by record ([`crate::recording::visit_take`]) and the
+//! BVH written frame by frame ([`BvhStream`]), in two passes (the timeline is planned from the poses' times,
+//! then the frames are written), so memory does not grow with the take. `export` reads the recorded poses
+//! twice from the take; a re-solve sets its poses aside in a temporary file ([`Spill`]) between the passes.
+//! What still reads the whole take into memory: `--out` (a copy of the take), `--character`, FBX (written
+//! from a whole [`Bvh`]) and takes with gloves (each glove is solved whole, then joined to the body).
+//!
+//! [`Bvh`]: crate::bvh::Bvh
+
+use super::bvh_out::BvhStream;
+use super::character::{load_character, retarget_and_write};
+use super::export::{self, BvhLayout, PlanBuilder, Resampler, TimedPose};
+use super::replay::{
+    load_calibration, rate_of, recorded_rate, resolve, resolve_with, solver_config, stream_suit,
+    take_frames, timed_poses, StoredCalibration, TakeHead,
+};
+use super::spill::Spill;
+use crate::pipeline;
+use crate::recording::{self, Take, TakeMessage, TakeVisitor, TakeWriter, Topic};
+use crate::skeleton::Skeleton;
+use anyhow::{bail, Context};
+use std::path::Path;
+
+/// `mocapd replay`: what to do with the re-solved take.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ReplayRequest<'a> {
+    /// Write the poses as BVH or FBX (or, with `character`, on the character).
+    pub export: Option<&'a Path>,
+    /// Retarget onto this character (with a mapping file, and whether a partial mapping will do).
+    pub character: Option<(&'a Path, Option<&'a Path>, bool)>,
+    /// Write a copy of the take with the re-solved poses and calibration.
+    pub out: Option<&'a Path>,
+    /// A stored calibration file.
+    pub calibration: Option<&'a Path>,
+}
+
+/// `mocapd replay TAKE ...`.
+pub fn replay(path: &Path, req: ReplayRequest<'_>) -> anyhow::Result<()> {
+    // Every input is read before the replay starts, so a bad one fails with nothing else printed.
+    let mut format = None;
+    if let (None, Some(e)) = (req.character, req.export) {
+        format = Some(crate::outfile::check(
+            e,
+            crate::outfile::TAKE_EXPORT,
+            "--export",
+        )?);
+    }
+    if let Some(o) = req.out {
+        crate::outfile::check(o, crate::outfile::TAKE, "--out")?;
+    }
+    let calibration = load_calibration(req.calibration)?;
+    let loaded = match (req.character, req.export) {
+        (Some((c, map, partial)), Some(e)) => {
+            crate::retarget::check_output(e)?;
+            Some(load_character(c, map, partial)?)
+        }
+        _ => None,
+    };
+    let head = TakeHead::read(path)?;
+    let streams = req.out.is_none()
+        && loaded.is_none()
+        && format.is_none_or(|f| f == "bvh")
+        && pipeline::glove_devices(&head.take).is_empty();
+    if streams {
+        head.warn(path);
+        return replay_streamed(path, &head, calibration, req.export);
+    }
+    let take = Take::open(path)?;
+    let r = resolve_with(&take, calibration).with_context(|| format!("{}", path.display()))?;
+    let d = &r.driver;
+    print_replayed(
+        path,
+        r.poses.len() as u64,
+        d,
+        r.calibration.as_ref().map(|c| c.source.as_str()),
+    )?;
+    if let Some(e) = req.export {
+        let skel = r.skeleton.as_ref().context("no skeleton")?;
+        let rate = rate_of(r.descriptor.as_ref());
+        if let Some(loaded) = &loaded {
+            let frames = take_frames(&r, rate)?;
+            let name = path
+                .file_stem()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            return retarget_and_write(skel, &frames, 1.0 / rate, loaded, e, &name);
+        }
+        write_poses(skel, &timed_poses(&r), rate, e)?;
+    }
+    if let Some(o) = req.out {
+        copy_with_poses(&take, &r, o)?;
+        eprintln!("wrote {}", o.display());
+    }
+    Ok(())
+}
+
+/// The line `replay` prints once the take is solved; no poses is an error.
+fn print_replayed(
+    path: &Path,
+    poses: u64,
+    d: &mocap_drivers::DriverStats,
+    calibration: Option<&str>,
+) -> anyhow::Result<()> {
+    eprintln!(
+        "{}: {} poses from {} samples; decode errors {}, lost samples {}, calibration: {}",
+        path.display(),
+        poses,
+        d.samples,
+        d.decode.errors,
+        d.lost_samples,
+        calibration.unwrap_or("none")
+    );
+    if poses == 0 {
+        bail!(
+            "{}: no poses (no descriptor or no samples after the calibration hold)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// `replay` of a suit-only take, streamed (see the module docs).
+fn replay_streamed(
+    path: &Path,
+    head: &TakeHead,
+    calibration: StoredCalibration,
+    export: Option<&Path>,
+) -> anyhow::Result<()> {
+    let (summary, solved) = solve_streamed(path, head, calibration, export.is_some())?;
+    print_replayed(
+        path,
+        summary.poses,
+        &summary.driver,
+        summary.calibration.as_ref().map(|c| c.source.as_str()),
+    )?;
+    if let (Some(e), Some((plan, mut spill))) = (export, solved) {
+        let skel = summary.skeleton.as_ref().context("no skeleton")?;
+        let rate = rate_of(summary.descriptor.as_ref());
+        write_bvh_streamed(skel, &plan, rate, e, &mut |each| spill.read(each))?;
+    }
+    Ok(())
+}
+
+/// A streamed re-solve's poses, set aside, and their timeline being planned.
+type Kept = (PlanBuilder, Spill);
+
+/// Re-solves the suit of a take streamed; with `keep`, its poses go to a spill file and its timeline is
+/// planned.
+fn solve_streamed(
+    path: &Path,
+    head: &TakeHead,
+    calibration: StoredCalibration,
+    keep: bool,
+) -> anyhow::Result<(super::replay::SuitSummary, Option<Kept>)> {
+    let cfg = solver_config(&head.take, calibration);
+    let mut kept = keep
+        .then(|| Spill::new().map(|s| (PlanBuilder::new(), s)))
+        .transpose()?;
+    let summary = stream_suit(path, head, cfg, &mut |p, host_ns| {
+        if let Some((plan, spill)) = kept.as_mut() {
+            let t = TimedPose::from_solved(p, host_ns);
+            plan.push(t.t_us, t.host_ns, t.restart());
+            spill.push(&t)?;
+        }
+        Ok(())
+    })
+    .with_context(|| format!("{}", path.display()))?;
+    Ok((summary, kept))
+}
+
+/// What a streamed pass hands each pose to.
+type EachPose<'a> = dyn FnMut(TimedPose) -> anyhow::Result<()> + 'a;
+
+/// Writes frames streamed to BVH: `poses` hands the take's poses (the same as the plan was built from) in
+/// order to the function it is given.
+fn write_bvh_streamed(
+    skel: &Skeleton,
+    plan: &PlanBuilder,
+    rate: f64,
+    out: &Path,
+    poses: &mut dyn FnMut(&mut EachPose<'_>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let plan = plan.finish(rate)?;
+    let layout = BvhLayout::new(skel, rate)?;
+    let mut bvh = BvhStream::create(out, &layout, plan.frames())?;
+    let mut resampler = Resampler::new(&plan);
+    let mut write = |f: &TimedPose, _| bvh.frame(f);
+    poses(&mut |p| resampler.push(p, &mut write))?;
+    resampler.finish(&mut write)?;
+    let n = bvh
+        .finish()
+        .with_context(|| format!("writing {}", out.display()))?;
+    eprintln!("{}: {n} frames at {rate} Hz", out.display());
+    Ok(())
+}
+
+/// Writes poses held in memory as BVH or FBX, by the extension of `out`.
+pub fn write_poses(
+    skel: &Skeleton,
+    poses: &[TimedPose],
+    rate: f64,
+    out: &Path,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(!poses.is_empty(), "no poses to export");
+    if crate::outfile::check(out, crate::outfile::TAKE_EXPORT, "the export")? == "fbx" {
+        let bvh = export::to_bvh(skel, poses, rate)?;
+        let name = out
+            .file_stem()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        crate::fbx::write(&bvh, &crate::fbx::FbxOptions::metres(), &name, out)?;
+        eprintln!(
+            "{}: {} frames at {rate} Hz",
+            out.display(),
+            bvh.num_frames()
+        );
+        return Ok(());
+    }
+    let mut plan = PlanBuilder::new();
+    for p in poses {
+        plan.push(p.t_us, p.host_ns, p.restart());
+    }
+    write_bvh_streamed(skel, &plan, rate, out, &mut |each| {
+        poses.iter().try_for_each(|p| each(*p))
+    })
+}
+
+/// Writes a copy of a take with re-solved poses, calibration and skeleton.
+fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::Result<()> {
+    let mut w = TakeWriter::create(out)?;
+    if let Some(m) = &take.meta {
+        w.write_json(recording::TOPIC_META, 0, m)?;
+    }
+    for dev in &take.devices {
+        let ch = w.add_device(&dev.name, &dev.driver, &dev.port)?;
+        for d in &dev.descriptors {
+            w.write_descriptor(&ch, 0, d)?;
+        }
+        for (t, b) in &dev.raw {
+            w.write_raw(&ch, *t, b)?;
+        }
+    }
+    if let Some(c) = &r.calibration {
+        w.write_json(recording::TOPIC_CALIBRATION, 0, &c.to_json())?;
+    }
+    if let Some(s) = &r.skeleton {
+        w.write_json(recording::TOPIC_SKELETON, 0, &crate::skeleton_json(s))?;
+    }
+    for t in &take.truth {
+        w.write_pose(
+            recording::TOPIC_POSE_TRUTH,
+            0,
+            t.seq,
+            t.t_us,
+            t.flags,
+            t.root,
+            &t.rotations,
+        )?;
+    }
+    for (p, &host_ns) in r.poses.iter().zip(&r.host_ns) {
+        w.write_pose(
+            recording::TOPIC_POSE_SOLVED,
+            host_ns,
+            p.seq,
+            p.t_us,
+            p.flags,
+            p.root,
+            &p.local,
+        )?;
+    }
+    w.finish()?;
+    Ok(())
+}
+
+/// The recorded poses of a take, streamed from the file to `each` in order.
+fn recorded_poses(
+    path: &Path,
+    each: &mut dyn FnMut(TimedPose) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    struct Solved<'a>(&'a mut dyn FnMut(TimedPose) -> anyhow::Result<()>);
+    impl TakeVisitor for Solved<'_> {
+        fn wants(&self, topic: Topic) -> bool {
+            topic == Topic::Solved
+        }
+        fn message(&mut self, m: TakeMessage<'_>) -> anyhow::Result<()> {
+            match m {
+                TakeMessage::Solved { log_ns, pose } => {
+                    (self.0)(TimedPose::from_record(&pose, log_ns))
+                }
+                _ => Ok(()),
+            }
+        }
+    }
+    recording::visit_take(path, &mut Solved(each)).map(|_| ())
+}
+
+/// The solved poses of a take in memory, its skeleton and rate: recorded ones when present (at the rate the
+/// take recorded), else re-solved from the raw bytes (at the re-solve's rate); and the re-solve, if one was
+/// needed.
+pub fn take_poses(
+    take: &Take,
+    path: &Path,
+) -> anyhow::Result<(Vec<TimedPose>, Skeleton, f64, Option<pipeline::Replayed>)> {
+    let replay = || resolve(take, None).with_context(|| format!("{}", path.display()));
+    if !take.solved.is_empty() {
+        let poses = take
+            .solved
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                TimedPose::from_record(p, take.solved_log_ns.get(i).copied().unwrap_or(0))
+            })
+            .collect();
+        return match &take.skeleton {
+            Some(v) => Ok((
+                poses,
+                serde_json::from_value(v.clone())
+                    .with_context(|| format!("{}: bad /skeleton", path.display()))?,
+                recorded_rate(take),
+                None,
+            )),
+            None => {
+                let r = replay()?;
+                let skel = r.skeleton.clone().context("no skeleton")?;
+                Ok((poses, skel, rate_of(r.descriptor.as_ref()), Some(r)))
+            }
+        };
+    }
+    eprintln!(
+        "{}: no recorded poses; re-solving from the raw bytes",
+        path.display()
+    );
+    let r = replay()?;
+    let skel = r
+        .skeleton
+        .clone()
+        .context("no skeleton: the take has no complete descriptor")?;
+    Ok((
+        timed_poses(&r),
+        skel,
+        rate_of(r.descriptor.as_ref()),
+        Some(r),
+    ))
+}
+
+/// `mocapd export TAKE --out OUT`: the recorded poses (or, without them, the re-solved ones) as BVH or FBX.
+pub fn export_take(path: &Path, out: &Path) -> anyhow::Result<()> {
+    let format = crate::outfile::check(out, crate::outfile::TAKE_EXPORT, "--out")?;
+    let head = TakeHead::read(path)?;
+    let skeleton = head.take.skeleton.as_ref();
+    if format == "bvh" && head.solved > 0 && skeleton.is_some() {
+        head.warn(path);
+        let skel: Skeleton = serde_json::from_value(skeleton.cloned().expect("a skeleton"))
+            .with_context(|| format!("{}: bad /skeleton", path.display()))?;
+        let mut plan = PlanBuilder::new();
+        recorded_poses(path, &mut |p| {
+            plan.push(p.t_us, p.host_ns, p.restart());
+            Ok(())
+        })?;
+        let rate = recorded_rate(&head.take);
+        return write_bvh_streamed(&skel, &plan, rate, out, &mut |each| {
+            recorded_poses(path, each)
+        });
+    }
+    if format == "bvh" && head.solved == 0 && pipeline::glove_devices(&head.take).is_empty() {
+        head.warn(path);
+        eprintln!(
+            "{}: no recorded poses; re-solving from the raw bytes",
+            path.display()
+        );
+        let (summary, kept) = solve_streamed(path, &head, StoredCalibration::default(), true)?;
+        let skel = summary
+            .skeleton
+            .as_ref()
+            .context("no skeleton: the take has no complete descriptor")?;
+        let Some((plan, mut spill)) = kept.filter(|(_, s)| !s.is_empty()) else {
+            bail!("{}: no poses to export", path.display());
+        };
+        let rate = rate_of(summary.descriptor.as_ref());
+        return write_bvh_streamed(skel, &plan, rate, out, &mut |each| spill.read(each));
+    }
+    let take = Take::open(path)?;
+    let (poses, skel, rate, _) = take_poses(&take, path)?;
+    if poses.is_empty() {
+        bail!("{}: no poses to export", path.display());
+    }
+    write_poses(&skel, &poses, rate, out)
+}
+
+/// `mocapd eval TAKE`: the solved poses (recorded, or re-solved) against the take's ground truth.
+pub fn eval_take(path: &Path, json: bool) -> anyhow::Result<()> {
+    let take = Take::open(path)?;
+    if take.truth.is_empty() {
+        bail!(
+            "{}: the take has no ground truth (/pose/truth); only synthesized takes do",
+            path.display()
+        );
+    }
+    let (poses, _, _, r) = take_poses(&take, path)?;
+    let r = match r {
+        Some(r) => r,
+        None => resolve(&take, None).with_context(|| format!("{}", path.display()))?,
+    };
+    let desc = r.descriptor.context("no descriptor in the take")?;
+    let layout = crate::layout::SuitLayout::from_descriptor(&desc);
+    let from = take
+        .meta
+        .as_ref()
+        .and_then(|m| m.get("clip_start_seq"))
+        .and_then(|v| v.as_u64())
+        .unwrap_or(0);
+    let solved: Vec<(u64, glam::Vec3, [glam::Quat; crate::solver::BONES])> =
+        poses.iter().map(|p| (p.seq, p.root, p.local)).collect();
+    let mut report = super::eval::evaluate(&solved, &take.truth, &layout, from);
+    report.hands = super::eval::evaluate_hands(&take.hand_truth, &r.gloves);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.to_text());
+    }
+    Ok(())
+}
+
+/// `mocapd synth`'s gloves: a model and at least one hand clip, or neither.
+pub fn glove_synth(
+    left: Option<&Path>,
+    right: Option<&Path>,
+    model: Option<mocap_drivers::GloveModel>,
+    full_scale: u16,
+) -> anyhow::Result<Option<super::synth::GloveSynth>> {
+    let Some(model) = model else {
+        if left.is_some() || right.is_some() {
+            bail!("--left-hand/--right-hand need --glove MODEL (5dt14, 5dt5, cyberglove22, cyberglove18, opengloves)");
+        }
+        return Ok(None);
+    };
+    if left.is_none() && right.is_none() {
+        bail!("--glove {model} needs --left-hand L.json and/or --right-hand R.json");
+    }
+    if model == mocap_drivers::GloveModel::OpenGloves && !matches!(full_scale, 1023 | 4095) {
+        bail!(
+            "--glove-full-scale {full_scale}: OpenGloves boards report 1023 (AVR) or 4095 (ESP32)"
+        );
+    }
+    let mut gs = super::synth::GloveSynth::new(model);
+    gs.full_scale = full_scale;
+    gs.left = left.map(crate::leap::load).transpose()?;
+    gs.right = right.map(crate::leap::load).transpose()?;
+    Ok(Some(gs))
+}
+
+/// `mocapd synth MOTION --out TAKE`: the take a suit (and gloves) would record if its wearer performed MOTION.
+pub fn synth_take(
+    motion: &Path,
+    out: &Path,
+    rate: u16,
+    seed: u64,
+    seconds: Option<f32>,
+    gloves: Option<super::synth::GloveSynth>,
+) -> anyhow::Result<()> {
+    use super::synth::{self, SynthOptions};
+    let bvh = crate::bvh::Bvh::from_path(motion)?;
+    if rate == 0 || rate > 1000 {
+        bail!("--rate {rate}: the suit streams at 1..1000 Hz");
+    }
+    let mut desc = mocap_drivers::exo1::default_layout();
+    desc.ident.rate_hz = rate;
+    let opts = SynthOptions {
+        rate_hz: rate,
+        seed,
+        seconds,
+        descriptor: desc,
+        gloves,
+        ..SynthOptions::default()
+    };
+    let name = motion
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let s = synth::synthesize(&bvh, &name, &opts)
+        .with_context(|| format!("synthesizing {}", motion.display()))?;
+    let mut command = format!(
+        "mocapd synth {} --out {} --rate {rate} --seed {seed}",
+        motion.display(),
+        out.display()
+    );
+    if let Some(g) = &opts.gloves {
+        command += &format!(" --glove {}", g.model);
+    }
+    for g in &s.gloves {
+        eprintln!(
+            "{}: {} {} glove, {} samples at {} Hz from {}",
+            g.device,
+            g.hand,
+            g.model,
+            g.truth.len(),
+            g.rate_hz,
+            g.clip
+        );
+    }
+    crate::outfile::check(out, crate::outfile::TAKE, "--out")?;
+    synth::write_take(&s, out, &command)?;
+    let bytes: usize = s.chunks.iter().map(|c| c.1.len()).sum();
+    eprintln!(
+        "{}: {} samples at {rate} Hz ({:.1} s, {} of T-pose hold), {} bytes, clip {} ({}, {} m/unit)",
+        out.display(),
+        s.truth.len(),
+        s.truth.len() as f32 / rate as f32,
+        opts.hold_s,
+        bytes,
+        name,
+        s.motion.up_axis,
+        s.motion.unit_scale
+    );
+    Ok(())
+}

@@ -1,0 +1,119 @@
+//! Poses set aside on disk between the two passes of a streamed export: re-solved poses are written here as
+//! they are solved (the timeline is planned meanwhile), then read back in order to write the frames, so
+//! neither pass holds more than one pose. A temporary file of fixed-size records, removed when dropped.
+
+use super::export::TimedPose;
+use crate::solver::BONES;
+use anyhow::Context;
+use glam::{Quat, Vec3};
+use std::fs::File;
+use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
+use std::path::PathBuf;
+
+/// seq, t_us, host_ns (0: none), flags, feet, root, rotations.
+const RECORD: usize = 8 + 8 + 8 + 4 + 1 + 12 + BONES * 16;
+
+/// A temporary file of poses (see the module docs).
+pub struct Spill {
+    path: PathBuf,
+    out: Option<BufWriter<File>>,
+    len: u64,
+    buf: Vec<u8>,
+}
+
+impl Spill {
+    /// A new, empty spill file in the system's temporary folder.
+    pub fn new() -> anyhow::Result<Spill> {
+        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let path =
+            std::env::temp_dir().join(format!("mocapd-poses-{}-{n}.bin", std::process::id()));
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&path)
+            .with_context(|| format!("creating {}", path.display()))?;
+        Ok(Spill {
+            path,
+            out: Some(BufWriter::with_capacity(1 << 20, f)),
+            len: 0,
+            buf: Vec::with_capacity(RECORD),
+        })
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn push(&mut self, p: &TimedPose) -> anyhow::Result<()> {
+        let b = &mut self.buf;
+        b.clear();
+        b.extend_from_slice(&p.seq.to_le_bytes());
+        b.extend_from_slice(&p.t_us.to_le_bytes());
+        b.extend_from_slice(&p.host_ns.unwrap_or(0).to_le_bytes());
+        b.extend_from_slice(&p.flags.to_le_bytes());
+        b.push(p.feet);
+        for v in p.root.to_array() {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        for q in &p.local {
+            for v in q.to_array() {
+                b.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        self.out
+            .as_mut()
+            .context("spill already read")?
+            .write_all(b)
+            .context("writing the poses' temporary file")?;
+        self.len += 1;
+        Ok(())
+    }
+
+    /// Every pose written, in order, to `each`.
+    pub fn read(
+        &mut self,
+        each: &mut dyn FnMut(TimedPose) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        let out = self.out.take().context("spill already read")?;
+        let mut f = out.into_inner().map_err(|e| e.into_error())?;
+        f.seek(SeekFrom::Start(0))?;
+        let mut r = BufReader::with_capacity(1 << 20, f);
+        let mut rec = [0u8; RECORD];
+        let u64_at = |r: &[u8], i: usize| u64::from_le_bytes(r[i..i + 8].try_into().expect("8"));
+        let f32_at = |r: &[u8], i: usize| f32::from_le_bytes(r[i..i + 4].try_into().expect("4"));
+        for _ in 0..self.len {
+            r.read_exact(&mut rec)
+                .context("reading the poses' temporary file")?;
+            let mut local = [Quat::IDENTITY; BONES];
+            for (k, q) in local.iter_mut().enumerate() {
+                let o = 41 + k * 16;
+                *q = Quat::from_xyzw(
+                    f32_at(&rec, o),
+                    f32_at(&rec, o + 4),
+                    f32_at(&rec, o + 8),
+                    f32_at(&rec, o + 12),
+                );
+            }
+            each(TimedPose {
+                seq: u64_at(&rec, 0),
+                t_us: u64_at(&rec, 8),
+                host_ns: Some(u64_at(&rec, 16)).filter(|&h| h > 0),
+                flags: u32::from_le_bytes(rec[24..28].try_into().expect("4")),
+                feet: rec[28],
+                root: Vec3::new(f32_at(&rec, 29), f32_at(&rec, 33), f32_at(&rec, 37)),
+                local,
+            })?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Spill {
+    fn drop(&mut self) {
+        self.out = None;
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
