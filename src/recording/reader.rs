@@ -335,7 +335,7 @@ pub enum TakeMessage<'a> {
         pose: PoseRecord,
     },
     Truth(PoseRecord),
-    /// A message of a topic the visitor does not want ([`TakeVisitor::wants`]), not decoded.
+    /// A message of a topic the visitor does not want ([`TakeVisitor::wants`]).
     Skipped {
         topic: Topic,
         log_ns: u64,
@@ -344,8 +344,8 @@ pub enum TakeMessage<'a> {
 
 /// Receives a take's messages in file order ([`visit_take`]).
 pub trait TakeVisitor {
-    /// Whether messages of `topic` should be decoded (default: all); others arrive as
-    /// [`TakeMessage::Skipped`].
+    /// Whether messages of `topic` should be handed on decoded (default: all); others arrive as
+    /// [`TakeMessage::Skipped`] (they are decoded and checked all the same).
     fn wants(&self, topic: Topic) -> bool {
         let _ = topic;
         true
@@ -660,12 +660,6 @@ impl<V: TakeVisitor> Builder<V> {
             "messages hold more than {MAX_DECODED_BYTES} bytes"
         );
         let topic = route.topic();
-        if !self.out.wants(topic) {
-            return self.out.message(TakeMessage::Skipped {
-                topic,
-                log_ns: log_time,
-            });
-        }
         let json = || {
             serde_json::from_slice::<serde_json::Value>(data)
                 .with_context(|| format!("{} message at {log_time} ns: bad JSON", key.topic))
@@ -694,6 +688,13 @@ impl<V: TakeVisitor> Builder<V> {
             Route::Truth => TakeMessage::Truth(pose()?),
             Route::Other => return Ok(()),
         };
+        // Decoded either way, so every reader of a take stops at the same damaged record.
+        if !self.out.wants(topic) {
+            return self.out.message(TakeMessage::Skipped {
+                topic,
+                log_ns: log_time,
+            });
+        }
         self.out.message(m)
     }
 }

@@ -1,0 +1,215 @@
+//! The offline commands on long takes: `replay`, `replay --export OUT.bvh` and `export --out OUT.bvh` (a take
+//! with recorded poses) on takes of 10 s, 134 s and one hour, written into a temporary folder by
+//! [`mocapd::synth::write_long_take`]. For each: wall time, times real time, and the peak resident memory of
+//! the `mocapd` process (its VmHWM, read from /proc while it runs). With `MOCAPD_BASELINE=/path/to/mocapd`
+//! (e.g. the binary of an older tree) the same commands run with that binary in the same rounds, and the
+//! report gives the ratios.
+//!
+//! Run with `cargo bench --bench offline` (`MOCAPD_BENCH_SECONDS=10,134,3600` sets the take lengths;
+//! `MOCAPD_BENCH_DIR=DIR` writes the takes there and keeps them).
+
+use mocapd::bvh::Bvh;
+use mocapd::synth::{write_long_take, LongTake, SynthOptions};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const CLIP: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/data/motion/cmu_max_131_01_mj_walk.bvh"
+);
+
+/// Rounds per command (best of).
+const ROUNDS: usize = 3;
+
+/// Runs `cmd` to completion; its wall time and peak resident memory (kB, VmHWM sampled every 2 ms), or the
+/// last line of its error output if it failed.
+fn measured(cmd: &mut Command) -> Result<(Duration, u64), String> {
+    let t = Instant::now();
+    let mut child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn mocapd");
+    let status = format!("/proc/{}/status", child.id());
+    let mut peak = 0u64;
+    loop {
+        if let Ok(s) = std::fs::read_to_string(&status) {
+            if let Some(kb) = s
+                .lines()
+                .find_map(|l| l.strip_prefix("VmHWM:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+            {
+                peak = peak.max(kb);
+            }
+        }
+        if let Some(st) = child.try_wait().expect("wait") {
+            let elapsed = t.elapsed();
+            let mut err = String::new();
+            use std::io::Read;
+            if let Some(mut e) = child.stderr.take() {
+                let _ = e.read_to_string(&mut err);
+            }
+            if !st.success() {
+                return Err(err.lines().last().unwrap_or("failed").to_owned());
+            }
+            return Ok((elapsed, peak));
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Where the takes go, and whether they are kept.
+fn take_dir() -> (PathBuf, bool) {
+    let (d, keep) = match std::env::var_os("MOCAPD_BENCH_DIR") {
+        Some(d) => (PathBuf::from(d), true),
+        None => (
+            std::env::temp_dir().join(format!("mocapd-bench-offline-{}", std::process::id())),
+            false,
+        ),
+    };
+    std::fs::create_dir_all(&d).expect("take folder");
+    (d, keep)
+}
+
+type Run = Result<(Duration, u64), String>;
+
+struct Row {
+    what: String,
+    seconds: f64,
+    new: (Duration, u64),
+    old: Option<Run>,
+}
+
+/// The best time and the highest peak of the runs, or the first failure.
+fn best(runs: &[Run]) -> Run {
+    let ok: Vec<(Duration, u64)> = runs.iter().cloned().collect::<Result<_, _>>()?;
+    Ok((
+        ok.iter().map(|r| r.0).min().ok_or("no runs")?,
+        ok.iter().map(|r| r.1).max().ok_or("no runs")?,
+    ))
+}
+
+fn main() {
+    let lengths: Vec<f64> = std::env::var("MOCAPD_BENCH_SECONDS")
+        .unwrap_or_else(|_| "10,134,3600".into())
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    let baseline = std::env::var_os("MOCAPD_BASELINE").map(PathBuf::from);
+    let ours = PathBuf::from(env!("CARGO_BIN_EXE_mocapd"));
+    let (dir, keep) = take_dir();
+    let clip = Bvh::from_path(Path::new(CLIP)).expect("clip");
+    let opts = SynthOptions::default();
+    let mut rows = Vec::new();
+    for &secs in &lengths {
+        let raw = dir.join(format!("take-{secs}s.mcap"));
+        let solved = dir.join(format!("take-{secs}s-solved.mcap"));
+        let t = Instant::now();
+        write_long_take(&clip, "walk", &opts, secs, LongTake::default(), &raw).expect("take");
+        write_long_take(
+            &clip,
+            "walk",
+            &opts,
+            secs,
+            LongTake { solved: true },
+            &solved,
+        )
+        .expect("take");
+        eprintln!(
+            "wrote {secs} s takes ({} and {} bytes) in {:.1} s",
+            std::fs::metadata(&raw).map(|m| m.len()).unwrap_or(0),
+            std::fs::metadata(&solved).map(|m| m.len()).unwrap_or(0),
+            t.elapsed().as_secs_f64()
+        );
+        let out = dir.join("out.bvh");
+        let commands: Vec<(&str, Vec<std::ffi::OsString>)> = vec![
+            ("replay", vec!["replay".into(), raw.clone().into()]),
+            (
+                "replay --export OUT.bvh",
+                vec![
+                    "replay".into(),
+                    raw.clone().into(),
+                    "--export".into(),
+                    out.clone().into(),
+                ],
+            ),
+            (
+                "export --out OUT.bvh (recorded poses)",
+                vec![
+                    "export".into(),
+                    solved.clone().into(),
+                    "--out".into(),
+                    out.clone().into(),
+                ],
+            ),
+        ];
+        for (what, args) in commands {
+            let mut new = Vec::new();
+            let mut old = Vec::new();
+            for round in 0..ROUNDS {
+                let mut bins = vec![(&ours, &mut new)];
+                if let Some(b) = &baseline {
+                    bins.push((b, &mut old));
+                }
+                if round % 2 == 1 {
+                    bins.reverse();
+                }
+                for (bin, runs) in bins {
+                    // A baseline that failed (or a long take on it) is not run again.
+                    let again = runs.last().is_none_or(|r: &Run| r.is_ok())
+                        && (round == 0 || bin == &ours || secs <= 600.0);
+                    if again {
+                        runs.push(measured(Command::new(bin).args(&args)));
+                    }
+                }
+            }
+            rows.push(Row {
+                what: what.into(),
+                seconds: secs,
+                new: best(&new).unwrap_or_else(|e| panic!("{what} on the {secs} s take: {e}")),
+                old: (!old.is_empty()).then(|| best(&old)),
+            });
+        }
+        let _ = std::fs::remove_file(&out);
+        if !keep {
+            let _ = std::fs::remove_file(&raw);
+            let _ = std::fs::remove_file(&solved);
+        }
+    }
+    println!(
+        "== offline commands, best of {ROUNDS} (time) and peak RSS{}",
+        if baseline.is_some() {
+            "; baseline = MOCAPD_BASELINE, same rounds"
+        } else {
+            ""
+        }
+    );
+    for r in &rows {
+        let x = r.seconds / r.new.0.as_secs_f64();
+        print!(
+            "{:>6} s take  {:<40} {:>8.3} s {:>8.0}× real time {:>7.1} MB",
+            r.seconds,
+            r.what,
+            r.new.0.as_secs_f64(),
+            x,
+            r.new.1 as f64 / 1024.0
+        );
+        if let Some(Err(e)) = &r.old {
+            print!("  | baseline failed: {e}");
+        }
+        if let Some(Ok(o)) = r.old {
+            print!(
+                "  | baseline {:>8.3} s {:>7.1} MB  (time ×{:.2}, memory ×{:.2})",
+                o.0.as_secs_f64(),
+                o.1 as f64 / 1024.0,
+                r.new.0.as_secs_f64() / o.0.as_secs_f64(),
+                r.new.1 as f64 / o.1.max(1) as f64
+            );
+        }
+        println!();
+    }
+    if !keep {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
