@@ -93,12 +93,16 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
             "--export".as_ref(),
             replayed.as_os_str(),
         ]);
-        let (_, export) = run(&[
+        let (text, export) = run(&[
             "export".as_ref(),
             solved.as_os_str(),
             "--out".as_ref(),
             exported.as_os_str(),
         ]);
+        assert!(
+            !text.contains("re-solving"),
+            "{secs} s take: export did not read the recorded poses: {text}"
+        );
         // The take's real length: every sample after the calibration hold, one frame each (within one
         // frame), and the recorded poses export to the very bytes the re-solve does.
         let frames = frames_of(&replayed) as f64;

@@ -63,13 +63,16 @@ pub fn write_long_take(
                  "clip_start_seq": s.clip_start }),
     )?;
     w.write_descriptor(&dev, rx0, &descriptor_json(&s.descriptor))?;
-    for (rx, b) in &head {
-        w.write_raw(&dev, *rx, b)?;
-    }
     let mut suit = what.solved.then(|| {
         let cfg = crate::solver::SolverConfig::default();
         super::super::replay::SuitStream::new(cfg)
     });
+    for (rx, b) in &head {
+        w.write_raw(&dev, *rx, b)?;
+        if let Some(suit) = suit.as_mut() {
+            suit.push(*rx, b, &mut |_, _| Ok(()))?;
+        }
+    }
     let mut calibrated = false;
     let mut buf = [0u8; 2048];
     for k in 0..total {
