@@ -11,7 +11,6 @@ pub mod formats;
 pub mod recording;
 pub mod retarget;
 pub mod sinks;
-pub mod synth;
 
 // transitional path, removed at integration
 pub use mocap_solve::{gloves, hand, humanoid, layout, pipeline, skeleton, solver, stages};
@@ -28,7 +27,8 @@ pub mod cli;
 // transitional path, removed at integration
 pub use cli::plan as config;
 pub mod capture;
-pub mod eval;
-pub mod export;
 // transitional path, removed at integration
 pub use capture as live;
+pub mod offline;
+// transitional path, removed at integration
+pub use offline::{eval, export, synth};
