@@ -151,7 +151,7 @@ pub enum Command {
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
         /// Stream to no sink (by default the demo turns every sink on at its default target).
-        #[arg(long, conflicts_with_all = ["vmc", "web", "rokoko", "vrchat"])]
+        #[arg(long, conflicts_with_all = ["vmc", "web", "rokoko", "vrchat", "ros2"])]
         no_sinks: bool,
         /// The recording the virtual suit plays (default: the bundled walk).
         #[arg(long)]
@@ -193,6 +193,18 @@ pub struct SinkArgs {
     /// VRChat tracker updates per second.
     #[arg(long, value_name = "HZ", default_value_t = crate::sinks::vrchat::DEFAULT_RATE_HZ)]
     pub vrchat_rate: f32,
+    /// Publish on ROS 2 (DDS): <namespace>/<performer>/joint_states, robot_description (URDF), diagnostics, and /tf.
+    #[arg(long)]
+    pub ros2: bool,
+    /// The DDS domain (ROS_DOMAIN_ID) for --ros2 and --from-ros2.
+    #[arg(long, value_name = "ID", default_value_t = 0)]
+    pub ros2_domain: u16,
+    /// The ROS 2 namespace the performer's topics go under (default /mocap).
+    #[arg(long, value_name = "NS")]
+    pub ros2_namespace: Option<String>,
+    /// ROS 2 poses per second at most (default 100).
+    #[arg(long, value_name = "HZ")]
+    pub ros2_rate: Option<f32>,
     /// The performer's name for the sinks that carry one (the Rokoko actor): the config's `[performer] name`.
     #[arg(skip)]
     pub performer: Option<String>,
@@ -225,7 +237,11 @@ impl SinkArgs {
 
     /// Whether any sink is on.
     pub fn any(&self) -> bool {
-        self.vmc.is_some() || self.web.is_some() || self.rokoko.is_some() || self.vrchat.is_some()
+        self.vmc.is_some()
+            || self.web.is_some()
+            || self.rokoko.is_some()
+            || self.vrchat.is_some()
+            || self.ros2
     }
 
     /// Turns every sink off (`--no-sinks`).
@@ -234,6 +250,7 @@ impl SinkArgs {
         self.web = None;
         self.rokoko = None;
         self.vrchat = None;
+        self.ros2 = false;
     }
 }
 

@@ -84,6 +84,17 @@ pub struct SinksSection {
     pub web: Option<WebSection>,
     pub rokoko: Option<RokokoSection>,
     pub vrchat: Option<VrchatSection>,
+    pub ros2: Option<Ros2Section>,
+}
+
+/// `[sinks.ros2]` (`--ros2`, `--ros2-domain`, `--ros2-namespace`, `--ros2-rate`).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Section {
+    pub domain: Option<u16>,
+    pub namespace: Option<String>,
+    #[serde(default, deserialize_with = "rate_hz")]
+    pub rate: Option<f32>,
 }
 
 /// `[sinks.rokoko]` (`--rokoko`, `--rokoko-rate`).
@@ -314,6 +325,14 @@ impl StudioConfig {
             if let (Some(rate), false) = (v.rate, given.has("vrchat_rate")) {
                 args.vrchat_rate = rate;
             }
+        }
+        if let Some(r) = &self.sinks.ros2 {
+            args.ros2 = true;
+            if let (Some(d), false) = (r.domain, given.has("ros2_domain")) {
+                args.ros2_domain = d;
+            }
+            args.ros2_namespace = args.ros2_namespace.take().or(r.namespace.clone());
+            args.ros2_rate = args.ros2_rate.or(r.rate);
         }
         if args.performer.is_none() {
             args.performer = self.performer.name.clone();

@@ -21,6 +21,7 @@ pub mod outfile;
 pub mod pipeline;
 pub mod recording;
 pub mod retarget;
+pub mod ros2;
 pub mod sinks;
 pub mod skeleton;
 pub mod solver;

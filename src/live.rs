@@ -1376,6 +1376,18 @@ fn start_sinks_inner(
         let s = crate::sinks::vrchat::VrchatSender::new(cfg, Some(feed))?;
         sinks.spawn(s, SINK_QUEUE)?;
     }
+    if args.ros2 {
+        let rate = args.ros2_rate.unwrap_or(crate::ros2::DEFAULT_RATE_HZ);
+        let ns = args.ros2_namespace.as_deref();
+        let cfg = crate::ros2::sink::Ros2Config::new(
+            args.ros2_domain,
+            ns,
+            args.performer.as_deref(),
+            rate,
+        )?;
+        let s = crate::ros2::sink::Ros2Sink::start(cfg, Some(sinks.feed_or_new()))?;
+        sinks.spawn(s, SINK_QUEUE)?;
+    }
     Ok(sinks)
 }
 

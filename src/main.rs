@@ -7,7 +7,8 @@ fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("MOCAPD_LOG")
-                .unwrap_or_else(|_| "warn".into()),
+                // RustDDS (--ros2) warns about every datagram over 1500 bytes: only its errors by default.
+                .unwrap_or_else(|_| "warn,rustdds=error".into()),
         )
         .with_writer(std::io::stderr)
         .init();

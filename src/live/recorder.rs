@@ -325,6 +325,8 @@ fn writer_main(
     let mut held: Vec<Record> = Vec::new();
     // `/tf` needs the performer skeleton's offsets: from the take's `/skeleton`, else the template's.
     let mut tf = crate::foxglove::TfEncoder::template();
+    // The ROS 2 channels: the performer from `/meta`, the skeleton from `/skeleton`.
+    let mut ros = crate::ros2::take::TakeEncoder::default();
     loop {
         match rx.recv_deadline(next_flush) {
             Ok(rec) => {
@@ -341,17 +343,28 @@ fn writer_main(
                             serde_json::from_value::<crate::skeleton::Skeleton>(json.clone())
                         {
                             tf = crate::foxglove::TfEncoder::new(&s);
+                            ros.set_skeleton(&s);
                         }
                     }
-                    write(&mut w, &dev, &mut tf, rec)?;
+                    write(&mut w, &dev, &mut tf, &mut ros, rec)?;
                     skeleton = true;
                     for h in held.drain(..) {
-                        write(&mut w, &dev, &mut tf, h)?;
+                        write(&mut w, &dev, &mut tf, &mut ros, h)?;
                     }
                 } else if !skeleton && matches!(rec, Record::Pose { .. }) {
                     held.push(rec);
                 } else {
-                    write(&mut w, &dev, &mut tf, rec)?;
+                    if let Record::Json {
+                        topic: recording::TOPIC_META,
+                        json,
+                        ..
+                    } = &rec
+                    {
+                        if let Some(name) = json["performer_name"].as_str() {
+                            ros.set_performer(name);
+                        }
+                    }
+                    write(&mut w, &dev, &mut tf, &mut ros, rec)?;
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}
@@ -363,7 +376,7 @@ fn writer_main(
         }
     }
     for h in held {
-        write(&mut w, &dev, &mut tf, h)?;
+        write(&mut w, &dev, &mut tf, &mut ros, h)?;
     }
     w.finish()
 }
@@ -372,6 +385,7 @@ fn write(
     w: &mut TakeWriter,
     devs: &[DeviceChannels],
     tf: &mut crate::foxglove::TfEncoder,
+    ros: &mut crate::ros2::take::TakeEncoder,
     rec: Record,
 ) -> anyhow::Result<()> {
     let dev_of = |i: u8| {
@@ -403,7 +417,8 @@ fn write(
                 &local,
             )?;
             // The same pose for Foxglove, serialised here on the writer thread (never on the capture thread).
-            w.write_tf(time_ns, tf.encode(time_ns, root, &local))
+            w.write_tf(time_ns, tf.encode(time_ns, root, &local))?;
+            ros.write(w, time_ns, root, &local)
         }
         Record::Descriptor { dev, time_ns, json } => {
             w.write_descriptor(dev_of(dev)?, time_ns, &json)

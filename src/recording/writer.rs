@@ -110,6 +110,8 @@ pub struct TakeWriter {
     truth: Option<u16>,
     /// `/tf` (`foxglove.FrameTransforms`), opened on first use.
     tf: Option<u16>,
+    /// ROS 2 (`ros2msg`/`cdr`) channels opened so far: topic, channel id.
+    ros2_channels: Vec<(String, u16)>,
     skeleton_written: bool,
     poses_written: bool,
     /// Reused payload buffer (poses, JSON).
@@ -158,6 +160,7 @@ impl TakeWriter {
             solved: None,
             truth: None,
             tf: None,
+            ros2_channels: Vec::new(),
             skeleton_written: false,
             poses_written: false,
             buf: Vec::with_capacity(4096),
@@ -365,6 +368,36 @@ impl TakeWriter {
         };
         self.write_message(channel, time_ns, Payload::Bytes(json))
             .map_err(|e| self.error("write /tf", e))
+    }
+
+    /// Writes one CDR-encoded ROS 2 message (encapsulation header included) to `topic`, whose channel (message
+    /// encoding `cdr`, schema `type_name` in `ros2msg` with `definition`) opens on first use: ROS 2 bag readers
+    /// (`ros2 bag`, Foxglove, mcap-ros2-support, rosbags) decode it without conversion.
+    pub fn write_ros2(
+        &mut self,
+        topic: &str,
+        type_name: &str,
+        definition: &str,
+        time_ns: u64,
+        cdr: &[u8],
+    ) -> Result<()> {
+        let channel = match self.ros2_channels.iter().find(|(t, _)| t == topic) {
+            Some((_, id)) => *id,
+            None => {
+                let schema = self
+                    .mcap
+                    .add_schema(type_name, "ros2msg", definition.as_bytes())
+                    .map_err(|e| self.error("write a ROS 2 channel", e.into()))?;
+                let id = self
+                    .mcap
+                    .add_channel(schema, topic, "cdr", &BTreeMap::new())
+                    .map_err(|e| self.error("write a ROS 2 channel", e.into()))?;
+                self.ros2_channels.push((topic.to_string(), id));
+                id
+            }
+        };
+        self.write_message(channel, time_ns, Payload::Bytes(cdr))
+            .map_err(|e| self.error("write a ROS 2 channel", e))
     }
 
     /// Closes the open chunk and hands it to the OS (no fsync), so a killed process loses at
