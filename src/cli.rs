@@ -319,6 +319,10 @@ pub struct RunArgs {
     /// The performer's name, for the take's `/meta` (the config's `[performer] name`).
     #[arg(skip)]
     pub performer: Option<String>,
+    /// Take the poses from ROS 2 instead of devices: the /tf and robot_description another mocapd publishes
+    /// with --ros2 under PREFIX (/mocap/<performer>), on --ros2-domain; they drive the sinks, --character, --record.
+    #[arg(long, value_name = "PREFIX", conflicts_with_all = ["exo", "glove"])]
+    pub from_ros2: Option<String>,
     /// Stop after N seconds (default: until Ctrl-C).
     #[arg(long)]
     pub seconds: Option<f32>,
@@ -450,6 +454,25 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             }
             if let Some(r) = &args.record {
                 crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
+            }
+            if let Some(prefix) = args.from_ros2.clone() {
+                let n = (args.seconds.unwrap_or(60.0).max(1.0) * 250.0) as usize;
+                let live = args.retarget.live(None, n, args.quiet)?;
+                let sinks = crate::live::start_sinks(&args.sinks)?;
+                let (domain, seconds, record) = (args.sinks.ros2_domain, args.seconds, args.record);
+                let o = crate::ros2::source::FromRos2 {
+                    prefix,
+                    domain,
+                    seconds,
+                    record,
+                    quiet: args.quiet,
+                };
+                return crate::ros2::source::run_from(
+                    &o,
+                    sinks,
+                    live,
+                    crate::live::interrupt_flag(),
+                );
             }
             crate::live::run(&args)
         }

@@ -1141,7 +1141,7 @@ fn open_recorder(
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
 /// The flag Ctrl-C sets (a second Ctrl-C exits at once).
-fn interrupt_flag() -> &'static AtomicBool {
+pub fn interrupt_flag() -> &'static AtomicBool {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         let r = ctrlc::set_handler(|| {

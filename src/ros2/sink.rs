@@ -152,14 +152,14 @@ pub fn writer<T: Serialize>(
 /// The ROS 2 sink.
 pub struct Ros2Sink {
     cfg: Ros2Config,
-    // Kept alive for the writers' sake (its event loop runs on RustDDS's own thread).
-    _dp: DomainParticipant,
     joints: Writer<msg::JointState>,
     tf: Writer<msg::TfMessage>,
     description: Writer<StringMsg>,
     diagnostics: Writer<DiagnosticArray>,
     body: BodySource,
     feed: Option<Arc<LiveFeed>>,
+    // Last: dropped after its writers (its event loop runs on RustDDS's own thread).
+    _dp: DomainParticipant,
 }
 
 impl Ros2Sink {

@@ -53,11 +53,12 @@ pub struct Received {
 /// A subscriber to one performer.
 pub struct Ros2Source {
     pub performer: String,
-    _dp: DomainParticipant,
     tf: Reader<TfMessage>,
     description: Reader<StringMsg>,
     joints: Reader<msg::JointState>,
     seq: u64,
+    // Last: dropped after its readers.
+    _dp: DomainParticipant,
 }
 
 /// The performer of a `--from-ros2` prefix (`/mocap/ana` → `ana`).
@@ -185,6 +186,162 @@ pub fn pose_of(performer: &str, m: &TfMessage) -> Option<(u64, SolvedPose)> {
     Some((stamp, pose))
 }
 
+/// The performer skeleton a URDF of [`super::urdf`] describes: the 1.75 m template with every bone's offset
+/// from the URDF (the publisher's calibrated limb lengths), so the sinks draw and retarget with them.
+pub fn skeleton_of_urdf(performer: &str, urdf: &str) -> crate::skeleton::Skeleton {
+    let mut s = crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.75));
+    for chunk in urdf.split("<joint name=\"").skip(1) {
+        let Some(name) = chunk
+            .split('"')
+            .next()
+            .and_then(|n| n.strip_prefix(performer))
+            .and_then(|n| n.strip_prefix('/'))
+            .and_then(|n| n.strip_suffix("_rz"))
+        else {
+            continue;
+        };
+        let xyz = chunk
+            .split("<origin xyz=\"")
+            .nth(1)
+            .and_then(|r| r.split('"').next())
+            .map(|v| {
+                v.split_whitespace()
+                    .filter_map(|x| x.parse::<f32>().ok())
+                    .collect::<Vec<_>>()
+            });
+        if let (Some(j), Some([x, y, z])) = (s.index_of(name), xyz.as_deref()) {
+            s.joints_mut()[j].offset = Vec3::new(*x, *y, *z);
+        }
+    }
+    s
+}
+
+/// What `run --from-ros2` was asked for.
+pub struct FromRos2 {
+    pub prefix: String,
+    pub domain: u16,
+    pub seconds: Option<f32>,
+    pub record: Option<std::path::PathBuf>,
+    pub quiet: bool,
+}
+
+/// `run --from-ros2 PREFIX`: poses from another mocapd's `/tf` drive `sinks` and `live` (the retarget) and, with
+/// `record`, a take (written on this thread: the network, not a device, paces it), until `seconds` or Ctrl-C.
+/// The performer's skeleton comes from its `robot_description` (the sinks wait for it, as for a calibration).
+pub fn run_from(
+    o: &FromRos2,
+    sinks: crate::sinks::Sinks,
+    mut live: Option<crate::retarget::LiveRetarget>,
+    stop: &std::sync::atomic::AtomicBool,
+) -> anyhow::Result<()> {
+    use std::sync::atomic::Ordering;
+    use std::time::{Duration, Instant};
+    let mut src = Ros2Source::new(o.domain, &o.prefix)?;
+    if !o.quiet {
+        eprintln!(
+            "from-ros2: subscribed to {}/robot_description and /tf (frames {}/...) on DDS domain {}",
+            o.prefix.trim_end_matches('/'),
+            src.performer,
+            o.domain
+        );
+    }
+    let mut take = match &o.record {
+        Some(p) => Some(crate::recording::TakeWriter::create(p)?),
+        None => None,
+    };
+    let feed = sinks.feed();
+    let t0 = Instant::now();
+    let end = o.seconds.map(|s| t0 + Duration::from_secs_f32(s.max(0.0)));
+    let (mut skeleton, mut poses, mut next_status) = (false, 0u64, t0 + Duration::from_secs(1));
+    while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| Instant::now() < e) {
+        if let Some(urdf) = src.description() {
+            let s = skeleton_of_urdf(&src.performer, &urdf);
+            if let Some(f) = &feed {
+                f.set_skeleton(&s);
+            }
+            if let (Some(w), false) = (take.as_mut(), skeleton) {
+                w.write_json(
+                    crate::recording::TOPIC_META,
+                    host_ns(),
+                    &serde_json::json!({ "kind": "from-ros2", "prefix": o.prefix, "performer_name": src.performer, "mocapd": env!("CARGO_PKG_VERSION") }),
+                )?;
+                w.write_json(
+                    crate::recording::TOPIC_SKELETON,
+                    host_ns(),
+                    &crate::skeleton_json(&s),
+                )?;
+            }
+            skeleton = true;
+        }
+        let mut any = false;
+        while let Some(r) = src.next_pose() {
+            any = true;
+            if !skeleton {
+                continue;
+            }
+            poses += 1;
+            sinks.push(&r.pose);
+            if let Some(l) = live.as_mut() {
+                l.push(&r.pose);
+            }
+            if let Some(w) = take.as_mut() {
+                let p = &r.pose;
+                w.write_pose(
+                    crate::recording::TOPIC_POSE_SOLVED,
+                    r.stamp_ns,
+                    p.seq,
+                    p.t_us,
+                    p.flags,
+                    p.root,
+                    &p.local,
+                )?;
+            }
+        }
+        if !any {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        if !o.quiet && Instant::now() >= next_status {
+            next_status += Duration::from_secs(1);
+            let mut line = format!(
+                "[{:6.1} s] from-ros2 {} | poses {poses}{}",
+                t0.elapsed().as_secs_f32(),
+                src.performer,
+                if skeleton {
+                    ""
+                } else {
+                    " | waiting for robot_description"
+                }
+            );
+            for st in sinks.stats() {
+                line += &format!(" | {}", st.summary());
+            }
+            eprintln!("{line}");
+        }
+    }
+    for st in sinks.stats() {
+        eprintln!("{}", st.summary());
+    }
+    sinks.finish();
+    eprintln!("from-ros2: received {poses} poses of {}", src.performer);
+    if let Some(w) = take {
+        let s = w.finish()?;
+        eprintln!(
+            "wrote {} ({} messages, {} bytes)",
+            s.path.display(),
+            s.messages,
+            s.bytes
+        );
+    }
+    if let Some(l) = live {
+        l.finish()?;
+    }
+    Ok(())
+}
+
+fn host_ns() -> u64 {
+    super::host_now_ns()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -207,5 +364,17 @@ mod tests {
             assert!(p.local[i].dot(local[i]).abs() > 1.0 - 1e-6, "{}", BONES[i]);
         }
         assert_eq!(performer_of("/mocap/ana/"), "ana");
+    }
+
+    #[test]
+    fn the_urdf_gives_the_skeleton_offsets_back() {
+        let mut skel = crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.9));
+        let arm = skel.index_of("LeftLowerArm").unwrap();
+        skel.joints_mut()[arm].offset *= 1.1;
+        let body = Body::new(&skel);
+        let back = skeleton_of_urdf("ana", &crate::ros2::urdf::urdf("ana", &body));
+        for (a, b) in skel.joints().iter().zip(back.joints()).skip(1) {
+            assert!((a.offset - b.offset).length() < 1e-6, "{}", a.name);
+        }
     }
 }

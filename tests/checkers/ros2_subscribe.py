@@ -161,6 +161,8 @@ def main():
         idle = True
         for t in tf_reader.take(200):
             idle = False
+            if not isinstance(t, TFMessage):
+                continue
             for p in performers:
                 mine = [x for x in t.transforms if x.child_frame_id.startswith(p + "/")]
                 if mine:
@@ -172,12 +174,15 @@ def main():
         for p, (jr, dr) in readers.items():
             for m in jr.take(200):
                 idle = False
+                if not isinstance(m, JointState):
+                    continue  # an InvalidSample (a writer gone)
                 g = got[p]
                 g["joint_times"].append(time.time())
                 if len(g["joints"]) < 2000:
                     g["joints"].append(m)
             for d in dr.take(10):
-                got[p]["urdf"] = d.data
+                if isinstance(d, String_):
+                    got[p]["urdf"] = d.data
         if idle:
             time.sleep(0.002)
 
