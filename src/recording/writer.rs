@@ -388,9 +388,13 @@ impl TakeWriter {
                     .mcap
                     .add_schema(type_name, "ros2msg", definition.as_bytes())
                     .map_err(|e| self.error("write a ROS 2 channel", e.into()))?;
+                let meta = BTreeMap::from([(
+                    "layout".to_string(),
+                    format!("ROS 2 {type_name}: little-endian CDR with its 4-byte encapsulation header; log_time = publish_time = the header stamp, ns since the UNIX epoch"),
+                )]);
                 let id = self
                     .mcap
-                    .add_channel(schema, topic, "cdr", &BTreeMap::new())
+                    .add_channel(schema, topic, "cdr", &meta)
                     .map_err(|e| self.error("write a ROS 2 channel", e.into()))?;
                 self.ros2_channels.push((topic.to_string(), id));
                 id
