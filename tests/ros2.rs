@@ -178,6 +178,20 @@ fn cyclone_dds_receives_demo_and_yourdfpy_fk_of_the_joint_states_lands_on_the_so
     );
     let frames = a["frame_names"].as_array().unwrap();
     assert!(frames.iter().any(|f| f == "ana/root") && frames.iter().any(|f| f == "ana/LeftHand"));
+    // Diagnostics once a second: the suit's rate (240 Hz) and lost samples.
+    assert!(a["diagnostics_count"].as_u64().unwrap() >= 3, "{a}");
+    let diag = a["diagnostics"][0].as_array().unwrap();
+    let exo = diag
+        .iter()
+        .find(|s| {
+            s["values"]["rate_hz"]
+                .as_str()
+                .and_then(|v| v.parse::<f64>().ok())
+                .is_some_and(|r| r > 200.0)
+        })
+        .unwrap_or_else(|| panic!("no device at the suit's rate: {diag:?}"));
+    assert!(exo["name"].as_str().unwrap().starts_with("ana/"), "{exo}");
+    assert_eq!(exo["values"]["lost"], "0", "{exo}");
     assert!(a["fk_checked"].as_u64().unwrap() >= 10, "{a}");
     assert!(a["fk_max_err_mm"].as_f64().unwrap() < 1.0, "{a}");
 

@@ -6,7 +6,7 @@ Usage: ros2_subscribe.py DOMAIN SECONDS PERFORMER[,PERFORMER...] [--namespace NS
 
 Per performer: `<ns>/<performer>/joint_states` (sensor_msgs/JointState, best effort), `<ns>/<performer>/
 robot_description` (std_msgs/String, reliable, transient local: received even when this joins late) and `/tf`
-(tf2_msgs/TFMessage, reliable), told apart by topic and frame prefix. The report has each performer's message
+(tf2_msgs/TFMessage, reliable), and `<ns>/<performer>/diagnostics` (diagnostic_msgs/DiagnosticArray), told apart by topic and frame prefix. The report has each performer's message
 counts and rates, the URDF's size and links as yourdfpy parsed them, and the forward-kinematics check: for
 joint_states messages with a /tf message of the same stamp, yourdfpy's FK of the received joint positions (from the
 URDF's root link, the hips, placed by /tf's world -> root -> hips) against the bone frames composed from /tf, the
@@ -36,7 +36,7 @@ import yourdfpy  # noqa: E402
 from cyclonedds.core import Policy, Qos  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
-from cyclonedds.idl.types import float64, int32, sequence, uint32  # noqa: E402
+from cyclonedds.idl.types import float64, int32, sequence, uint8, uint32  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 
@@ -100,6 +100,27 @@ class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
     transforms: sequence[TransformStamped]
 
 
+@dataclass
+class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
+    key: str
+    value: str
+
+
+@dataclass
+class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
+    level: uint8
+    name: str
+    message: str
+    hardware_id: str
+    values: sequence[KeyValue]
+
+
+@dataclass
+class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
+    header: Header
+    status: sequence[DiagnosticStatus]
+
+
 def stamp_ns(h):
     return h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
 
@@ -148,6 +169,7 @@ def main():
         readers[p] = (
             DataReader(dp, Topic(dp, f"rt{ns}/{p}/joint_states", JointState), qos=stream),
             DataReader(dp, Topic(dp, f"rt{ns}/{p}/robot_description", String_), qos=latched),
+            DataReader(dp, Topic(dp, f"rt{ns}/{p}/diagnostics", DiagnosticArray), qos=stream),
         )
     print("ready", flush=True)
     if stall:
@@ -155,7 +177,7 @@ def main():
         print(json.dumps({"stalled": True}), flush=True)
         return
 
-    got = {p: {"joints": [], "tf": {}, "tf_count": 0, "tf_times": [], "joint_times": [], "urdf": None} for p in performers}
+    got = {p: {"joints": [], "tf": {}, "tf_count": 0, "tf_times": [], "joint_times": [], "urdf": None, "diagnostics": []} for p in performers}
     end = time.time() + seconds
     while time.time() < end:
         idle = True
@@ -171,7 +193,12 @@ def main():
                     g["tf_times"].append(time.time())
                     if len(g["tf"]) < 2000:
                         g["tf"][stamp_ns(mine[0].header)] = t
-        for p, (jr, dr) in readers.items():
+        for p, (jr, dr, gr) in readers.items():
+            for m in gr.take(10):
+                if isinstance(m, DiagnosticArray):
+                    got[p]["diagnostics"].append(
+                        [{"name": x.name, "level": x.level, "values": {kv.key: kv.value for kv in x.values}} for x in m.status]
+                    )
             for m in jr.take(200):
                 idle = False
                 if not isinstance(m, JointState):
@@ -197,6 +224,8 @@ def main():
             r["joint_names"] = list(m.name)
             r["frame_names"] = sorted({x.child_frame_id for x in g["tf"][max(g["tf"])].transforms}) if g["tf"] else []
         r["description_bytes"] = len(g["urdf"] or "")
+        r["diagnostics"] = g["diagnostics"][-1:]
+        r["diagnostics_count"] = len(g["diagnostics"])
         if g["urdf"]:
             urdf = yourdfpy.URDF.load(io.StringIO(g["urdf"]), build_collision_scene_graph=False, load_meshes=False)
             r["urdf_links"] = len(urdf.link_map)
