@@ -148,7 +148,7 @@ pub enum Command {
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
         /// Stream to no sink (by default the demo turns every sink on at its default target).
-        #[arg(long, conflicts_with_all = ["vmc", "web", "rokoko", "vrchat"])]
+        #[arg(long, conflicts_with_all = ["vmc", "web", "rokoko", "vrchat", "ros2"])]
         no_sinks: bool,
         /// The recording the virtual suit plays (default: the bundled walk).
         #[arg(long)]
@@ -190,6 +190,18 @@ pub struct SinkArgs {
     /// VRChat tracker updates per second.
     #[arg(long, value_name = "HZ", default_value_t = crate::sinks::vrchat::DEFAULT_RATE_HZ)]
     pub vrchat_rate: f32,
+    /// Publish on ROS 2 (DDS): <namespace>/<performer>/joint_states, robot_description (URDF), diagnostics, and /tf.
+    #[arg(long)]
+    pub ros2: bool,
+    /// The DDS domain (ROS_DOMAIN_ID) for --ros2 and --from-ros2.
+    #[arg(long, value_name = "ID", default_value_t = 0)]
+    pub ros2_domain: u16,
+    /// The ROS 2 namespace the performer's topics go under (default /mocap).
+    #[arg(long, value_name = "NS")]
+    pub ros2_namespace: Option<String>,
+    /// ROS 2 poses per second at most (default 100).
+    #[arg(long, value_name = "HZ")]
+    pub ros2_rate: Option<f32>,
     /// The performer's name for the sinks that carry one (the Rokoko actor): the config's `[performer] name`.
     #[arg(skip)]
     pub performer: Option<String>,
@@ -222,7 +234,11 @@ impl SinkArgs {
 
     /// Whether any sink is on.
     pub fn any(&self) -> bool {
-        self.vmc.is_some() || self.web.is_some() || self.rokoko.is_some() || self.vrchat.is_some()
+        self.vmc.is_some()
+            || self.web.is_some()
+            || self.rokoko.is_some()
+            || self.vrchat.is_some()
+            || self.ros2
     }
 
     /// Turns every sink off (`--no-sinks`).
@@ -231,6 +247,7 @@ impl SinkArgs {
         self.web = None;
         self.rokoko = None;
         self.vrchat = None;
+        self.ros2 = false;
     }
 }
 
@@ -299,6 +316,10 @@ pub struct RunArgs {
     /// The performer's name, for the take's `/meta` (the config's `[performer] name`).
     #[arg(skip)]
     pub performer: Option<String>,
+    /// Take the poses from ROS 2 instead of devices: the /tf and robot_description another mocapd publishes
+    /// with --ros2 under PREFIX (/mocap/<performer>), on --ros2-domain; they drive the sinks, --character, --record.
+    #[arg(long, value_name = "PREFIX", conflicts_with_all = ["exo", "glove"])]
+    pub from_ros2: Option<String>,
     /// Stop after N seconds (default: until Ctrl-C).
     #[arg(long)]
     pub seconds: Option<f32>,
@@ -430,6 +451,35 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             let plan = plan::run_plan(&args, given)?;
             if let crate::capture::Record::To(r) = &plan.record {
                 crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
+            }
+            if let Some(prefix) = args.from_ros2.clone() {
+                let n = (plan.seconds.unwrap_or(60.0).max(1.0) * 250.0) as usize;
+                let live = plan
+                    .character
+                    .as_ref()
+                    .map(|c| c.live(None, n, plan.quiet))
+                    .transpose()?;
+                let sinks = crate::capture::start_sinks(plan.sinks.clone())?;
+                let record = match &plan.record {
+                    crate::capture::Record::Off => None,
+                    crate::capture::Record::To(p) => Some(p.clone()),
+                    crate::capture::Record::NewTake => Some(crate::recording::new_take_in(
+                        plan.record_dir.as_deref().unwrap_or(std::path::Path::new(".")),
+                    )?),
+                };
+                let o = crate::ros2::source::FromRos2 {
+                    prefix,
+                    domain: plan.sinks.ros2_domain,
+                    seconds: plan.seconds,
+                    record,
+                    quiet: plan.quiet,
+                };
+                return crate::ros2::source::run_from(
+                    &o,
+                    sinks,
+                    live,
+                    crate::capture::interrupt_flag(),
+                );
             }
             crate::capture::run(&plan)
         }

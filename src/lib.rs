@@ -10,6 +10,7 @@
 pub mod formats;
 pub mod recording;
 pub mod retarget;
+pub mod ros2;
 pub mod sinks;
 
 // transitional path, removed at integration

@@ -99,6 +99,11 @@ pub struct SinksPlan {
     /// VRChat OSC trackers to HOST:PORT.
     pub vrchat: Option<String>,
     pub vrchat_rate: f32,
+    /// ROS 2 (DDS) publishing: on, its domain, namespace (default `/mocap`) and rate (default 100 Hz).
+    pub ros2: bool,
+    pub ros2_domain: u16,
+    pub ros2_namespace: Option<String>,
+    pub ros2_rate: Option<f32>,
     /// The performer's name for the sinks that carry one (the Rokoko actor).
     pub performer: Option<String>,
 }
@@ -115,6 +120,10 @@ impl Default for SinksPlan {
             rokoko_rate: crate::sinks::rokoko::DEFAULT_RATE_HZ,
             vrchat: None,
             vrchat_rate: crate::sinks::vrchat::DEFAULT_RATE_HZ,
+            ros2: false,
+            ros2_domain: 0,
+            ros2_namespace: None,
+            ros2_rate: None,
             performer: None,
         }
     }

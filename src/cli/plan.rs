@@ -87,6 +87,17 @@ pub struct SinksSection {
     pub web: Option<WebSection>,
     pub rokoko: Option<RokokoSection>,
     pub vrchat: Option<VrchatSection>,
+    pub ros2: Option<Ros2Section>,
+}
+
+/// `[sinks.ros2]` (`--ros2`, `--ros2-domain`, `--ros2-namespace`, `--ros2-rate`).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Section {
+    pub domain: Option<u16>,
+    pub namespace: Option<String>,
+    #[serde(default, deserialize_with = "rate_hz")]
+    pub rate: Option<f32>,
 }
 
 /// `[sinks.rokoko]` (`--rokoko`, `--rokoko-rate`).
@@ -382,6 +393,14 @@ impl StudioConfig {
             );
             rate(&mut p.vrchat_rate, v.rate, "vrchat_rate");
         }
+        if let Some(r) = &self.sinks.ros2 {
+            p.ros2 = true;
+            if let (Some(d), false) = (r.domain, given.has("ros2_domain")) {
+                p.ros2_domain = d;
+            }
+            p.ros2_namespace = p.ros2_namespace.take().or(r.namespace.clone());
+            p.ros2_rate = p.ros2_rate.or(r.rate);
+        }
         if p.performer.is_none() {
             p.performer = self.performer.name.clone();
         }
@@ -422,6 +441,10 @@ impl From<&SinkArgs> for SinksPlan {
             rokoko_rate: a.rokoko_rate,
             vrchat: a.vrchat.clone(),
             vrchat_rate: a.vrchat_rate,
+            ros2: a.ros2,
+            ros2_domain: a.ros2_domain,
+            ros2_namespace: a.ros2_namespace.clone(),
+            ros2_rate: a.ros2_rate,
             performer: a.performer.clone(),
         }
     }
