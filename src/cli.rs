@@ -118,8 +118,9 @@ pub enum Command {
         #[arg(long, default_value_t = 4095)]
         glove_full_scale: u16,
     },
-    /// Serial ports and HID devices, with VID:PID and the driver that would claim each.
-    Devices,
+    /// Serial ports, HID devices and USB devices (manufacturer, product, serial), with VID:PID and the driver
+    /// that would claim each.
+    Devices(DevicesArgs),
     /// Guided glove calibration: open flat hands, fists, spread hands, held steady; writes a file for --calibration.
     Calibrate {
         /// A glove: MODEL:PATH[:left|right] as for `run`.
@@ -311,6 +312,10 @@ pub struct RunArgs {
     /// Print no status lines.
     #[arg(long)]
     pub quiet: bool,
+    /// When no port matches --exo yet, wait for one to appear (hot-plug: the port's folder watched, USB arrivals,
+    /// a 250 ms poll as fallback) instead of failing; --seconds bounds the wait, then counts from the connection.
+    #[arg(long)]
+    pub wait_for_suit: bool,
     /// A data glove: MODEL:PATH[:left|right], MODEL one of 5dt14, 5dt5, cyberglove22, cyberglove18, opengloves;
     /// PATH a serial port, a hidraw path, or `auto` to find it by USB id. Give it once per hand (the first glove
     /// without a hand is the left one).
@@ -323,6 +328,18 @@ pub struct RunArgs {
     pub retarget: LiveCharacterArgs,
     #[command(flatten)]
     pub sinks: SinkArgs,
+}
+
+/// `mocapd devices` flags (each one adds to the listing).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct DevicesArgs {
+    /// After the list, print arrivals and departures as they happen (USB devices through libusb hot-plug where
+    /// there is USB; serial and HID nodes in /dev through inotify) until Ctrl-C.
+    #[arg(long)]
+    pub watch: bool,
+    /// Also watch this folder's entries (every name, not only device nodes); implies --watch. Repeatable.
+    #[arg(long, value_name = "DIR")]
+    pub watch_dir: Vec<PathBuf>,
 }
 
 /// The arguments the user actually typed (by clap id), so a config file's value can fill in the rest: the merge
@@ -436,7 +453,7 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             }
             crate::live::run(&args)
         }
-        Command::Devices => crate::live::devices(),
+        Command::Devices(args) => crate::live::devices(&args),
         Command::Calibrate {
             glove,
             out,

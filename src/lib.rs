@@ -13,6 +13,9 @@ pub mod gloves;
 pub mod gltf_export;
 pub mod hand;
 pub mod humanoid;
+// Hot-plug and USB listing, in their final place under capture/ (issue 11's layout).
+#[path = "capture/hotplug.rs"]
+pub mod hotplug;
 pub mod ik;
 pub mod layout;
 pub mod leap;
@@ -26,6 +29,8 @@ pub mod skeleton;
 pub mod solver;
 pub mod stages;
 pub mod synth;
+#[path = "capture/usb.rs"]
+pub mod usb;
 
 /// A skeleton as JSON, for recordings.
 pub fn skeleton_json(s: &skeleton::Skeleton) -> serde_json::Value {

@@ -98,6 +98,9 @@ pub struct CaptureOptions {
     pub feed: Option<Arc<LiveFeed>>,
     /// Where a `record/start` control action opens a take (default: the current folder).
     pub record_dir: Option<PathBuf>,
+    /// Reopen as soon as `port`'s folder or USB says it may be back ([`crate::hotplug::PortWatcher`]), not only
+    /// every [`REOPEN_EVERY`] (default on; off for the polling baseline).
+    pub watch_port: bool,
 }
 
 impl Default for CaptureOptions {
@@ -116,6 +119,7 @@ impl Default for CaptureOptions {
             performer: None,
             feed: None,
             record_dir: None,
+            watch_port: true,
         }
     }
 }
@@ -905,6 +909,10 @@ fn capture_inner<T: Transport>(
     let mut last_error = String::new();
     let mut record_failed = false;
     let mut connected_at = Instant::now();
+    let port_watch = match reopen.is_some() && opts.watch_port {
+        true => crate::hotplug::PortWatcher::for_port(&opts.port),
+        false => crate::hotplug::PortWatcher::polling(),
+    };
     loop {
         let now = Instant::now();
         if stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| now >= d) {
@@ -954,12 +962,16 @@ fn capture_inner<T: Transport>(
             }
         }
         let Some(d) = driver.as_mut() else {
-            // Disconnected and reconnecting: try the port again every REOPEN_EVERY.
+            // Disconnected and reconnecting: try the port again every REOPEN_EVERY, or at once when hot-plug says
+            // it may be back.
             let Some(reopen) = reopen.as_mut() else { break };
-            if now.saturating_duration_since(last_try) < REOPEN_EVERY {
-                std::thread::sleep(
-                    POLL_TIMEOUT.min(REOPEN_EVERY - now.saturating_duration_since(last_try)),
-                );
+            if now.saturating_duration_since(last_try) < REOPEN_EVERY
+                && !port_watch
+                    .wait_for_change(
+                        POLL_TIMEOUT.min(REOPEN_EVERY - now.saturating_duration_since(last_try)),
+                    )
+                    .is_arrival()
+            {
                 continue;
             }
             last_try = now;
@@ -1141,7 +1153,7 @@ fn open_recorder(
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
 /// The flag Ctrl-C sets (a second Ctrl-C exits at once).
-fn interrupt_flag() -> &'static AtomicBool {
+pub(crate) fn interrupt_flag() -> &'static AtomicBool {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         let r = ctrlc::set_handler(|| {
@@ -1224,9 +1236,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         (None, false) => None,
     };
     let mut ports = SuitPorts::new(&exo);
-    let (transport, first) = ports
-        .open(BAUD)
-        .with_context(|| format!("opening the suit ({})", exo))?;
+    let (transport, first) = if args.wait_for_suit {
+        crate::hotplug::wait_for_suit(&mut ports, BAUD, &exo, args.seconds, args.quiet)?
+    } else {
+        ports
+            .open(BAUD)
+            .with_context(|| format!("opening the suit ({})", exo))?
+    };
     if ports.is_pattern() && !args.quiet {
         eprintln!("exo: {} matches {first}", exo);
     }
@@ -1819,9 +1835,15 @@ SUBSYSTEM=="tty", ATTRS{idVendor}=="0403", ATTRS{idProduct}=="6001", ENV{ID_MM_D
 SUBSYSTEM=="tty", ATTRS{idVendor}=="0403", ATTRS{idProduct}=="6015", ENV{ID_MM_DEVICE_IGNORE}="1", TAG+="uaccess", GROUP="plugdev", MODE="0660"
 "#;
 
-/// `mocapd devices`: serial ports and HID devices with VID:PID and the driver that would claim each.
-pub fn devices() -> anyhow::Result<()> {
-    devices::list()
+/// `mocapd devices`: serial ports, HID and USB devices with VID:PID and the driver that would claim each; with
+/// `--watch` (or `--watch-dir`), then arrivals and departures until Ctrl-C.
+pub fn devices(args: &crate::cli::DevicesArgs) -> anyhow::Result<()> {
+    devices::list()?;
+    crate::usb::print_list();
+    if args.watch || !args.watch_dir.is_empty() {
+        crate::hotplug::watch(&args.watch_dir, interrupt_flag())?;
+    }
+    Ok(())
 }
 
 /// A new take's path in `dir` (created if missing): `take-YYYYMMDD-HHMMSS.mcap` (UTC), with `-2`, `-3`, ... when
