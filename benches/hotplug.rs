@@ -2,7 +2,7 @@
 //! watches) → the HELLO the daemon writes on it, read on the pty's master end. `cargo bench --bench hotplug`.
 //!
 //! The real capture loop (`live::capture_reconnecting` with `run`'s reopen over a glob) runs on its own thread,
-//! disconnected: each trial links a new pty in, stamps the moment `symlink` returns, reads the master end until
+//! disconnected: each trial links a new pty in (stamped just before `symlink`), reads the master end until
 //! the HELLO frame's bytes arrive and stamps that, then unplugs (closes the master, removes the link) and waits a
 //! pseudo-random 50-300 ms so the port appears at every phase of the poll. Two runs in the same process: with
 //! hot-plug (inotify on the folder) and the baseline, the 250 ms poll alone (`watch_port: false`); the table gives
@@ -70,8 +70,10 @@ fn run(dir: &Path, watch_port: bool, seed: &mut u64) -> Vec<Duration> {
         };
         let link: PathBuf = dir.join(format!("suit{i}"));
         let mut suit = SerialTransport::from_tty(master);
-        std::os::unix::fs::symlink(&pts, &link).unwrap();
+        // Stamped before the call: the inotify event is raised inside it, and the capture thread may open the port
+        // and write HELLO before it returns (so this counts the syscall too: an upper bound).
         let appeared = Instant::now();
+        std::os::unix::fs::symlink(&pts, &link).unwrap();
         let mut got: Vec<u8> = Vec::new();
         let seen = loop {
             match suit.read(&mut buf, Duration::from_millis(5)) {
