@@ -267,6 +267,15 @@ fn is_appearance(kind: &notify::EventKind) -> bool {
     )
 }
 
+/// A name appearing in or leaving the folder.
+fn is_entry_change(kind: &notify::EventKind) -> bool {
+    use notify::event::{EventKind, ModifyKind};
+    matches!(
+        kind,
+        EventKind::Create(_) | EventKind::Remove(_) | EventKind::Modify(ModifyKind::Name(_))
+    )
+}
+
 /// Watches `dir` (not its subfolders) with the platform's watcher; `on` gets each event's kind and the file name
 /// of each of its paths, on the watcher's own thread.
 fn watch_folder(
@@ -453,8 +462,12 @@ pub fn watch(dirs: &[PathBuf], stop: &AtomicBool) -> anyhow::Result<()> {
         .chain(dirs.iter().map(|d| (d.clone(), true)));
     for (dir, all) in listed {
         let tx = wake_tx.clone();
-        let watcher = watch_folder(&dir, move |_, _| {
-            let _ = tx.try_send(());
+        // Only what changes the folder's names, and in /dev only device nodes: /dev sees thousands of opens
+        // and closes a second on a busy machine (every pty, /dev/null), each an inotify event.
+        let watcher = watch_folder(&dir, move |kind, name| {
+            if is_entry_change(kind) && (all || name.to_str().is_some_and(is_device_node)) {
+                let _ = tx.try_send(());
+            }
         });
         let watched = match &watcher {
             Ok(_) => {
@@ -480,6 +493,12 @@ pub fn watch(dirs: &[PathBuf], stop: &AtomicBool) -> anyhow::Result<()> {
         f.seen = f.scan();
         folders.push(f);
     }
+    // Without USB the callback (and with it the sender) is gone: never ready, rather than disconnected at once.
+    let usb_rx = if usb.is_some() {
+        usb_rx
+    } else {
+        crossbeam_channel::never()
+    };
     eprintln!("watching ({}); Ctrl-C ends", watching.join(", "));
     let poll = folders.iter().any(|f| !f.watched);
     // USB devices seen arrive, by bus and address, so that a departure names what left (its strings cannot be
