@@ -25,6 +25,7 @@ mod cmd;
 mod demo;
 mod devices;
 mod gloves;
+pub mod hotplug;
 mod link;
 mod plan;
 mod ports;
@@ -32,6 +33,7 @@ mod run;
 mod session;
 mod status;
 mod udev;
+pub mod usb;
 
 pub use crate::recording::recorder::{Recorder, FLUSH_EVERY, QUEUE_CAPACITY, RAW_CHUNK};
 pub use crate::recording::{new_take_in, wall_ns};
@@ -105,6 +107,9 @@ pub struct CaptureOptions {
     pub feed: Option<Arc<LiveFeed>>,
     /// Where a `record/start` control action opens a take (default: the current folder).
     pub record_dir: Option<PathBuf>,
+    /// Reopen as soon as `port`'s folder or USB says it may be back ([`hotplug::PortWatcher`]), not only every
+    /// [`REOPEN_EVERY`] (default on; off for the polling baseline).
+    pub watch_port: bool,
 }
 
 impl Default for CaptureOptions {
@@ -123,6 +128,7 @@ impl Default for CaptureOptions {
             performer: None,
             feed: None,
             record_dir: None,
+            watch_port: true,
         }
     }
 }
@@ -259,6 +265,11 @@ pub(crate) fn interrupt_flag() -> &'static AtomicBool {
 }
 
 /// `mocapd devices`: serial ports and HID devices with VID:PID and the driver that would claim each.
-pub fn devices() -> anyhow::Result<()> {
-    devices::list()
+pub fn devices(watch: bool, watch_dirs: &[PathBuf]) -> anyhow::Result<()> {
+    devices::list()?;
+    usb::print_list();
+    if watch || !watch_dirs.is_empty() {
+        hotplug::watch(watch_dirs, interrupt_flag())?;
+    }
+    Ok(())
 }

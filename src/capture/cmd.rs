@@ -87,9 +87,13 @@ pub fn run(plan: &RunPlan) -> anyhow::Result<()> {
         Record::Off => None,
     };
     let mut ports = SuitPorts::new(exo);
-    let (transport, first) = ports
-        .open(BAUD)
-        .with_context(|| format!("opening the suit ({exo})"))?;
+    let (transport, first) = if plan.wait_for_suit {
+        super::hotplug::wait_for_suit(&mut ports, BAUD, exo, plan.seconds, plan.quiet)?
+    } else {
+        ports
+            .open(BAUD)
+            .with_context(|| format!("opening the suit ({exo})"))?
+    };
     if ports.is_pattern() && !plan.quiet {
         eprintln!("exo: {exo} matches {first}");
     }

@@ -8,9 +8,11 @@
 //! counted when the take's suit answers on a reopened port, not when a port opens, so a foreign suit that sits
 //! on the port and is reopened every [`REOPEN_EVERY`] is no reconnect.
 //!
-//! While the port is away, [`Link::wait_for_port`] is the one place that waits for it (today by trying `reopen`
-//! every [`REOPEN_EVERY`]).
+//! While the port is away, [`Link::wait_for_port`] is the one place that waits for it: at once when its
+//! [`PortWatcher`] sees the port's folder change or a USB device arrive, else by trying `reopen` every
+//! [`REOPEN_EVERY`].
 
+use super::hotplug::PortWatcher;
 use super::{IDENT_TIMEOUT, POLL_TIMEOUT, REOPEN_EVERY};
 use mocap_drivers::exo1::Message;
 use mocap_drivers::exo1::{encode, DriverConfig, DriverError, DriverEvent, DriverStats, ExoDriver};
@@ -84,10 +86,18 @@ pub(crate) struct Link<'r, T: Transport> {
     /// not the take's and are left out.
     closed: Totals,
     reconnects: u64,
+    /// What wakes [`Link::wait_for_port`] before the next [`REOPEN_EVERY`] try: the port's folder (inotify) or a
+    /// USB arrival (libusb hot-plug); only the timer without a `reopen` or with hot-plug off.
+    watcher: PortWatcher,
 }
 
 impl<'r, T: Transport> Link<'r, T> {
-    pub fn new(transport: T, reopen: Option<Reopen<'r, T>>, cfg: DriverConfig) -> Self {
+    pub fn new(
+        transport: T,
+        reopen: Option<Reopen<'r, T>>,
+        cfg: DriverConfig,
+        watcher: PortWatcher,
+    ) -> Self {
         let now = Instant::now();
         Link {
             driver: Some(ExoDriver::new(transport, cfg)),
@@ -100,6 +110,7 @@ impl<'r, T: Transport> Link<'r, T> {
             last_try: now,
             closed: Totals::default(),
             reconnects: 0,
+            watcher,
         }
     }
 
@@ -122,8 +133,9 @@ impl<'r, T: Transport> Link<'r, T> {
         self.closed.with(self.driver.as_ref().map(|d| d.stats()))
     }
 
-    /// Waits for the port until `deadline` (trying `reopen` every [`REOPEN_EVERY`]); true when it opened. The new
-    /// connection says what it is through [`Link::poll`].
+    /// Waits for the port until `deadline`: tries `reopen` at once when the watcher says the port may be back,
+    /// else every [`REOPEN_EVERY`]; true when it opened. The new connection says what it is through
+    /// [`Link::poll`].
     pub fn wait_for_port(&mut self, deadline: Instant) -> bool {
         let Some(reopen) = self.reopen.as_mut() else {
             return false;
@@ -131,8 +143,10 @@ impl<'r, T: Transport> Link<'r, T> {
         let due = self.last_try + REOPEN_EVERY;
         let now = Instant::now();
         if now < due {
-            std::thread::sleep(due.min(deadline).saturating_duration_since(now));
-            if Instant::now() < due {
+            let change = self
+                .watcher
+                .wait_for_change(due.min(deadline).saturating_duration_since(now));
+            if !change.is_arrival() && Instant::now() < due {
                 return false;
             }
         }

@@ -18,6 +18,8 @@ pub struct RunPlan {
     pub calibration: Option<PathBuf>,
     /// No status lines.
     pub quiet: bool,
+    /// When no port matches `exo` yet, wait for one to appear (hot-plug) instead of failing.
+    pub wait_for_suit: bool,
     /// The gloves, each with its full scale.
     pub gloves: Vec<GloveSpec>,
     /// Written into the take's `/meta` as `performer_name`.

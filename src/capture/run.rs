@@ -51,6 +51,10 @@ impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
             .seconds
             .filter(|s| s.is_finite() && *s >= 0.0)
             .map(|s| start + Duration::from_secs_f32(s));
+        let watcher = match reopen.is_some() && opts.watch_port {
+            true => super::hotplug::PortWatcher::for_port(&opts.port),
+            false => super::hotplug::PortWatcher::polling(),
+        };
         let gloves = live_gloves(&glove_openers, opts);
         let rec = match &opts.record {
             Some(path) => Some(open_recorder(path, opts, &gloves, false)?),
@@ -69,7 +73,7 @@ impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
             Some(GloveThreads::spawn(glove_openers, interrupt_flag())?)
         };
         Ok(Capture {
-            link: Link::new(transport, reopen, opts.driver),
+            link: Link::new(transport, reopen, opts.driver, watcher),
             s,
             glove_threads,
             stop,

@@ -269,6 +269,7 @@ impl StudioConfig {
                 .clone()
                 .or_else(|| self.performer.calibration.clone()),
             quiet: args.quiet,
+            wait_for_suit: args.wait_for_suit,
             gloves,
             performer: sinks.performer.clone(),
             character,
