@@ -43,7 +43,7 @@ pub use cmd::{
 pub use demo::{demo, glove_session, suit_session};
 pub use devices::{driver_for, sysfs_usb, UsbIdent};
 pub use gloves::{hardware_opener, GloveSpec, Opener, GLOVE_QUEUE, HAND_HISTORY};
-pub use plan::{CharacterPlan, DemoPlan, Record, RunPlan, SinksPlan};
+pub use plan::{Calibrations, CharacterPlan, DemoPlan, Record, RunPlan, SinksPlan};
 pub use ports::{wildcard_match, SuitPorts, SUIT_USB_ID};
 pub use udev::UDEV_RULES;
 

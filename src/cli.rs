@@ -428,10 +428,11 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             partial,
         } => eval_character_cmd(&take, &character, map.as_deref(), partial, json),
         Command::Run(args) => {
-            let plan = plan::run_plan(&args, given)?;
+            let mut plan = plan::run_plan(&args, given)?;
             if let crate::capture::Record::To(r) = &plan.record {
                 crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
             }
+            plan::load_stored(&mut plan)?;
             crate::capture::run(&plan)
         }
         Command::Devices => crate::capture::devices(),

@@ -66,7 +66,7 @@ pub(crate) fn check_recorded(r: &CaptureReport, path: Option<&Path>) -> anyhow::
 /// `mocapd run`: live capture from the suit on the plan's port, reopening it when it is unplugged, until its
 /// `seconds` or Ctrl-C.
 pub fn run(plan: &RunPlan) -> anyhow::Result<()> {
-    let stored = crate::cli::load_calibration(plan.calibration.as_deref())?;
+    let stored = plan.stored.clone();
     let live = plan
         .character
         .as_ref()

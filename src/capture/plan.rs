@@ -14,8 +14,10 @@ pub struct RunPlan {
     pub record_dir: Option<PathBuf>,
     /// Stop after this many seconds (default: until Ctrl-C).
     pub seconds: Option<f32>,
-    /// A stored calibration instead of the T-pose hold.
+    /// A stored calibration instead of the T-pose hold: the file asked for.
     pub calibration: Option<PathBuf>,
+    /// What it holds, loaded (empty without one).
+    pub stored: Calibrations,
     /// No status lines.
     pub quiet: bool,
     /// The gloves, each with its full scale.
@@ -25,6 +27,13 @@ pub struct RunPlan {
     /// Live retargeting onto a character.
     pub character: Option<CharacterPlan>,
     pub sinks: SinksPlan,
+}
+
+/// A stored calibration, loaded: the suit's and the gloves'.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Calibrations {
+    pub body: Option<crate::solver::Calibration>,
+    pub gloves: Vec<crate::gloves::GloveCalibration>,
 }
 
 /// Whether and where `run` records from the start.

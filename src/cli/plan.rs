@@ -260,6 +260,7 @@ impl StudioConfig {
                 .calibration
                 .clone()
                 .or_else(|| self.performer.calibration.clone()),
+            stored: Default::default(),
             quiet: args.quiet,
             gloves,
             performer: sinks.performer.clone(),
@@ -392,9 +393,19 @@ impl StudioConfig {
     }
 }
 
-/// `run`'s plan from its command line and, with `--config`, the studio config.
+/// `run`'s plan from its command line and, with `--config`, the studio config (see [`load_stored`]).
 pub fn run_plan(args: &RunArgs, given: &Given) -> anyhow::Result<RunPlan> {
     file(args.config.as_deref())?.run_plan(args, given)
+}
+
+/// Loads the plan's stored calibration, if it names one (into `stored`).
+pub fn load_stored(plan: &mut RunPlan) -> anyhow::Result<()> {
+    let stored = crate::cli::load_calibration(plan.calibration.as_deref())?;
+    plan.stored = crate::capture::Calibrations {
+        body: stored.body,
+        gloves: stored.gloves,
+    };
+    Ok(())
 }
 
 /// The studio config of a `--config` flag (its errors name it), or the empty one.
