@@ -465,7 +465,7 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             partial,
         } => offline::character::eval_character(&take, &character, map.as_deref(), partial, json),
         Command::Run(args) => {
-            let plan = plan::run_plan(&args, given)?;
+            let mut plan = plan::run_plan(&args, given)?;
             if let crate::capture::Record::To(r) = &plan.record {
                 crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
             }
@@ -498,6 +498,7 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
                     crate::capture::interrupt_flag(),
                 );
             }
+            plan::load_stored(&mut plan)?;
             crate::capture::run(&plan)
         }
         Command::Devices(args) => crate::capture::devices(args.watch, &args.watch_dir),
