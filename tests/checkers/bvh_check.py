@@ -4,7 +4,7 @@ Usage: bvh_check.py FILE...
 
 Per file: the frame count and frame time bvhio read, its joint count, the root's channels, and the world
 position of every joint at the first and last frame from bvhio's own forward kinematics (readAsHierarchy +
-loadPose), so the Rust test (tests/retarget.rs) can compare them with its own. An exception is reported as
+loadPose), so the Rust test (tests/it/retarget.rs) can compare them with its own. An exception is reported as
 `error`. bvhio is found on PYTHONPATH ($MOCAPD_CHECKERS/py, installed by .ci/install-checkers).
 """
 

@@ -8,7 +8,7 @@ Per file, what Blender made of it: the armature's bones (name, parent), the scen
 per F-curve (one key per exported frame) and its first key's frame, and the world position (Blender's Z-up world,
 metres) of every bone's head at each sampled frame, counted from the first key; per mesh its vertex and polygon
 counts, vertex groups, armature modifier and every 25th vertex as the armature deforms it at those frames. The Rust test
-(tests/fbx.rs) compares them with our BVH export of the same take. A failure is reported as `error`.
+(tests/it/fbx.rs) compares them with our BVH export of the same take. A failure is reported as `error`.
 bpy is found on PYTHONPATH ($MOCAPD_CHECKERS/fbx-py, installed by .ci/install-checkers).
 """
 

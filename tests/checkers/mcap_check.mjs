@@ -5,7 +5,7 @@
 //   stream   McapStreamReader with CRC checks, fed the whole file (recovers a killed take)
 //
 // The packages are found in $MOCAPD_CHECKERS/node (installed by .ci/install-checkers).
-// Output matches tests/checkers/mcap_check.py, so tests/recording.rs compares both the same way.
+// Output matches tests/checkers/mcap_check.py, so tests/it/recording.rs compares both the same way.
 import { createRequire } from "node:module";
 import { open, readFile } from "node:fs/promises";
 import path from "node:path";

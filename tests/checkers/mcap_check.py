@@ -7,7 +7,7 @@ Usage: mcap_check.py indexed|stream FILE
 
 Per topic it prints the message count, total payload bytes, a CRC-32 of the payloads in
 (log_time, sequence) order, the channel's encodings and metadata, and how many JSON payloads
-parsed. The Rust test (tests/recording.rs) compares this with what it wrote.
+parsed. The Rust test (tests/it/recording.rs) compares this with what it wrote.
 """
 
 import json

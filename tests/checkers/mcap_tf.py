@@ -1,7 +1,7 @@
 """Reads a take's /tf channel with the official Python `mcap` reader: mcap_tf.py FILE MAX.
 
 Prints one JSON line: the /tf and /pose/solved message counts, the /tf channel's message encoding, schema name
-and schema encoding, and up to MAX /tf payloads (parsed JSON) for a schema check (tests/web.rs feeds them to
+and schema encoding, and up to MAX /tf payloads (parsed JSON) for a schema check (tests/it/web.rs feeds them to
 @foxglove/schemas + ajv).
 """
 

@@ -1,0 +1,134 @@
+//! Euler angles in a BVH rotation order <-> quaternions (in f64), continuous along a sequence and through gimbal
+//! lock.
+
+use super::*;
+
+pub(super) fn axis_quat(axis: usize, rad: f64) -> DQuat {
+    match axis {
+        0 => DQuat::from_rotation_x(rad),
+        1 => DQuat::from_rotation_y(rad),
+        _ => DQuat::from_rotation_z(rad),
+    }
+}
+
+fn axis_mat(axis: usize, rad: f64) -> DMat3 {
+    match axis {
+        0 => DMat3::from_rotation_x(rad),
+        1 => DMat3::from_rotation_y(rad),
+        _ => DMat3::from_rotation_z(rad),
+    }
+}
+
+pub(super) fn normalize_or_identity(q: DQuat) -> DQuat {
+    let l = q.length();
+    if l.is_finite() && l > 1e-12 {
+        q / l
+    } else {
+        DQuat::IDENTITY
+    }
+}
+
+/// Element at row `r`, column `c`.
+fn el(m: &DMat3, r: usize, c: usize) -> f64 {
+    m.col(c)[r]
+}
+
+pub(super) fn wrap180(a: f64) -> f64 {
+    let mut a = a % 360.0;
+    if a > 180.0 {
+        a -= 360.0;
+    } else if a <= -180.0 {
+        a += 360.0;
+    }
+    a
+}
+
+/// `a` plus a multiple of 360 nearest to `target`.
+pub(super) fn nearest_wrap(a: f64, target: f64) -> f64 {
+    a + ((target - a) / 360.0).round() * 360.0
+}
+
+fn order_axes(order: [Channel; 3]) -> [usize; 3] {
+    let axes = order.map(|c| c.axis());
+    assert!(
+        order.iter().all(|c| c.is_rotation())
+            && axes[0] != axes[1]
+            && axes[1] != axes[2]
+            && axes[0] != axes[2],
+        "rotation order must be three distinct rotation channels, got {order:?}"
+    );
+    axes
+}
+
+/// Compose Euler angles (degrees) in `order`: `R = R_order[0] · R_order[1] · R_order[2]`.
+pub fn euler_to_quat(angles_deg: [f32; 3], order: [Channel; 3]) -> Quat {
+    let axes = order_axes(order);
+    let mut q = DQuat::IDENTITY;
+    for (a, v) in axes.iter().zip(angles_deg) {
+        q *= axis_quat(*a, (v as f64).to_radians());
+    }
+    q.as_quat()
+}
+
+/// Decompose a quaternion into Euler angles (degrees) for `order` (three distinct rotation
+/// channels), so that `euler_to_quat(result, order)` reproduces `q`. With `prev`, the solution
+/// (of the two branches, plus multiples of 360°) nearest to `prev` is chosen; at gimbal lock the
+/// last angle is held at its previous value (0 without `prev`). Without `prev` the middle angle is
+/// in [-90, 90] and the others in (-180, 180].
+pub fn quat_to_euler(q: Quat, order: [Channel; 3], prev: Option<[f32; 3]>) -> [f32; 3] {
+    let [i, j, k] = order_axes(order);
+    // Parity: +1 for cyclic orders (XYZ, YZX, ZXY), -1 otherwise.
+    let s = if (j + 3 - i) % 3 == 1 { 1.0 } else { -1.0 };
+    let m = DMat3::from_quat(normalize_or_identity(q.as_dquat()));
+    let prev = prev.map(|p| p.map(|v| v as f64));
+
+    // Row i of R = row i of Rj(b)·Rk(c) = [cb·cc, -s·cb·sc, s·sb] at columns (i, j, k).
+    let rii = el(&m, i, i);
+    let rij = el(&m, i, j);
+    let cb = rii.hypot(rij);
+    let candidates: Vec<f64> = if cb < 1e-6 {
+        vec![prev.map_or(0.0, |p| p[2]).to_radians()]
+    } else {
+        let c = (-s * rij).atan2(rii);
+        vec![c, c + std::f64::consts::PI]
+    };
+
+    let solve = |c: f64| -> [f64; 3] {
+        // N = R · Rk(c)^T = Ri(a) · Rj(b).
+        let n = m * axis_mat(k, c).transpose();
+        // Column j of N = Ri(a)·e_j = cos a·e_j + s·sin a·e_k.
+        let a = (s * el(&n, k, j)).atan2(el(&n, j, j));
+        // Row i of N = row i of Rj(b) = [cos b at i, s·sin b at k].
+        let b = (s * el(&n, i, k)).atan2(el(&n, i, i));
+        [a.to_degrees(), b.to_degrees(), c.to_degrees()]
+    };
+
+    let mut best: Option<([f64; 3], f64)> = None;
+    for c in candidates {
+        let mut e = solve(c);
+        let cost = match prev {
+            Some(p) => {
+                for n in 0..3 {
+                    e[n] = nearest_wrap(e[n], p[n]);
+                }
+                (0..3).map(|n| (e[n] - p[n]).powi(2)).sum::<f64>()
+            }
+            None => {
+                for v in &mut e {
+                    *v = wrap180(*v);
+                }
+                // Prefer the branch with |b| <= 90.
+                if e[1].abs() <= 90.0 + 1e-9 {
+                    0.0
+                } else {
+                    1.0
+                }
+            }
+        };
+        if best.as_ref().is_none_or(|(_, bc)| cost < *bc) {
+            best = Some((e, cost));
+        }
+    }
+    let e = best.map(|(e, _)| e).unwrap_or([0.0; 3]);
+    [e[0] as f32, e[1] as f32, e[2] as f32]
+}
