@@ -1,7 +1,8 @@
-//! The file formats the daemon reads and writes besides its takes: BVH, glTF, FBX, Foxglove schemas, Leap
+//! The file formats the daemon reads and writes besides its takes: BVH, characters (glTF/GLB, BVH), glTF, FBX, Foxglove schemas, Leap
 //! recordings, and the two file disciplines every reader and writer uses (bounded reading, atomic output).
 
 pub mod bvh;
+pub mod character;
 pub mod fbx;
 pub mod files;
 pub mod foxglove;

@@ -16,9 +16,9 @@ pub mod synth;
 // transitional path, removed at integration
 pub use mocap_solve::{gloves, hand, humanoid, layout, pipeline, skeleton, solver, stages};
 // transitional path, removed at integration
-pub use formats::{bvh, fbx, files, foxglove, gltf_export, leap, outfile};
+pub use formats::{bvh, character, fbx, files, foxglove, gltf_export, leap, outfile};
 // transitional path, removed at integration
-pub use retarget::{bonemap, character, ik, motion};
+pub use retarget::{bonemap, ik, motion};
 
 /// A skeleton as JSON, for recordings.
 pub fn skeleton_json(s: &skeleton::Skeleton) -> serde_json::Value {

@@ -28,7 +28,9 @@
 
 mod align;
 pub mod bonemap;
-pub mod character;
+// The character moved down into formats/ (the glTF and FBX writers take it): the old path stays.
+pub use crate::formats::character;
+pub use crate::formats::character::CharacterPose;
 mod goals;
 pub mod ik;
 mod ik_stage;
@@ -46,8 +48,8 @@ pub use rig::{
     clamp_to_limits, limit_excess, LimitOrigin, LimitsInfo, Rig, Violations, LIMIT_TOLERANCE,
 };
 
+use crate::formats::character::{Character, Trs};
 use crate::retarget::bonemap::{side_of, BoneMap, Side};
-use crate::retarget::character::{Character, Trs};
 use crate::retarget::motion::primary_children;
 use anyhow::Context;
 use glam::{Mat3, Mat4, Quat, Vec3};
@@ -66,17 +68,6 @@ pub struct RetargetInput<'a> {
     pub feet: Option<u8>,
     /// Seconds since the previous frame.
     pub dt: f32,
-}
-
-/// One frame of the character.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CharacterPose {
-    /// Local rotation of every character joint (the node's `rotation`, relative to its parent).
-    pub local: Vec<Quat>,
-    /// The joint that carries the root motion (the character's hips).
-    pub translated_joint: usize,
-    /// That joint's local translation (the node's `translation`), character units, parent frame.
-    pub translation: Vec3,
 }
 
 /// A limb goal for the IK stage, in the character's world frame and units.

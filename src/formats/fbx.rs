@@ -69,10 +69,10 @@ impl FbxOptions {
 
     /// A character's units: metres for glTF (the format's unit); for a BVH character (BVH declares none),
     /// centimetres when its rest pose is taller than 10 units, else metres.
-    pub fn character(c: &crate::retarget::character::Character) -> Self {
+    pub fn character(c: &crate::formats::character::Character) -> Self {
         if matches!(
             c.source,
-            crate::retarget::character::CharacterSource::Bvh { .. }
+            crate::formats::character::CharacterSource::Bvh { .. }
         ) {
             let rest: Vec<glam::Quat> = c.joints.iter().map(|j| j.rest.rotation).collect();
             let mut fk = Vec::new();
@@ -94,7 +94,7 @@ impl FbxOptions {
     /// A glTF character's units with its skinned meshes bound to `bvh`'s joints (the character's skeleton as
     /// [`crate::export::character_bvh`] writes it); weights on joints the BVH left out are dropped (and named).
     pub fn character_with_meshes(
-        c: &crate::retarget::character::Character,
+        c: &crate::formats::character::Character,
         bvh: &Bvh,
     ) -> anyhow::Result<(Self, Vec<String>)> {
         let mut o = FbxOptions::character(c);

@@ -9,8 +9,8 @@
 //! Animated nodes carrying a `matrix` are rewritten as TRS (glTF forbids animating a matrix node).
 //! Characters without a glTF source (BVH, skeletons) get a bare node hierarchy: valid glTF, no mesh.
 
-use crate::retarget::character::{base64_encode, Character, CharacterSource, Trs};
-use crate::retarget::CharacterPose;
+use crate::formats::character::CharacterPose;
+use crate::formats::character::{base64_encode, Character, CharacterSource, Trs};
 use anyhow::{bail, Context};
 use glam::{Mat4, Quat};
 use serde_json::{json, Value};

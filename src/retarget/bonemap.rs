@@ -51,7 +51,7 @@
 //! ```
 //! A file that names any spine (Spine, Chest, UpperChest) or neck bone maps that chain one to one, as written.
 
-use crate::retarget::character::Character;
+use crate::formats::character::Character;
 use anyhow::{bail, Context};
 use glam::{Quat, Vec3};
 use mocap_solve::humanoid::{bone_index, idx, BONES};

@@ -27,7 +27,7 @@
 
 use super::rig::Rig;
 use super::{CharacterPose, IkGoals, IkStage, Retargeter};
-use crate::retarget::character::Character;
+use crate::formats::character::Character;
 use crate::retarget::ik::{
     soft_reach, two_bone, IkParams, IkWorkspace, Pole, SkeletonGoal, SkeletonIk, TwoBone,
 };

@@ -20,7 +20,7 @@
 use super::rig::{limit_excess, Rig, LIMIT_TOLERANCE};
 use super::{CharacterPose, IkStats, LimitsInfo, Pivot, RetargetInput, Retargeter};
 use crate::eval::Stats;
-use crate::retarget::character::{Character, CharacterSource};
+use crate::formats::character::{Character, CharacterSource};
 use glam::{Mat4, Vec3};
 use mocap_solve::humanoid::{idx, BONES};
 use mocap_solve::skeleton::Pose;

@@ -19,8 +19,8 @@
 //!   root-motion joint and bones without template limits (hips, eyes, jaw) have none ([`LimitOrigin::None`]).
 
 use super::Driver;
+use crate::formats::character::Character;
 use crate::retarget::bonemap::BoneMap;
-use crate::retarget::character::Character;
 use crate::retarget::ik::euler_xyz;
 use glam::{DQuat, Mat4, Quat, Vec3};
 use mocap_solve::humanoid::BONES;
@@ -176,7 +176,7 @@ impl Rig {
     ) -> Rig {
         let n = c.len();
         let fi = facing.conjugate();
-        let root_rot = crate::retarget::character::Trs::from_matrix(&c.root_transform).rotation;
+        let root_rot = crate::formats::character::Trs::from_matrix(&c.root_transform).rotation;
         let a: Vec<Quat> = (0..n)
             .map(|i| (t_world[i].conjugate() * facing).normalize())
             .collect();

@@ -28,9 +28,6 @@ const ALLOWED: &[(&str, &str, &str)] = &[
     // offline/), and its quality meter takes `eval::Stats`.
     ("retarget", "export", "offline"),
     ("retarget", "eval", "offline"),
-    // formats' glTF and FBX writers take a `retarget::character::Character`: the character (a glTF/BVH reading)
-    // and `CharacterPose` move down into formats/.
-    ("formats", "retarget", "structure"),
 ];
 
 /// The repository root.

@@ -7,11 +7,11 @@ use super::*;
 /// The skinned meshes of a glTF character (every node with a mesh and one of the character's skins), their
 /// vertices at the bind pose in the character's world frame; weights by joint name onto `bvh`'s joints.
 pub(super) fn gltf_meshes(
-    c: &crate::retarget::character::Character,
+    c: &crate::formats::character::Character,
     bvh: &Bvh,
 ) -> anyhow::Result<(Vec<FbxMesh>, Vec<String>)> {
     use glam::{DMat4, Mat4};
-    let crate::retarget::character::CharacterSource::Gltf {
+    let crate::formats::character::CharacterSource::Gltf {
         document,
         buffers,
         skins,

@@ -3,7 +3,7 @@
 //! VRM bone names are HumanBodyBones in lower camel case, except VRM 1.0's thumbs: its `ThumbMetacarpal`,
 //! `ThumbProximal`, `ThumbDistal` are Unity's `ThumbProximal`, `ThumbIntermediate`, `ThumbDistal`.
 
-use crate::retarget::character::{Character, CharacterSource};
+use crate::formats::character::{Character, CharacterSource};
 use anyhow::{bail, Context};
 use mocap_solve::humanoid::bone_index;
 use serde_json::Value;

@@ -685,5 +685,16 @@ pub(crate) fn base64_encode(data: &[u8]) -> String {
     s
 }
 
+/// One frame of the character.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CharacterPose {
+    /// Local rotation of every character joint (the node's `rotation`, relative to its parent).
+    pub local: Vec<Quat>,
+    /// The joint that carries the root motion (the character's hips).
+    pub translated_joint: usize,
+    /// That joint's local translation (the node's `translation`), character units, parent frame.
+    pub translation: Vec3,
+}
+
 #[cfg(test)]
 mod tests;
