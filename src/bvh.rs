@@ -916,11 +916,12 @@ pub fn quat_to_euler(q: Quat, order: [Channel; 3], prev: Option<[f32; 3]>) -> [f
     let rii = el(&m, i, i);
     let rij = el(&m, i, j);
     let cb = rii.hypot(rij);
-    let candidates: Vec<f64> = if cb < 1e-6 {
-        vec![prev.map_or(0.0, |p| p[2]).to_radians()]
+    // One candidate for c in gimbal lock, else two (no allocation: this runs for every joint of every frame).
+    let (candidates, n_candidates) = if cb < 1e-6 {
+        ([prev.map_or(0.0, |p| p[2]).to_radians(), 0.0], 1)
     } else {
         let c = (-s * rij).atan2(rii);
-        vec![c, c + std::f64::consts::PI]
+        ([c, c + std::f64::consts::PI], 2)
     };
 
     let solve = |c: f64| -> [f64; 3] {
@@ -934,7 +935,7 @@ pub fn quat_to_euler(q: Quat, order: [Channel; 3], prev: Option<[f32; 3]>) -> [f
     };
 
     let mut best: Option<([f64; 3], f64)> = None;
-    for c in candidates {
+    for &c in &candidates[..n_candidates] {
         let mut e = solve(c);
         let cost = match prev {
             Some(p) => {

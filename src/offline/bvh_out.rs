@@ -1,5 +1,5 @@
 //! BVH written as the frames come: the header with the frame count known up front (from the [`Plan`]), then
-//! one line per frame through one buffered writer, each value formatted by a fixed-precision formatter that
+//! one line per frame through one buffered writer on a thread of its own (fed through a bounded queue), each value formatted by a fixed-precision formatter that
 //! prints exactly what `format!("{v:.6}")` prints (integer arithmetic on the float's bits, correctly rounded,
 //! ties to even), so the text is byte for byte [`Bvh::write`]'s at a fraction of the cost.
 //!
@@ -13,84 +13,120 @@ use std::path::Path;
 
 /// Size of the one buffered writer (one large write per this many bytes of text).
 const BUFFER_BYTES: usize = 1 << 20;
+/// Frames handed to the writing thread at a time.
+const BATCH: usize = 256;
+/// Batches waiting for the writing thread at most: the producer blocks while the queue is full (about 3.8 MB
+/// of frames in flight), so memory stays bounded and no frame is dropped.
+const QUEUE: usize = 16;
 
-/// A BVH file being written frame by frame.
-pub struct BvhStream<'l, W: Write> {
-    out: W,
-    layout: &'l BvhLayout,
+/// A BVH file being written frame by frame: the frames go through a bounded queue to a thread of its own that
+/// turns them into text (Euler angles, formatting) and writes it, while the caller reads and solves the next
+/// ones.
+pub struct BvhStream {
+    tx: Option<crossbeam_channel::Sender<Vec<TimedPose>>>,
+    worker: Option<std::thread::JoinHandle<anyhow::Result<usize>>>,
+    batch: Vec<TimedPose>,
     frames: usize,
-    written: usize,
-    row: Vec<f32>,
-    prev: Vec<f32>,
-    line: Vec<u8>,
+    queued: usize,
 }
 
-impl<'l> BvhStream<'l, std::io::BufWriter<std::fs::File>> {
-    /// Creates `path` and writes the header of a file of `frames` frames.
-    pub fn create(path: &Path, layout: &'l BvhLayout, frames: usize) -> anyhow::Result<Self> {
+impl BvhStream {
+    /// Creates `path` and writes the header of a file of `frames` frames (on the writing thread).
+    pub fn create(path: &Path, layout: &BvhLayout, frames: usize) -> anyhow::Result<Self> {
         let f =
             std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))?;
-        BvhStream::new(
-            std::io::BufWriter::with_capacity(BUFFER_BYTES, f),
-            layout,
-            frames,
-        )
-    }
-}
-
-impl<'l, W: Write> BvhStream<'l, W> {
-    /// Writes the header (hierarchy, frame count, frame time) to `out`.
-    pub fn new(mut out: W, layout: &'l BvhLayout, frames: usize) -> anyhow::Result<Self> {
         let head = layout.header.write();
         let (hierarchy, rest) = head
             .rsplit_once("MOTION\nFrames: 0\n")
             .context("BVH header without a MOTION section")?;
-        write!(out, "{hierarchy}MOTION\nFrames: {frames}\n{rest}")?;
-        let ch = layout.channels();
+        let header = format!("{hierarchy}MOTION\nFrames: {frames}\n{rest}");
+        let layout = layout.clone();
+        let (tx, rx) = crossbeam_channel::bounded::<Vec<TimedPose>>(QUEUE);
+        let worker = std::thread::Builder::new()
+            .name("bvh-writer".into())
+            .spawn(move || -> anyhow::Result<usize> {
+                let mut out = std::io::BufWriter::with_capacity(BUFFER_BYTES, f);
+                out.write_all(header.as_bytes())?;
+                let ch = layout.channels();
+                let mut row = vec![0f32; ch];
+                let mut prev = vec![0f32; ch];
+                let mut line = Vec::with_capacity(ch * 12);
+                let mut written = 0usize;
+                for batch in rx {
+                    for f in &batch {
+                        let p = (written > 0).then_some(prev.as_slice());
+                        layout.row(f, p, &mut row);
+                        line.clear();
+                        for (i, &v) in row.iter().enumerate() {
+                            if i > 0 {
+                                line.push(b' ');
+                            }
+                            push_fixed6(&mut line, v);
+                        }
+                        line.push(b'\n');
+                        out.write_all(&line)?;
+                        std::mem::swap(&mut row, &mut prev);
+                        written += 1;
+                    }
+                }
+                out.flush()?;
+                Ok(written)
+            })
+            .context("starting the BVH writer")?;
         Ok(BvhStream {
-            out,
-            layout,
+            tx: Some(tx),
+            worker: Some(worker),
+            batch: Vec::with_capacity(BATCH),
             frames,
-            written: 0,
-            row: vec![0.0; ch],
-            prev: vec![0.0; ch],
-            line: Vec::with_capacity(ch * 12),
+            queued: 0,
         })
     }
 
-    /// Writes the next frame.
+    /// Queues the next frame.
     pub fn frame(&mut self, f: &TimedPose) -> anyhow::Result<()> {
         anyhow::ensure!(
-            self.written < self.frames,
+            self.queued < self.frames,
             "more frames than the header says ({})",
             self.frames
         );
-        let prev = (self.written > 0).then_some(self.prev.as_slice());
-        self.layout.row(f, prev, &mut self.row);
-        self.line.clear();
-        for (i, &v) in self.row.iter().enumerate() {
-            if i > 0 {
-                self.line.push(b' ');
-            }
-            push_fixed6(&mut self.line, v);
+        self.batch.push(*f);
+        self.queued += 1;
+        if self.batch.len() == BATCH {
+            self.send()?;
         }
-        self.line.push(b'\n');
-        self.out.write_all(&self.line)?;
-        std::mem::swap(&mut self.row, &mut self.prev);
-        self.written += 1;
         Ok(())
     }
 
-    /// Flushes the file; the frames written must be as many as the header says.
+    fn send(&mut self) -> anyhow::Result<()> {
+        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(BATCH));
+        let sent = self.tx.as_ref().is_some_and(|tx| tx.send(batch).is_ok());
+        if !sent {
+            // The writer stopped: its error says why.
+            self.tx = None;
+            return match self.worker.take().map(|w| w.join()) {
+                Some(Ok(Err(e))) => Err(e),
+                _ => Err(anyhow::anyhow!("the BVH writer stopped")),
+            };
+        }
+        Ok(())
+    }
+
+    /// Writes what is queued and waits for the file; the frames must be as many as the header says.
     pub fn finish(mut self) -> anyhow::Result<usize> {
         anyhow::ensure!(
-            self.written == self.frames,
+            self.queued == self.frames,
             "{} frames written, the header says {}",
-            self.written,
+            self.queued,
             self.frames
         );
-        self.out.flush()?;
-        Ok(self.written)
+        if !self.batch.is_empty() {
+            self.send()?;
+        }
+        self.tx = None;
+        match self.worker.take().map(|w| w.join()) {
+            Some(Ok(r)) => r,
+            _ => Err(anyhow::anyhow!("the BVH writer panicked")),
+        }
     }
 }
 

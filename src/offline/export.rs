@@ -364,6 +364,7 @@ pub fn uniform_frames(poses: &[TimedPose], rate_hz: f64) -> anyhow::Result<Vec<T
 
 /// How the performer's skeleton is written as BVH: every joint (fingers included) depth-first, the root with
 /// position and ZXY rotation channels, the others with ZXY rotations.
+#[derive(Clone)]
 pub struct BvhLayout {
     /// The joints as written (no frames).
     pub header: Bvh,
