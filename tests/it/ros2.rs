@@ -15,11 +15,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-#[path = "support/checkers.rs"]
-mod support_checkers;
+use crate::support;
 
 fn checkers() -> Option<PathBuf> {
-    support_checkers::checkers(
+    support::checkers(
         "ROS 2 checkers (cyclonedds, yourdfpy, mcap-ros2-support)",
         &[
             "ros2-py/cyclonedds",
@@ -30,10 +29,7 @@ fn checkers() -> Option<PathBuf> {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-ros2-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    support::temp_dir("ros2", name)
 }
 
 fn python(dir: &Path, script: &str, args: &[String]) -> Command {
@@ -133,6 +129,7 @@ fn take_positions(t: &Take) -> (Skeleton, Vec<Vec<Vec3>>) {
 
 #[test]
 fn cyclone_dds_receives_demo_and_yourdfpy_fk_of_the_joint_states_lands_on_the_solved_joints() {
+    let _forks = support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers() else { return };
     let d = tmp("demo");
     let take = d.join("take.mcap");
@@ -240,6 +237,7 @@ fn cyclone_dds_receives_demo_and_yourdfpy_fk_of_the_joint_states_lands_on_the_so
 
 #[test]
 fn two_performers_at_once_are_told_apart_at_their_rates() {
+    let _forks = support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers() else { return };
     let d = tmp("two");
     let domain = 42;
@@ -289,6 +287,7 @@ fn quat_diff(a: Quat, b: Quat) -> f32 {
 
 #[test]
 fn from_ros2_on_a_second_process_reproduces_the_poses_and_retargets_them() {
+    let _forks = support::forks(); // it spawns processes: not while a pty test runs
     let d = tmp("from");
     let (a, b, bvh) = (d.join("a.mcap"), d.join("b.mcap"), d.join("b.bvh"));
     let domain = 43;
@@ -363,6 +362,7 @@ fn from_ros2_on_a_second_process_reproduces_the_poses_and_retargets_them() {
 
 #[test]
 fn the_takes_ros2_channels_decode_with_mcap_ros2_support() {
+    let _forks = support::forks(); // it spawns processes: not while a pty test runs
     let Some(dir) = checkers() else { return };
     let d = tmp("take");
     let take = d.join("take.mcap");
@@ -446,6 +446,7 @@ fn the_takes_ros2_channels_decode_with_mcap_ros2_support() {
 /// A subscriber that joins and never reads, while the suit runs at 1000 Hz: every sample solved and recorded.
 #[test]
 fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
+    let _alone = support::alone(); // a subscriber process while its own pty must hang up
     use mocap_drivers::exo1::{default_layout, EmulatorConfig, SuitEmulator, VecSource};
     use mocap_drivers::SerialTransport;
     use mocapd::bvh::Bvh;

@@ -19,10 +19,7 @@ use std::time::{Duration, Instant};
 
 /// A fresh folder for one test.
 fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-hotplug-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    crate::support::temp_dir("hotplug", test)
 }
 
 /// A synthesized session at 250 Hz (whole µs suit clocks, so live and replay agree exactly).
@@ -84,6 +81,7 @@ fn poses_of(line: &str) -> Option<u64> {
 
 #[test]
 fn run_connects_to_a_suit_symlinked_into_the_watched_folder() {
+    let _alone = crate::support::alone(); // a mocapd process on a pty of ours
     let dir = temp_dir("run");
     let s = synthesize(3.0);
     let (descriptor, samples) =
@@ -200,6 +198,7 @@ fn run_connects_to_a_suit_symlinked_into_the_watched_folder() {
 
 #[test]
 fn devices_watch_prints_a_node_arriving_and_leaving() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let dir = temp_dir("watch");
     let mut child = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .args(["devices", "--watch-dir"])
