@@ -8,6 +8,7 @@
 
 pub mod bvh_out;
 pub mod character;
+mod character_bvh;
 pub mod commands;
 pub mod eval;
 pub mod export;
