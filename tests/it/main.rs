@@ -27,6 +27,7 @@ mod hotplug;
 mod live;
 mod live_gloves;
 mod live_outputs;
+mod offline;
 mod recording;
 mod retarget;
 mod retarget_quality;

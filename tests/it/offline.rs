@@ -16,10 +16,7 @@ const CLIP: &str = concat!(
 );
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mocapd-offline-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    crate::support::temp_dir("offline", name)
 }
 
 /// Runs mocapd with `args`; its stderr and peak resident memory (kB).
@@ -65,6 +62,7 @@ fn frames_of(bvh: &Path) -> usize {
 
 #[test]
 fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let dir = temp_dir("memory");
     let clip = Bvh::from_path(Path::new(CLIP)).unwrap();
     let opts = SynthOptions::default();
