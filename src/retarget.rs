@@ -28,7 +28,8 @@
 
 mod align;
 pub mod bonemap;
-// The character moved down into formats/ (the glTF and FBX writers take it): the old path stays.
+// The character moved down into formats/ (the glTF and FBX writers take it).
+// transitional path, removed at integration
 pub use crate::formats::character;
 pub use crate::formats::character::CharacterPose;
 mod goals;
