@@ -1,4 +1,4 @@
-//! Side-by-side forward kinematics: ours ([`mocapd::ik::JointTree`]) against Pinocchio 4.1's C++
+//! Side-by-side forward kinematics: ours ([`mocapd::retarget::ik::JointTree`]) against Pinocchio 4.1's C++
 //! `forwardKinematics` and the `k` crate's `update_transforms`, on the models of Pinocchio's harness
 //! (`benches/peers/pinbench/bench.cpp`): `human.urdf` (36 revolute joints) and the Panda (7 revolute, 2 prismatic
 //! fingers), f64, every joint's world placement per call, in one process.
@@ -27,7 +27,7 @@
 
 use glam::{DAffine3, DQuat, DVec3};
 use k::nalgebra as na;
-use mocapd::ik::{log6_distance, JointTree, Motion, TreeJoint};
+use mocapd::retarget::ik::{log6_distance, JointTree, Motion, TreeJoint};
 use std::hint::black_box;
 use std::process::Command;
 use std::time::Instant;

@@ -1,7 +1,7 @@
 //! Reconnect latency: a suit's port appearing (a pty's device end symlinked into the folder `--exo DIR/suit*`
 //! watches) → the HELLO the daemon writes on it, read on the pty's master end. `cargo bench --bench hotplug`.
 //!
-//! The real capture loop (`live::capture_reconnecting` with `run`'s reopen over a glob) runs on its own thread,
+//! The real capture loop (`capture::capture_reconnecting` with `run`'s reopen over a glob) runs on its own thread,
 //! disconnected: each trial links a new pty in (stamped just before `symlink`), reads the master end until
 //! the HELLO frame's bytes arrive and stamps that, then unplugs (closes the master, removes the link) and waits a
 //! pseudo-random 50-300 ms so the port appears at every phase of the poll. Two runs in the same process: with
@@ -10,7 +10,7 @@
 
 use mocap_drivers::exo1::{encode, Message, MAX_FRAME};
 use mocap_drivers::{SerialTransport, Transport};
-use mocapd::capture::{self as live, CaptureOptions, SuitPorts};
+use mocapd::capture::{self, CaptureOptions, SuitPorts};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -44,8 +44,8 @@ fn run(dir: &Path, watch_port: bool, seed: &mut u64) -> Vec<Duration> {
                     watch_port,
                     ..CaptureOptions::default()
                 };
-                let mut reopen = live::reopen_suit(SuitPorts::new(&spec), true);
-                live::capture_reconnecting(
+                let mut reopen = capture::reopen_suit(SuitPorts::new(&spec), true);
+                capture::capture_reconnecting(
                     SerialTransport::from_tty(first),
                     &mut reopen,
                     &opts,

@@ -49,7 +49,7 @@
 
 use glam::{DAffine3, DQuat, DVec3, EulerRot, Vec3};
 use k::nalgebra as na;
-use mocapd::ik::{
+use mocapd::retarget::ik::{
     log6_distance, two_bone, Chain, ChainJoint, GlobalParams, Goal, IkParams, IkWorkspace, Motion,
     Pole, TwoBone,
 };

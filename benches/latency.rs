@@ -23,12 +23,12 @@
 
 use mocap_drivers::exo1::{encode, EmulatorConfig, Message, StreamDecoder, MAX_FRAME};
 use mocap_drivers::{GloveModel, SerialTransport, Transport, TransportError};
+use mocapd::capture::{self, CaptureOptions, GloveSpec, Opener};
 use mocapd::cli::SinkArgs;
-use mocapd::live::{self, CaptureOptions, GloveSpec, Opener};
+use mocapd::offline::synth::{self, SynthOptions};
 use mocapd::sinks::vmc::{to_unity_position, to_unity_rotation};
 use mocapd::sinks::web::{WebConfig, WebSink};
 use mocapd::sinks::SINK_QUEUE;
-use mocapd::synth::{self, SynthOptions};
 use std::collections::HashMap;
 use std::net::UdpSocket;
 use std::path::Path;
@@ -332,7 +332,7 @@ fn live_run(
         web: None,
         ..SinkArgs::all_defaults()
     };
-    let mut sinks = live::start_sinks(&sink_args).expect("sinks");
+    let mut sinks = capture::start_sinks(&sink_args).expect("sinks");
     let web = WebSink::start(&WebConfig::new("127.0.0.1:0", None), sinks.feed_or_new())
         .expect("web sink");
     let web_client = foxglove_client(web.addr(), rx_stop.clone());
@@ -350,7 +350,7 @@ fn live_run(
         ..CaptureOptions::default()
     };
     let mut pushed: Vec<Pushed> = Vec::with_capacity(40_000);
-    let report = live::capture_with_gloves(
+    let report = capture::capture_with_gloves(
         SerialTransport::from_tty(slave),
         None,
         openers,
@@ -485,9 +485,10 @@ const RUNS: [(u16, f32); 4] = [(1000, 1000.0), (1000, 120.0), (1000, 60.0), (240
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let bvh =
-        mocapd::bvh::Bvh::from_path(&root.join("tests/data/motion/cmu_max_131_01_mj_walk.bvh"))
-            .expect("the walk clip in tests/data/motion");
+    let bvh = mocapd::formats::bvh::Bvh::from_path(
+        &root.join("tests/data/motion/cmu_max_131_01_mj_walk.bvh"),
+    )
+    .expect("the walk clip in tests/data/motion");
     let session = |hz: u16| {
         let mut descriptor = mocap_drivers::exo1::default_layout();
         descriptor.ident.rate_hz = hz;
@@ -498,8 +499,8 @@ fn main() {
             ..SynthOptions::default()
         };
         let s = synth::synthesize(&bvh, "walk", &opts).expect("synth");
-        let (desc, samples) =
-            live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).expect("suit session");
+        let (desc, samples) = capture::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice()))
+            .expect("suit session");
         (desc, samples, s.options.suit_t0_us)
     };
     let sessions: HashMap<u16, _> = [RATE_HZ, 240]

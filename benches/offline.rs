@@ -1,6 +1,6 @@
 //! The offline commands on long takes: `replay`, `replay --export OUT.bvh` and `export --out OUT.bvh` (a take
 //! with recorded poses) on takes of 10 s, 134 s and one hour, written into a temporary folder by
-//! [`mocapd::synth::write_long_take`]. For each: wall time, times real time, and the peak resident memory of
+//! [`mocapd::offline::synth::write_long_take`]. For each: wall time, times real time, and the peak resident memory of
 //! the `mocapd` process (its VmHWM, read from /proc while it runs). With `MOCAPD_BASELINE=/path/to/mocapd`
 //! (e.g. the binary of an older tree) the same commands run with that binary in the same rounds, and the
 //! report gives the ratios.
@@ -8,8 +8,8 @@
 //! Run with `cargo bench --bench offline` (`MOCAPD_BENCH_SECONDS=10,134,3600` sets the take lengths;
 //! `MOCAPD_BENCH_DIR=DIR` writes the takes there and keeps them).
 
-use mocapd::bvh::Bvh;
-use mocapd::synth::{write_long_take, LongTake, SynthOptions};
+use mocapd::formats::bvh::Bvh;
+use mocapd::offline::synth::{write_long_take, LongTake, SynthOptions};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

@@ -10,12 +10,12 @@
 
 use glam::Quat;
 use mocap_drivers::exo1::{self, Message, Sample, StreamDecoder};
-use mocapd::bvh::Bvh;
-use mocapd::layout::SuitLayout;
-use mocapd::skeleton::{wrap_pi, Skeleton};
-use mocapd::solver::{SolvedPose, Solver, SolverConfig, BONES};
-use mocapd::stages;
-use mocapd::synth::{synthesize, SynthOptions};
+use mocap_solve::layout::SuitLayout;
+use mocap_solve::skeleton::{wrap_pi, Skeleton};
+use mocap_solve::solver::{SolvedPose, Solver, SolverConfig, BONES};
+use mocap_solve::stages;
+use mocapd::formats::bvh::Bvh;
+use mocapd::offline::synth::{synthesize, SynthOptions};
 use std::hint::black_box;
 use std::path::Path;
 use std::time::{Duration, Instant};

@@ -51,11 +51,11 @@ pub use udev::UDEV_RULES;
 
 use crate::recording::TakeSummary;
 use crate::sinks::feed::LiveFeed;
-use crate::solver::{Calibration, SolvedPose, SolverConfig};
 use anyhow::{bail, Context};
 use mocap_drivers::exo1::DriverConfig;
 use mocap_drivers::Hand;
 use mocap_drivers::{Transport, TransportError};
+use mocap_solve::solver::{Calibration, SolvedPose, SolverConfig};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

@@ -2,12 +2,9 @@
 //! call these exactly as documented in the README).
 
 use crate::offline;
-use anyhow::Context;
+
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
-
-// transitional path, removed at integration
-pub(crate) use crate::offline::load_calibration;
 
 pub mod plan;
 
@@ -270,30 +267,6 @@ pub struct LiveCharacterArgs {
     pub partial: bool,
 }
 
-impl LiveCharacterArgs {
-    /// The live retarget these options ask for (loads and maps the character now), if any.
-    pub fn live(
-        &self,
-        performer: Option<crate::humanoid::Proportions>,
-        expected_poses: usize,
-        quiet: bool,
-    ) -> anyhow::Result<Option<crate::retarget::LiveRetarget>> {
-        let Some(character) = &self.character else {
-            return Ok(None);
-        };
-        crate::retarget::LiveRetarget::new(crate::retarget::LiveRetargetOptions {
-            character: character.clone(),
-            map: self.map.clone(),
-            export: self.export.clone(),
-            partial: self.partial,
-            performer,
-            expected_poses,
-            quiet,
-        })
-        .map(Some)
-    }
-}
-
 #[derive(clap::Args, Debug, Clone)]
 pub struct RunArgs {
     /// Studio config (TOML): devices, performer, character, sinks, recording folder; flags override it.
@@ -467,7 +440,7 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
         Command::Run(args) => {
             let mut plan = plan::run_plan(&args, given)?;
             if let crate::capture::Record::To(r) = &plan.record {
-                crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
+                crate::formats::outfile::check(r, crate::formats::outfile::TAKE, "--record")?;
             }
             if let Some(prefix) = args.from_ros2.clone() {
                 let n = (plan.seconds.unwrap_or(60.0).max(1.0) * 250.0) as usize;
@@ -481,7 +454,9 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
                     crate::capture::Record::Off => None,
                     crate::capture::Record::To(p) => Some(p.clone()),
                     crate::capture::Record::NewTake => Some(crate::recording::new_take_in(
-                        plan.record_dir.as_deref().unwrap_or(std::path::Path::new(".")),
+                        plan.record_dir
+                            .as_deref()
+                            .unwrap_or(std::path::Path::new(".")),
                     )?),
                 };
                 let o = crate::ros2::source::FromRos2 {
@@ -508,7 +483,7 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
             glove_full_scale,
             step_timeout,
         } => {
-            crate::outfile::check(&out, crate::outfile::CALIBRATION, "--out")?;
+            crate::formats::outfile::check(&out, crate::formats::outfile::CALIBRATION, "--out")?;
             crate::capture::calibrate_cmd(&glove, glove_full_scale, step_timeout, &out)
         }
         Command::Demo {
@@ -523,7 +498,7 @@ pub fn main_with(cli: Cli, given: &Given) -> anyhow::Result<()> {
         } => {
             let file = plan::file(config.as_deref())?;
             if let Some(r) = &record {
-                crate::outfile::check(r, crate::outfile::TAKE, "--record")?;
+                crate::formats::outfile::check(r, crate::formats::outfile::TAKE, "--record")?;
             }
             let plan = file.demo_plan(
                 seconds,

@@ -3,6 +3,7 @@
 
 pub mod bvh;
 pub mod character;
+pub mod character_bvh;
 pub mod fbx;
 pub mod files;
 pub mod foxglove;

@@ -13,23 +13,10 @@ pub mod retarget;
 pub mod ros2;
 pub mod sinks;
 
-// transitional path, removed at integration
-pub use mocap_solve::{gloves, hand, humanoid, layout, pipeline, skeleton, solver, stages};
-// transitional path, removed at integration
-pub use formats::{bvh, character, fbx, files, foxglove, gltf_export, leap, outfile};
-// transitional path, removed at integration
-pub use retarget::{bonemap, ik, motion};
-
 /// A skeleton as JSON, for recordings.
-pub fn skeleton_json(s: &skeleton::Skeleton) -> serde_json::Value {
+pub fn skeleton_json(s: &mocap_solve::skeleton::Skeleton) -> serde_json::Value {
     serde_json::to_value(s).expect("skeleton serialises")
 }
-pub mod cli;
-// transitional path, removed at integration
-pub use cli::plan as config;
 pub mod capture;
-// transitional path, removed at integration
-pub use capture as live;
+pub mod cli;
 pub mod offline;
-// transitional path, removed at integration
-pub use offline::{eval, export, synth};

@@ -8,7 +8,6 @@
 
 pub mod bvh_out;
 pub mod character;
-mod character_bvh;
 pub mod commands;
 pub mod eval;
 pub mod export;

@@ -13,12 +13,10 @@
 //! | `/calibration`, `/skeleton`, `/meta`, `/events` | `json` (`jsonschema`) | caller-supplied JSON |
 //! | `/hand/truth` | `json` (`jsonschema`) | synthetic takes: `{hand, device, seq, phase, angles}` per glove sample |
 //! | `/pose/solved`, `/pose/truth` | `mocapd.pose.v1` (no schema) | see [`encode_pose`] |
-//! | `/tf` | `json` (`jsonschema` `foxglove.FrameTransforms`) | live takes: each solved pose for Foxglove/Lichtblick (see [`crate::foxglove`]) |
+//! | `/tf` | `json` (`jsonschema` `foxglove.FrameTransforms`) | live takes: each solved pose for Foxglove/Lichtblick (see [`crate::formats::foxglove`]) |
 
 mod pose;
-#[allow(unreachable_pub)] // owner: capture, tightened at integration
 mod reader;
-#[allow(unreachable_pub)] // owner: capture, tightened at integration
 pub mod recorder;
 mod writer;
 

@@ -28,9 +28,7 @@
 
 mod align;
 pub mod bonemap;
-// The character moved down into formats/ (the glTF and FBX writers take it).
-// transitional path, removed at integration
-pub use crate::formats::character;
+// The character lives in formats/ (the glTF and FBX writers take it); its pose is the retarget's output.
 pub use crate::formats::character::CharacterPose;
 mod goals;
 pub mod ik;
@@ -39,7 +37,6 @@ pub mod motion;
 mod quality;
 mod rig;
 
-pub use crate::sinks::retarget::{LiveRetarget, LiveRetargetOptions}; // transitional path, removed at integration
 pub use align::{facing_from_bind, facing_from_map};
 pub use ik_stage::{CharacterIk, IkSettings, IkStats};
 pub use quality::{metres_per_unit, MotionQuality, QualityMeter, QualityReport};
@@ -443,7 +440,7 @@ pub fn write_character_take(
 ) -> anyhow::Result<()> {
     let format = check_output(out)?;
     if format == "fbx" {
-        let (bvh, _) = crate::export::character_bvh(c, poses, frame_time)?;
+        let (bvh, _) = crate::formats::character_bvh::character_bvh(c, poses, frame_time)?;
         let (opts, unbound) = crate::formats::fbx::FbxOptions::character_with_meshes(c, &bvh)?;
         if !unbound.is_empty() {
             eprintln!(
@@ -454,7 +451,7 @@ pub fn write_character_take(
         }
         crate::formats::fbx::write(&bvh, &opts, name, out)?;
     } else if format == "bvh" {
-        let (bvh, info) = crate::export::character_bvh(c, poses, frame_time)?;
+        let (bvh, info) = crate::formats::character_bvh::character_bvh(c, poses, frame_time)?;
         std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
         if !info.dropped.is_empty() {
             eprintln!(

@@ -17,9 +17,9 @@ pub mod vmc;
 pub mod vrchat;
 pub mod web;
 
-use crate::solver::SolvedPose;
 use anyhow::Context;
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
+use mocap_solve::solver::SolvedPose;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;

@@ -5,14 +5,14 @@
 use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
-use mocapd::bonemap::{BoneMap, MappingFile};
-use mocapd::character::Character;
+use mocapd::retarget::bonemap::{BoneMap, MappingFile};
+use mocapd::formats::character::Character;
 
 fn character() -> &'static Character {
     static C: OnceLock<Character> = OnceLock::new();
     C.get_or_init(|| {
-        let p = mocapd::humanoid::Proportions::for_height(1.75);
-        Character::from_skeleton(&mocapd::humanoid::skeleton(&p))
+        let p = mocap_solve::humanoid::Proportions::for_height(1.75);
+        Character::from_skeleton(&mocap_solve::humanoid::skeleton(&p))
     })
 }
 

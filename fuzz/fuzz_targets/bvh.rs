@@ -4,7 +4,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use mocapd::bvh::Bvh;
+use mocapd::formats::bvh::Bvh;
 
 fuzz_target!(|data: &[u8]| {
     let text = String::from_utf8_lossy(data);
@@ -21,8 +21,8 @@ fuzz_target!(|data: &[u8]| {
     if bvh.num_frames() > 0 {
         bvh.world_pose(bvh.num_frames() - 1, &mut pose);
     }
-    let _ = mocapd::character::Character::from_bvh(&bvh);
-    if let Ok(m) = mocapd::motion::from_bvh(&bvh, "fuzz", mocapd::motion::Hinges::default()) {
+    let _ = mocapd::formats::character::Character::from_bvh(&bvh);
+    if let Ok(m) = mocapd::retarget::motion::from_bvh(&bvh, "fuzz", mocapd::retarget::motion::Hinges::default()) {
         let mut out = [glam::Quat::IDENTITY; 55];
         for f in 0..m.frames().min(4) {
             m.local(f, &mut out);

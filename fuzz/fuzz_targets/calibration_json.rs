@@ -12,7 +12,7 @@ fuzz_target!(|data: &[u8]| {
         return;
     };
     if let Some(body) = &stored.body {
-        let s = mocapd::humanoid::skeleton(&body.proportions);
+        let s = mocap_solve::humanoid::skeleton(&body.proportions);
         assert!(!s.is_empty());
     }
 });

@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use libfuzzer_sys::fuzz_target;
-use mocapd::character::Character;
+use mocapd::formats::character::Character;
 
 fuzz_target!(|data: &[u8]| {
     // External buffers resolve next to a path that does not exist: only data URIs and GLB BIN load.
@@ -23,5 +23,5 @@ fuzz_target!(|data: &[u8]| {
     let mut out = Vec::new();
     c.forward(&rot, None, &mut out);
     assert_eq!(out.len(), c.joints.len());
-    let _ = mocapd::bonemap::BoneMap::new(&c, None);
+    let _ = mocapd::retarget::bonemap::BoneMap::new(&c, None);
 });

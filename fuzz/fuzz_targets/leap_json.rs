@@ -8,7 +8,7 @@ fuzz_target!(|data: &[u8]| {
     let Ok(doc) = serde_json::from_slice::<serde_json::Value>(data) else {
         return;
     };
-    let Ok(clip) = mocapd::leap::parse(&doc, "fuzz") else {
+    let Ok(clip) = mocapd::formats::leap::parse(&doc, "fuzz") else {
         return;
     };
     let d = clip.duration();

@@ -4,7 +4,7 @@
 
 use libfuzzer_sys::fuzz_target;
 use mocapd::cli::{Given, LiveCharacterArgs, SinkArgs};
-use mocapd::config::StudioConfig;
+use mocapd::cli::plan::StudioConfig;
 
 fuzz_target!(|data: &[u8]| {
     let text = String::from_utf8_lossy(data);

@@ -18,3 +18,4 @@ pub mod rng;
 pub mod skeleton;
 pub mod solver;
 pub mod stages;
+pub mod stats;

@@ -7,13 +7,13 @@
 //! `{"gloves": [...]}`, which `--calibration` of `run` and `replay` reads.
 
 use super::gloves::{GloveMsg, GloveSpec, GloveThreads, Opener};
-use crate::gloves::{
-    deviation, GloveCalibration, Sensors, FIST_DEVIATION, SPREAD_DEVIATION, SPREAD_MAX_FLEXION,
-    STEADY_TOLERANCE,
-};
 use anyhow::{bail, Context};
 use mocap_drivers::glove::MAX_SENSORS;
 use mocap_drivers::Hand;
+use mocap_solve::gloves::{
+    deviation, GloveCalibration, Sensors, FIST_DEVIATION, SPREAD_DEVIATION, SPREAD_MAX_FLEXION,
+    STEADY_TOLERANCE,
+};
 use std::collections::VecDeque;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
@@ -61,7 +61,7 @@ impl Glove {
             return None;
         }
         let n = self.n();
-        let sc = crate::gloves::scale(self.spec.model, self.spec.full_scale);
+        let sc = mocap_solve::gloves::scale(self.spec.model, self.spec.full_scale);
         let tol = STEADY_TOLERANCE * (sc.max - sc.min) as f32;
         let mut mean = vec![0.0f32; n];
         for i in 0..n {
@@ -81,7 +81,13 @@ impl Glove {
             Step::Fist => {
                 deviation(m, fs, self.open.as_deref()?, &as_u16, Sensors::Flexion) > FIST_DEVIATION
             }
-            Step::Spread if !crate::gloves::quantities(m).iter().any(|q| q.is_spread()) => true,
+            Step::Spread
+                if !mocap_solve::gloves::quantities(m)
+                    .iter()
+                    .any(|q| q.is_spread()) =>
+            {
+                true
+            }
             Step::Spread => {
                 let open = self.open.as_deref()?;
                 let fist = self.fist.as_deref()?;
@@ -131,7 +137,7 @@ pub fn calibrate(
         stop,
     )?;
     let any_spread = specs.iter().any(|s| {
-        crate::gloves::quantities(s.model)
+        mocap_solve::gloves::quantities(s.model)
             .iter()
             .any(|q| q.is_spread())
     });

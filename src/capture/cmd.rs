@@ -6,9 +6,9 @@ use super::{
     calibrate, capture_with_gloves, glove_hands, hardware_opener, interrupt_flag, new_take_in,
     wall_ns, CaptureOptions, CaptureReport, GloveSpec, Opener, SuitPorts, BAUD,
 };
-use crate::solver::SolverConfig;
 use anyhow::{bail, Context};
 use mocap_drivers::{SerialTransport, TransportError};
+use mocap_solve::solver::SolverConfig;
 use serde_json::json;
 use std::path::Path;
 use std::time::Duration;
@@ -310,7 +310,7 @@ pub fn calibrate_cmd(
 
 /// Writes glove calibrations as `--calibration` reads them.
 pub fn write_glove_calibration(
-    cals: &[crate::gloves::GloveCalibration],
+    cals: &[mocap_solve::gloves::GloveCalibration],
     out: &Path,
 ) -> anyhow::Result<()> {
     let doc =

@@ -91,7 +91,7 @@ pub fn demo(plan: &DemoPlan) -> anyhow::Result<()> {
         .with_context(|| format!("{}: no device \"exo\"", take_path.display()))?;
     let (descriptor, samples) = suit_session(dev.raw.iter().map(|(_, b)| b.as_slice()))
         .with_context(|| format!("{}", take_path.display()))?;
-    let virtual_gloves = crate::pipeline::glove_devices(&recorded)
+    let virtual_gloves = mocap_solve::pipeline::glove_devices(&recorded)
         .into_iter()
         .map(|g| {
             let values = glove_session(&recorded, &g)?;
@@ -269,10 +269,10 @@ fn demo_suit(
 /// The raw sensor values of a recorded glove, sample by sample, decoded by its driver.
 pub fn glove_session(
     take: &Take,
-    g: &crate::pipeline::GloveDevice,
+    g: &mocap_solve::pipeline::GloveDevice,
 ) -> anyhow::Result<Vec<Vec<u16>>> {
     let mut out = Vec::new();
-    crate::pipeline::replay_glove_samples(take, g, &mut |_, s| out.push(s.values().to_vec()))
+    mocap_solve::pipeline::replay_glove_samples(take, g, &mut |_, s| out.push(s.values().to_vec()))
         .context("decoding the recorded glove")?;
     if out.is_empty() {
         bail!("glove {} has no samples", g.device);
@@ -284,7 +284,7 @@ pub fn glove_session(
 /// HID, no pseudo-terminal) replays its recorded reports in real time through the HID replay backend.
 #[allow(clippy::type_complexity)]
 fn virtual_glove(
-    g: &crate::pipeline::GloveDevice,
+    g: &mocap_solve::pipeline::GloveDevice,
     values: Vec<Vec<u16>>,
     raw: Vec<(u64, Vec<u8>)>,
     stop: Arc<AtomicBool>,

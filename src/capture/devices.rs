@@ -35,7 +35,7 @@ pub fn driver_for(vid: u16, pid: u16) -> String {
 }
 
 /// Prints the list on stdout.
-pub fn list() -> anyhow::Result<()> {
+pub(super) fn list() -> anyhow::Result<()> {
     println!("serial ports:");
     match serialport::available_ports() {
         Ok(ports) if ports.is_empty() => println!("  none"),

@@ -6,7 +6,6 @@
 //! allocate; only the rare ones (device info, connect/disconnect) carry heap data.
 
 use super::{POLL_TIMEOUT, REOPEN_EVERY};
-use crate::pipeline::{glove_driver, HandSolved};
 use crate::recording::recorder::RAW_CHUNK;
 use anyhow::{bail, Context};
 use crossbeam_channel::{Receiver, Sender, TrySendError};
@@ -16,6 +15,7 @@ use mocap_drivers::{
     GloveError, GloveEvent, GloveInfo, GloveModel, GloveSample, Hand, SerialTransport, Transport,
     TransportError,
 };
+use mocap_solve::pipeline::{glove_driver, HandSolved};
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -158,7 +158,7 @@ pub(crate) struct GloveThreads {
 }
 
 impl GloveThreads {
-    pub fn spawn(
+    pub(super) fn spawn(
         gloves: Vec<(GloveSpec, Hand, Opener)>,
         outer_stop: &'static AtomicBool,
     ) -> anyhow::Result<Self> {
@@ -182,7 +182,7 @@ impl GloveThreads {
         })
     }
 
-    pub fn stop(self) {
+    pub(super) fn stop(self) {
         self.stop.store(true, Ordering::Relaxed);
         for h in self.handles {
             let _ = h.join();
@@ -320,20 +320,20 @@ pub(crate) struct HandHistory {
 }
 
 impl HandHistory {
-    pub fn new() -> Self {
+    pub(super) fn new() -> Self {
         HandHistory {
             ring: [None; HAND_HISTORY],
             next: 0,
         }
     }
 
-    pub fn push(&mut self, h: HandSolved) {
+    pub(super) fn push(&mut self, h: HandSolved) {
         self.ring[self.next] = Some(h);
         self.next = (self.next + 1) % HAND_HISTORY;
     }
 
     /// The newest sample received at or before `host_ns` (or the oldest kept, if all are newer).
-    pub fn at(&self, host_ns: Option<u64>) -> Option<&HandSolved> {
+    pub(super) fn at(&self, host_ns: Option<u64>) -> Option<&HandSolved> {
         let all = self.ring.iter().flatten();
         match host_ns {
             None => all.max_by_key(|h| h.rx_ns),
@@ -370,7 +370,7 @@ mod tests {
     fn hand_history_picks_the_sample_of_the_pose_time() {
         let mut h = HandHistory::new();
         for k in 0..100u64 {
-            let a = crate::hand::HandAngles {
+            let a = mocap_solve::hand::HandAngles {
                 arch: k as f32,
                 ..Default::default()
             };

@@ -337,7 +337,9 @@ impl UsbHotplug {
             .enumerate(false)
             .register(&context, Box::new(Callback(on)))
             .map_err(|e| match e {
-                rusb::Error::NotSupported => "libusb has no hot-plug support on this platform".to_string(),
+                rusb::Error::NotSupported => {
+                    "libusb has no hot-plug support on this platform".to_string()
+                }
                 e => format!("libusb hot-plug registration: {e}"),
             })?;
         let stop = Arc::new(AtomicBool::new(false));

@@ -20,7 +20,7 @@ use mocap_drivers::{Transport, TransportError};
 use std::time::Instant;
 
 /// How `run` gets the port again: the next port that opens, or `Disconnected` while there is none.
-pub type Reopen<'r, T> = &'r mut dyn FnMut() -> Result<T, TransportError>;
+pub(super) type Reopen<'r, T> = &'r mut dyn FnMut() -> Result<T, TransportError>;
 
 /// What became of the current connection, when something did.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -92,7 +92,7 @@ pub(crate) struct Link<'r, T: Transport> {
 }
 
 impl<'r, T: Transport> Link<'r, T> {
-    pub fn new(
+    pub(super) fn new(
         transport: T,
         reopen: Option<Reopen<'r, T>>,
         cfg: DriverConfig,
@@ -114,29 +114,29 @@ impl<'r, T: Transport> Link<'r, T> {
         }
     }
 
-    pub fn is_open(&self) -> bool {
+    pub(super) fn is_open(&self) -> bool {
         self.driver.is_some()
     }
 
     /// Whether a closed port is looked for again (else a closed port ends the capture).
-    pub fn reopens(&self) -> bool {
+    pub(super) fn reopens(&self) -> bool {
         self.reopen.is_some()
     }
 
     /// Reconnects: the take's suit answering on a reopened port.
-    pub fn reconnects(&self) -> u64 {
+    pub(super) fn reconnects(&self) -> u64 {
         self.reconnects
     }
 
     /// The take's driver counters, the current connection's included.
-    pub fn totals(&self) -> Totals {
+    pub(super) fn totals(&self) -> Totals {
         self.closed.with(self.driver.as_ref().map(|d| d.stats()))
     }
 
     /// Waits for the port until `deadline`: tries `reopen` at once when the watcher says the port may be back,
     /// else every [`REOPEN_EVERY`]; true when it opened. The new connection says what it is through
     /// [`Link::poll`].
-    pub fn wait_for_port(&mut self, deadline: Instant) -> bool {
+    pub(super) fn wait_for_port(&mut self, deadline: Instant) -> bool {
         let Some(reopen) = self.reopen.as_mut() else {
             return false;
         };
@@ -160,12 +160,12 @@ impl<'r, T: Transport> Link<'r, T> {
     }
 
     /// Whether the bytes of the current connection must wait for its IDENT (a reopened port, a known suit).
-    pub fn unverified(&self) -> bool {
+    pub(super) fn unverified(&self) -> bool {
         self.reopened && !self.identified && self.serial.is_some()
     }
 
     /// Closes a port that gave no descriptor within [`IDENT_TIMEOUT`] (only when the port is reopened after).
-    pub fn check_answer(&mut self, now: Instant) -> Option<News> {
+    pub(super) fn check_answer(&mut self, now: Instant) -> Option<News> {
         let timed_out = self.driver.is_some()
             && self.reopen.is_some()
             && !self.identified
@@ -180,7 +180,7 @@ impl<'r, T: Transport> Link<'r, T> {
     /// connection in its place among them ([`News::Connected`] just before the descriptor that tells it). After
     /// another suit's IDENT nothing more is handed on and the port is closed ([`News::Foreign`]); a port that
     /// went away is [`News::Lost`]. Other driver errors are returned (the driver goes on).
-    pub fn poll(&mut self, on: &mut dyn FnMut(Seen<'_, '_>)) -> Result<(), DriverError> {
+    pub(super) fn poll(&mut self, on: &mut dyn FnMut(Seen<'_, '_>)) -> Result<(), DriverError> {
         let Link {
             driver,
             serial,
@@ -231,7 +231,7 @@ impl<'r, T: Transport> Link<'r, T> {
     }
 
     /// Asks the suit to stop streaming (at the end of the capture).
-    pub fn send_stop(&mut self) {
+    pub(super) fn send_stop(&mut self) {
         if let Some(d) = self.driver.as_mut() {
             let mut buf = [0u8; 16];
             if let Ok(n) = encode(&Message::Stop, &mut buf) {

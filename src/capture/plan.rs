@@ -34,8 +34,8 @@ pub struct RunPlan {
 /// A stored calibration, loaded: the suit's and the gloves'.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Calibrations {
-    pub body: Option<crate::solver::Calibration>,
-    pub gloves: Vec<crate::gloves::GloveCalibration>,
+    pub body: Option<mocap_solve::solver::Calibration>,
+    pub gloves: Vec<mocap_solve::gloves::GloveCalibration>,
 }
 
 /// Whether and where `run` records from the start.
@@ -78,7 +78,7 @@ impl CharacterPlan {
     /// Loads and maps the character (printing the mapping report unless `quiet`).
     pub fn live(
         &self,
-        performer: Option<crate::humanoid::Proportions>,
+        performer: Option<mocap_solve::humanoid::Proportions>,
         expected_poses: usize,
         quiet: bool,
     ) -> anyhow::Result<crate::sinks::retarget::LiveRetarget> {

@@ -12,11 +12,11 @@ use super::status::Counters;
 use super::{
     interrupt_flag, CaptureOptions, CaptureReport, IDENT_TIMEOUT, POLL_TIMEOUT, REOPEN_EVERY,
 };
-use crate::pipeline::GlovePipeline;
 use crate::recording::recorder::Recorder;
 use crate::recording::{self, wall_ns, TakeWriter};
-use crate::solver::SolvedPose;
 use mocap_drivers::{Hand, Transport};
+use mocap_solve::pipeline::GlovePipeline;
+use mocap_solve::solver::SolvedPose;
 use serde_json::json;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -38,7 +38,7 @@ pub(crate) struct Capture<'a, 'r, T: Transport> {
 
 impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
     /// Opens the take (if any), starts the glove threads and the session.
-    pub fn new(
+    pub(super) fn new(
         transport: T,
         reopen: Option<Reopen<'r, T>>,
         glove_openers: Vec<(GloveSpec, Hand, Opener)>,
@@ -85,7 +85,7 @@ impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
     }
 
     /// Runs until the end and reports.
-    pub fn run(mut self) -> anyhow::Result<CaptureReport> {
+    pub(super) fn run(mut self) -> anyhow::Result<CaptureReport> {
         loop {
             let now = Instant::now();
             if self.stop.load(Ordering::Relaxed) || self.deadline.is_some_and(|d| now >= d) {
@@ -311,7 +311,9 @@ pub(crate) fn open_recorder(
     for (g, n) in gloves.iter().zip(&names) {
         devices.push((n.as_str(), g.spec.model.as_str(), g.spec.path.as_str()));
     }
-    let mut r = Recorder::spawn_devices(TakeWriter::create(path)?, &devices)?;
+    // The take's ROS 2 channels (`ros2::take`) beside its own, encoded on the writer thread.
+    let ros2 = Box::new(crate::ros2::take::TakeEncoder::default());
+    let mut r = Recorder::spawn_devices_with(TakeWriter::create(path)?, &devices, ros2)?;
     for g in gloves {
         r.descriptor_on(g.dev, wall_ns(), g.descriptor());
     }

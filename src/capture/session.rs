@@ -11,14 +11,14 @@ use super::status::{Counters, Status};
 use super::{
     CaptureOptions, MAX_HANDSHAKE_READS, MAX_UNVERIFIED, RECALIBRATE_HOLD_S, REOPEN_EVERY,
 };
-use crate::layout::descriptor_json;
-use crate::pipeline::{apply_hand, GlovePipeline, HostClock, SuitPipeline};
 use crate::recording::recorder::Recorder;
 use crate::recording::{self, new_take_in, wall_ns, TakeSummary};
 use crate::sinks::feed::{Control, DeviceStatus, LiveFeed, LiveStatus, SensorFrame, SinkStatus};
-use crate::solver::{Calibration, SolvedPose};
 use mocap_drivers::exo1::DriverEvent;
 use mocap_drivers::{GloveInfo, Hand};
+use mocap_solve::layout::descriptor_json;
+use mocap_solve::pipeline::{apply_hand, GlovePipeline, HostClock, SuitPipeline};
+use mocap_solve::solver::{Calibration, SolvedPose};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -59,7 +59,7 @@ pub(crate) struct Suit {
 pub(crate) struct Hands {
     pub gloves: Vec<LiveGlove>,
     /// The humanoid template, for the finger bones' parents.
-    skel: crate::skeleton::Skeleton,
+    skel: mocap_solve::skeleton::Skeleton,
     /// Glove samples at the last status publication (for their rates).
     counts: Vec<u64>,
 }
@@ -95,7 +95,7 @@ pub(crate) struct LiveGlove {
 }
 
 impl LiveGlove {
-    pub fn name(&self) -> String {
+    pub(super) fn name(&self) -> String {
         format!("glove-{}", self.hand)
     }
 
@@ -126,7 +126,7 @@ impl LiveGlove {
         s + &format!(", on {}", self.spec.path)
     }
 
-    pub fn descriptor(&self) -> serde_json::Value {
+    pub(super) fn descriptor(&self) -> serde_json::Value {
         json!({
             "model": self.spec.model.as_str(),
             "hand": self.hand.as_str(),
@@ -149,7 +149,7 @@ impl LiveGlove {
 }
 
 impl<'a> Session<'a> {
-    pub fn new(
+    pub(super) fn new(
         opts: &'a CaptureOptions,
         gloves: Vec<LiveGlove>,
         rec: Option<Recorder>,
@@ -171,7 +171,9 @@ impl<'a> Session<'a> {
             },
             hands: Hands {
                 gloves,
-                skel: crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.75)),
+                skel: mocap_solve::humanoid::skeleton(
+                    &mocap_solve::humanoid::Proportions::for_height(1.75),
+                ),
                 counts: Vec::new(),
             },
             take: Takes {
@@ -189,7 +191,7 @@ impl<'a> Session<'a> {
 }
 
 impl Session<'_> {
-    pub fn say(&self, text: std::fmt::Arguments<'_>) {
+    pub(super) fn say(&self, text: std::fmt::Arguments<'_>) {
         self.say_as(&self.opts.device, text);
     }
 
@@ -201,11 +203,11 @@ impl Session<'_> {
     }
 
     /// A line on stderr whether quiet or not (a problem the user must see).
-    pub fn warn(&self, text: std::fmt::Arguments<'_>) {
+    pub(super) fn warn(&self, text: std::fmt::Arguments<'_>) {
         eprintln!("{}: {text}", self.opts.device);
     }
 
-    pub fn event(&mut self, kind: &str) {
+    pub(super) fn event(&mut self, kind: &str) {
         self.event_at(wall_ns(), kind);
     }
 
@@ -217,7 +219,7 @@ impl Session<'_> {
 
     /// The link opened a port again: a new connection with its own handshake and a new clock (the calibration
     /// is kept, the timeline forgotten). Its bytes wait for its IDENT when `verify`.
-    pub fn opened(&mut self, verify: bool) {
+    pub(super) fn opened(&mut self, verify: bool) {
         self.suit.handshake = Handshake::default();
         self.suit.pipe.new_timeline();
         self.suit.clock.reset();
@@ -237,7 +239,7 @@ impl Session<'_> {
     }
 
     /// What the link hands on: the one match over the suit's driver events and the link's news.
-    pub fn on(&mut self, seen: Seen<'_, '_>) {
+    pub(super) fn on(&mut self, seen: Seen<'_, '_>) {
         let ev = match seen {
             Seen::News(n) => return self.on_news(n),
             Seen::Event(ev) => ev,
@@ -398,7 +400,7 @@ impl Session<'_> {
 
     /// Records a calibration the solver did not have before (from the T-pose hold, or a stored one that applies
     /// to this suit), and the skeleton once per take.
-    pub fn note_calibration(&mut self) {
+    pub(super) fn note_calibration(&mut self) {
         let Some(solver) = self.suit.pipe.solver() else {
             return;
         };
@@ -444,7 +446,7 @@ impl Session<'_> {
 
     /// Takes everything the glove threads queued: raw reads to the recorder, samples through each glove's
     /// pipeline into its hand history.
-    pub fn drain_gloves(&mut self, rx: &crossbeam_channel::Receiver<GloveMsg>) {
+    pub(super) fn drain_gloves(&mut self, rx: &crossbeam_channel::Receiver<GloveMsg>) {
         while let Ok(m) = rx.try_recv() {
             match m {
                 GloveMsg::Raw {
@@ -540,7 +542,7 @@ impl Session<'_> {
     }
 
     /// Does what a sink asked (the rare control path: allocation and file work are fine here).
-    pub fn control(&mut self, c: Control) {
+    pub(super) fn control(&mut self, c: Control) {
         self.message = match c {
             Control::Calibrate => {
                 if self.suit.pipe.recalibrate(RECALIBRATE_HOLD_S) {
@@ -599,7 +601,7 @@ impl Session<'_> {
     }
 
     /// The status snapshot for the live feed.
-    pub fn live_status(&mut self, connected: bool, c: &Counters, t: &Totals) -> LiveStatus {
+    pub(super) fn live_status(&mut self, connected: bool, c: &Counters, t: &Totals) -> LiveStatus {
         let iv = self.suit.status.figures;
         let suit_state = match self.suit.pipe.solver() {
             _ if !connected => "disconnected",
@@ -667,7 +669,7 @@ impl Session<'_> {
         }
     }
 
-    pub fn state(&self, connected: bool) -> String {
+    pub(super) fn state(&self, connected: bool) -> String {
         let suit = match self.suit.pipe.solver() {
             _ if !connected => "disconnected",
             None => "waiting for the suit",

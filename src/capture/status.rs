@@ -44,7 +44,7 @@ pub(crate) struct Interval {
 }
 
 impl Status {
-    pub fn new(interval: Duration) -> Self {
+    pub(super) fn new(interval: Duration) -> Self {
         let now = Instant::now();
         Status {
             start: now,
@@ -57,23 +57,23 @@ impl Status {
         }
     }
 
-    pub fn set_offset(&mut self, offset_us: i64) {
+    pub(super) fn set_offset(&mut self, offset_us: i64) {
         self.offset_us = Some(offset_us);
     }
 
     /// Forgets the offset (the suit's clock restarted).
-    pub fn clear_offset(&mut self) {
+    pub(super) fn clear_offset(&mut self) {
         self.offset_us = None;
     }
 
     /// The host time (ns since the UNIX epoch) of a suit time, once the clock offset is known.
-    pub fn host_ns(&self, t_us: u64) -> Option<u64> {
+    pub(super) fn host_ns(&self, t_us: u64) -> Option<u64> {
         self.offset_us
             .map(|o| (t_us as i64 - o).max(0) as u64 * 1000)
     }
 
     /// Notes one sample's latency.
-    pub fn on_sample(&mut self, rx_ns: u64, t_us: u64) {
+    pub(super) fn on_sample(&mut self, rx_ns: u64, t_us: u64) {
         if let Some(host_ns) = self.host_ns(t_us) {
             if self.latencies_ms.len() < self.latencies_ms.capacity() {
                 self.latencies_ms
@@ -82,12 +82,12 @@ impl Status {
         }
     }
 
-    pub fn due(&self, now: Instant) -> bool {
+    pub(super) fn due(&self, now: Instant) -> bool {
         now.saturating_duration_since(self.last) >= self.interval
     }
 
     /// Formats the line for the interval that ends now and starts the next one.
-    pub fn line(&mut self, now: Instant, c: &Counters, state: &str) -> String {
+    pub(super) fn line(&mut self, now: Instant, c: &Counters, state: &str) -> String {
         let dt = now
             .saturating_duration_since(self.last)
             .as_secs_f64()

@@ -183,7 +183,7 @@ fn parsed_opt<'de, D: Deserializer<'de>, T: std::str::FromStr<Err = String>>(
 impl StudioConfig {
     /// Reads and checks a config file; relative paths in it become relative to its folder.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text = crate::files::read_text(path, crate::files::MAX_TOML_BYTES)?;
+        let text = crate::formats::files::read_text(path, crate::formats::files::MAX_TOML_BYTES)?;
         let mut cfg = Self::parse(&text).map_err(|e| anyhow::anyhow!("{}{e}", path.display()))?;
         let base = path.parent().unwrap_or(Path::new(""));
         cfg.resolve_paths(base);
@@ -252,6 +252,8 @@ impl StudioConfig {
         };
         let exo = match (&args.exo, &self.devices.exo) {
             (Some(p), _) | (None, Some(p)) => p.clone(),
+            // `--from-ros2` takes its poses from the network: no suit.
+            (None, None) if args.from_ros2.is_some() => String::new(),
             (None, None) if args.config.is_some() => {
                 bail!("no suit port: give --exo PORT or `exo = \"PORT\"` under [devices] in the config")
             }
@@ -417,7 +419,7 @@ pub fn run_plan(args: &RunArgs, given: &Given) -> anyhow::Result<RunPlan> {
 
 /// Loads the plan's stored calibration, if it names one (into `stored`).
 pub fn load_stored(plan: &mut RunPlan) -> anyhow::Result<()> {
-    let stored = crate::cli::load_calibration(plan.calibration.as_deref())?;
+    let stored = crate::offline::load_calibration(plan.calibration.as_deref())?;
     plan.stored = crate::capture::Calibrations {
         body: stored.body,
         gloves: stored.gloves,

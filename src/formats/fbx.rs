@@ -92,7 +92,7 @@ impl FbxOptions {
     }
 
     /// A glTF character's units with its skinned meshes bound to `bvh`'s joints (the character's skeleton as
-    /// [`crate::export::character_bvh`] writes it); weights on joints the BVH left out are dropped (and named).
+    /// [`crate::offline::export::character_bvh`] writes it); weights on joints the BVH left out are dropped (and named).
     pub fn character_with_meshes(
         c: &crate::formats::character::Character,
         bvh: &Bvh,

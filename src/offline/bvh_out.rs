@@ -4,7 +4,7 @@
 //! ties to even), so the text is byte for byte [`Bvh::write`]'s at a fraction of the cost.
 //!
 //! [`Plan`]: super::export::Plan
-//! [`Bvh::write`]: crate::bvh::Bvh::write
+//! [`Bvh::write`]: crate::formats::bvh::Bvh::write
 
 use super::export::{BvhLayout, TimedPose};
 use anyhow::Context;

@@ -4,13 +4,13 @@
 
 use super::export::TimedPose;
 use super::replay::{progress_bar, rate_of, resolve, take_frames, PROGRESS_EVERY};
-use crate::bonemap::{BoneMap, MappingFile};
-use crate::bvh::Bvh;
-use crate::character::Character;
+use crate::formats::bvh::Bvh;
+use crate::formats::character::Character;
 use crate::recording::Take;
+use crate::retarget::bonemap::{BoneMap, MappingFile};
 use crate::retarget::{CharacterIk, CharacterPose, QualityMeter, QualityReport, Retargeter};
-use crate::skeleton::Skeleton;
 use anyhow::{bail, Context};
+use mocap_solve::skeleton::Skeleton;
 use std::path::Path;
 
 /// A character and the humanoid mapped onto it.
@@ -112,8 +112,9 @@ pub fn retarget_motion(
         .file_stem()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let m = crate::motion::from_bvh(&bvh, &name, crate::motion::Hinges::default())
-        .with_context(|| format!("{}: not usable as humanoid motion", motion.display()))?;
+    let m =
+        crate::retarget::motion::from_bvh(&bvh, &name, crate::retarget::motion::Hinges::default())
+            .with_context(|| format!("{}: not usable as humanoid motion", motion.display()))?;
     let mut frames = Vec::with_capacity(m.frames());
     for f in 0..m.frames() {
         let mut p = TimedPose {
@@ -122,7 +123,7 @@ pub fn retarget_motion(
             host_ns: None,
             flags: 0,
             root: m.root[f],
-            local: [glam::Quat::IDENTITY; crate::solver::BONES],
+            local: [glam::Quat::IDENTITY; mocap_solve::solver::BONES],
             feet: 0,
         };
         m.local(f, &mut p.local);

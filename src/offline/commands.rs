@@ -7,7 +7,7 @@
 //! What still reads the whole take into memory: `--out` (a copy of the take), `--character`, FBX (written
 //! from a whole [`Bvh`]) and takes with gloves (each glove is solved whole, then joined to the body).
 //!
-//! [`Bvh`]: crate::bvh::Bvh
+//! [`Bvh`]: crate::formats::bvh::Bvh
 
 use super::bvh_out::BvhStream;
 use super::character::{load_character, retarget_and_write};
@@ -17,10 +17,10 @@ use super::replay::{
     take_frames, timed_poses, StoredCalibration, TakeHead,
 };
 use super::spill::Spill;
-use crate::pipeline;
 use crate::recording::{self, Take, TakeMessage, TakeVisitor, TakeWriter, Topic};
-use crate::skeleton::Skeleton;
 use anyhow::{bail, Context};
+use mocap_solve::pipeline;
+use mocap_solve::skeleton::Skeleton;
 use std::path::Path;
 
 /// `mocapd replay`: what to do with the re-solved take.
@@ -41,14 +41,14 @@ pub fn replay(path: &Path, req: ReplayRequest<'_>) -> anyhow::Result<()> {
     // Every input is read before the replay starts, so a bad one fails with nothing else printed.
     let mut format = None;
     if let (None, Some(e)) = (req.character, req.export) {
-        format = Some(crate::outfile::check(
+        format = Some(crate::formats::outfile::check(
             e,
-            crate::outfile::TAKE_EXPORT,
+            crate::formats::outfile::TAKE_EXPORT,
             "--export",
         )?);
     }
     if let Some(o) = req.out {
-        crate::outfile::check(o, crate::outfile::TAKE, "--out")?;
+        crate::formats::outfile::check(o, crate::formats::outfile::TAKE, "--out")?;
     }
     let calibration = load_calibration(req.calibration)?;
     let loaded = match (req.character, req.export) {
@@ -204,13 +204,15 @@ pub fn write_poses(
     out: &Path,
 ) -> anyhow::Result<()> {
     anyhow::ensure!(!poses.is_empty(), "no poses to export");
-    if crate::outfile::check(out, crate::outfile::TAKE_EXPORT, "the export")? == "fbx" {
+    if crate::formats::outfile::check(out, crate::formats::outfile::TAKE_EXPORT, "the export")?
+        == "fbx"
+    {
         let bvh = export::to_bvh(skel, poses, rate)?;
         let name = out
             .file_stem()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        crate::fbx::write(&bvh, &crate::fbx::FbxOptions::metres(), &name, out)?;
+        crate::formats::fbx::write(&bvh, &crate::formats::fbx::FbxOptions::metres(), &name, out)?;
         eprintln!(
             "{}: {} frames at {rate} Hz",
             out.display(),
@@ -347,7 +349,8 @@ pub fn take_poses(
 
 /// `mocapd export TAKE --out OUT`: the recorded poses (or, without them, the re-solved ones) as BVH or FBX.
 pub fn export_take(path: &Path, out: &Path) -> anyhow::Result<()> {
-    let format = crate::outfile::check(out, crate::outfile::TAKE_EXPORT, "--out")?;
+    let format =
+        crate::formats::outfile::check(out, crate::formats::outfile::TAKE_EXPORT, "--out")?;
     let head = TakeHead::read(path)?;
     let skeleton = head.take.skeleton.as_ref();
     if format == "bvh" && head.solved > 0 && skeleton.is_some() {
@@ -404,14 +407,14 @@ pub fn eval_take(path: &Path, json: bool) -> anyhow::Result<()> {
         None => resolve(&take, None).with_context(|| format!("{}", path.display()))?,
     };
     let desc = r.descriptor.context("no descriptor in the take")?;
-    let layout = crate::layout::SuitLayout::from_descriptor(&desc);
+    let layout = mocap_solve::layout::SuitLayout::from_descriptor(&desc);
     let from = take
         .meta
         .as_ref()
         .and_then(|m| m.get("clip_start_seq"))
         .and_then(|v| v.as_u64())
         .unwrap_or(0);
-    let solved: Vec<(u64, glam::Vec3, [glam::Quat; crate::solver::BONES])> =
+    let solved: Vec<(u64, glam::Vec3, [glam::Quat; mocap_solve::solver::BONES])> =
         poses.iter().map(|p| (p.seq, p.root, p.local)).collect();
     let mut report = super::eval::evaluate(&solved, &take.truth, &layout, from);
     report.hands = super::eval::evaluate_hands(&take.hand_truth, &r.gloves);
@@ -446,8 +449,8 @@ pub fn glove_synth(
     }
     let mut gs = super::synth::GloveSynth::new(model);
     gs.full_scale = full_scale;
-    gs.left = left.map(crate::leap::load).transpose()?;
-    gs.right = right.map(crate::leap::load).transpose()?;
+    gs.left = left.map(crate::formats::leap::load).transpose()?;
+    gs.right = right.map(crate::formats::leap::load).transpose()?;
     Ok(Some(gs))
 }
 
@@ -461,7 +464,7 @@ pub fn synth_take(
     gloves: Option<super::synth::GloveSynth>,
 ) -> anyhow::Result<()> {
     use super::synth::{self, SynthOptions};
-    let bvh = crate::bvh::Bvh::from_path(motion)?;
+    let bvh = crate::formats::bvh::Bvh::from_path(motion)?;
     if rate == 0 || rate > 1000 {
         bail!("--rate {rate}: the suit streams at 1..1000 Hz");
     }
@@ -500,7 +503,7 @@ pub fn synth_take(
             g.clip
         );
     }
-    crate::outfile::check(out, crate::outfile::TAKE, "--out")?;
+    crate::formats::outfile::check(out, crate::formats::outfile::TAKE, "--out")?;
     synth::write_take(&s, out, &command)?;
     let bytes: usize = s.chunks.iter().map(|c| c.1.len()).sum();
     eprintln!(

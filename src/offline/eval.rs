@@ -6,41 +6,19 @@
 //! solver can beat. Root: the solved Hips trajectory against the true one, after aligning their horizontal
 //! start, as RMS, max and final error and as a share of the distance travelled.
 
-use crate::humanoid::{self, Proportions};
-use crate::layout::SuitLayout;
 use crate::recording::PoseRecord;
-use crate::skeleton::{angle_between, Skeleton};
-use crate::solver::BONES;
-use crate::stages;
 use glam::{Quat, Vec3};
+use mocap_solve::humanoid::{self, Proportions};
+use mocap_solve::layout::SuitLayout;
+use mocap_solve::skeleton::{angle_between, Skeleton};
+use mocap_solve::solver::BONES;
+use mocap_solve::stages;
 use serde::Serialize;
 
 mod hands;
 pub use hands::{evaluate_hands, hand_text, FingerReport, HandReport, QuantityReport};
 
-/// Error statistics in degrees.
-#[derive(Debug, Clone, Copy, Serialize, Default)]
-pub struct Stats {
-    pub mean: f32,
-    pub p95: f32,
-    pub max: f32,
-}
-
-impl Stats {
-    pub fn of(mut v: Vec<f32>) -> Stats {
-        if v.is_empty() {
-            return Stats::default();
-        }
-        v.sort_by(f32::total_cmp);
-        let mean = v.iter().sum::<f32>() / v.len() as f32;
-        let p95 = v[((v.len() - 1) as f32 * 0.95).round() as usize];
-        Stats {
-            mean,
-            p95,
-            max: *v.last().expect("non-empty"),
-        }
-    }
-}
+pub use mocap_solve::stats::Stats;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct BoneReport {

@@ -2,7 +2,7 @@
 //! joint frames, Y up, metres, on a uniform timeline at the take's sample rate.
 //!
 //! The timeline ([`timeline`]): a take is one or more segments, split where the timeline restarts (a pose flagged
-//! [`crate::solver::FLAG_GAP`]: a reconnect, a suit reboot, a gap beyond `max_fill`; or a suit clock that goes
+//! [`mocap_solve::solver::FLAG_GAP`]: a reconnect, a suit reboot, a gap beyond `max_fill`; or a suit clock that goes
 //! back). Within a segment the suit's clock places the poses (it is the accurate one); each segment starts at its
 //! host receive time (the take's log times: the earliest `host − suit` offset of its poses), snapped to the frame
 //! grid, so the file is as long as the take really was and every pose sits at its real time within one frame.
@@ -15,11 +15,11 @@
 //! segment), then the frames are made as the poses arrive a second time ([`Resampler`]: two poses held), so
 //! an export's memory does not grow with the take ([`super::bvh_out`] writes them).
 
-use crate::bvh::{Bvh, BvhJoint, Channel};
+use crate::formats::bvh::{Bvh, BvhJoint, Channel};
 use crate::recording::PoseRecord;
-use crate::skeleton::Skeleton;
-use crate::solver::{SolvedPose, BONES, FLAG_GAP};
 use glam::{Quat, Vec3};
+use mocap_solve::skeleton::Skeleton;
+use mocap_solve::solver::{SolvedPose, BONES, FLAG_GAP};
 
 /// A pose of a take on its way to a file: a recorded (`/pose/solved`) or re-solved pose, and each frame of the
 /// uniform timeline made from them (the one pose type from take to BVH).
@@ -456,7 +456,7 @@ impl BvhLayout {
             let j = &self.header.joints[self.position[ji]];
             let o = j.channel_offset + j.channels.len() - 3;
             let p3 = prev.map(|p| [p[o], p[o + 1], p[o + 2]]);
-            row[o..o + 3].copy_from_slice(&crate::bvh::quat_to_euler(*q, order, p3));
+            row[o..o + 3].copy_from_slice(&crate::formats::bvh::quat_to_euler(*q, order, p3));
         }
     }
 }
@@ -480,12 +480,12 @@ pub fn to_bvh(skel: &Skeleton, poses: &[TimedPose], rate_hz: f64) -> anyhow::Res
     Ok(bvh)
 }
 
-pub use super::character_bvh::{character_bvh, CharacterBvhInfo};
+pub use crate::formats::character_bvh::{character_bvh, CharacterBvhInfo};
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::humanoid::{self, Proportions};
+    use mocap_solve::humanoid::{self, Proportions};
 
     /// Timeline cases at 100 Hz (10 ms frames): each pose is (suit µs, host ms, restart); the frames' sources
     /// as the pose each frame comes from (`a`, or `a→b` while blending; `=a` marks a held pose).

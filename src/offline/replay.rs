@@ -7,12 +7,12 @@
 //! memory that does not grow with the take.
 
 use super::export::TimedPose;
-use crate::pipeline::{self, HostClock, SuitPipeline};
 use crate::recording::{Take, TakeMessage, TakeVisitor, Topic};
-use crate::solver::{Calibration, SolvedPose, SolverConfig};
 use anyhow::Context;
 use mocap_drivers::exo1::{Descriptor, DriverConfig, DriverEvent, ExoDriver};
 use mocap_drivers::{Transport, TransportError};
+use mocap_solve::pipeline::{self, HostClock, SuitPipeline};
+use mocap_solve::solver::{Calibration, SolvedPose, SolverConfig};
 use std::path::Path;
 use std::time::Duration;
 
@@ -27,7 +27,7 @@ pub const SUIT_DEVICE: &str = "exo";
 #[derive(Debug, Clone, Default)]
 pub struct StoredCalibration {
     pub body: Option<Calibration>,
-    pub gloves: Vec<crate::gloves::GloveCalibration>,
+    pub gloves: Vec<mocap_solve::gloves::GloveCalibration>,
 }
 
 /// Reads a stored calibration file (see [`StoredCalibration`]).
@@ -35,7 +35,7 @@ pub fn load_calibration(path: Option<&Path>) -> anyhow::Result<StoredCalibration
     let Some(p) = path else {
         return Ok(StoredCalibration::default());
     };
-    let text = crate::files::read_text(p, crate::files::MAX_JSON_BYTES)?;
+    let text = crate::formats::files::read_text(p, crate::formats::files::MAX_JSON_BYTES)?;
     parse_calibration(&text).with_context(|| format!("{}", p.display()))
 }
 
@@ -44,7 +44,7 @@ pub fn parse_calibration(text: &str) -> anyhow::Result<StoredCalibration> {
     let v: serde_json::Value = serde_json::from_str(text).context("not JSON")?;
     if v.get("zeros").is_none() {
         if let Some(g) = v.get("gloves") {
-            let gloves: Vec<crate::gloves::GloveCalibration> =
+            let gloves: Vec<mocap_solve::gloves::GloveCalibration> =
                 serde_json::from_value(g.clone()).context("not a glove calibration")?;
             for g in &gloves {
                 g.validate().context("not a usable glove calibration")?;
@@ -125,7 +125,7 @@ pub fn solver_config(take: &Take, stored: StoredCalibration) -> SolverConfig {
 }
 
 /// The performer profile recorded in a take (body measurements an operator entered), if any.
-pub fn performer_of(take: &Take) -> Option<crate::humanoid::Proportions> {
+pub fn performer_of(take: &Take) -> Option<mocap_solve::humanoid::Proportions> {
     let v = take.meta.as_ref()?.get("performer")?;
     serde_json::from_value(v.clone()).ok()
 }
@@ -336,7 +336,7 @@ pub struct SuitSummary {
     pub poses: u64,
     pub descriptor: Option<Descriptor>,
     pub calibration: Option<Calibration>,
-    pub skeleton: Option<crate::skeleton::Skeleton>,
+    pub skeleton: Option<mocap_solve::skeleton::Skeleton>,
     pub driver: mocap_drivers::DriverStats,
 }
 
@@ -352,7 +352,7 @@ impl SuitStream {
     }
 
     /// The suit's solver, once a descriptor arrived.
-    pub fn solver(&self) -> Option<&crate::solver::Solver> {
+    pub fn solver(&self) -> Option<&mocap_solve::solver::Solver> {
         self.pipe.solver()
     }
 

@@ -3,9 +3,9 @@
 //! neither pass holds more than one pose. A temporary file of fixed-size records, removed when dropped.
 
 use super::export::TimedPose;
-use crate::solver::BONES;
 use anyhow::Context;
 use glam::{Quat, Vec3};
+use mocap_solve::solver::BONES;
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::PathBuf;
@@ -14,7 +14,7 @@ use std::path::PathBuf;
 const RECORD: usize = 8 + 8 + 8 + 4 + 1 + 12 + BONES * 16;
 
 /// A temporary file of poses (see the module docs).
-pub struct Spill {
+pub(super) struct Spill {
     path: PathBuf,
     out: Option<BufWriter<File>>,
     len: u64,
@@ -23,7 +23,7 @@ pub struct Spill {
 
 impl Spill {
     /// A new, empty spill file in the system's temporary folder.
-    pub fn new() -> anyhow::Result<Spill> {
+    pub(super) fn new() -> anyhow::Result<Spill> {
         static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
         let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let path =
@@ -43,11 +43,11 @@ impl Spill {
         })
     }
 
-    pub fn is_empty(&self) -> bool {
+    pub(super) fn is_empty(&self) -> bool {
         self.len == 0
     }
 
-    pub fn push(&mut self, p: &TimedPose) -> anyhow::Result<()> {
+    pub(super) fn push(&mut self, p: &TimedPose) -> anyhow::Result<()> {
         let b = &mut self.buf;
         b.clear();
         b.extend_from_slice(&p.seq.to_le_bytes());
@@ -73,7 +73,7 @@ impl Spill {
     }
 
     /// Every pose written, in order, to `each`.
-    pub fn read(
+    pub(super) fn read(
         &mut self,
         each: &mut dyn FnMut(TimedPose) -> anyhow::Result<()>,
     ) -> anyhow::Result<()> {

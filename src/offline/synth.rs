@@ -1,6 +1,6 @@
 //! The synthesizer: the byte stream a real EXO-1 suit would send if its wearer performed a motion clip.
 //!
-//! The clip becomes humanoid motion ([`crate::motion`]), a T-pose hold and a short settle into the clip's first
+//! The clip becomes humanoid motion ([`crate::retarget::motion`]), a T-pose hold and a short settle into the clip's first
 //! frame are put in front, and every sample is decomposed into the suit's stage angles relative to what the
 //! host will reconstruct for the parent bone (so measurement error never accumulates down a chain, as with a
 //! real exoskeleton whose encoders sit between its links). Random per-channel zeros, 14-bit quantisation,
@@ -8,15 +8,15 @@
 //! that opens the port, sends HELLO and START: boot LOG and IDENT, IDENT and CHANNELs, ACK, then SAMPLEs with a
 //! STATUS every second. The ground truth (the motion the bytes came from) goes into the take beside them.
 
-use crate::humanoid::{self, idx};
-use crate::layout::{descriptor_json, SuitLayout};
-use crate::motion::{self, HumanoidMotion};
 use crate::recording::{self, TakeWriter};
-use crate::solver::{body_positions, contact_points, BONES};
-use crate::stages;
+use crate::retarget::motion::{self, HumanoidMotion};
 use anyhow::Context;
 use glam::{Quat, Vec3};
 use mocap_drivers::exo1::{encode, Ack, Descriptor, Message, Sample, Status, MAX_CHANNELS};
+use mocap_solve::humanoid::{self, idx};
+use mocap_solve::layout::{descriptor_json, SuitLayout};
+use mocap_solve::solver::{body_positions, contact_points, BONES};
+use mocap_solve::stages;
 use serde_json::json;
 
 /// Most samples one synthesized take holds (73 minutes at 240 Hz): the truth and the byte stream
@@ -127,7 +127,7 @@ fn smoothstep(x: f32) -> f32 {
 
 /// Synthesizes a suit session from a motion clip.
 pub fn synthesize(
-    bvh: &crate::bvh::Bvh,
+    bvh: &crate::formats::bvh::Bvh,
     clip_name: &str,
     opts: &SynthOptions,
 ) -> anyhow::Result<SynthOutput> {
@@ -426,7 +426,7 @@ pub fn synthesize(
 }
 
 /// Length of a bone on a skeleton: the offset of its primary child.
-pub fn bone_length(s: &crate::skeleton::Skeleton, bone: usize) -> f32 {
+pub fn bone_length(s: &mocap_solve::skeleton::Skeleton, bone: usize) -> f32 {
     s.joints()[bone].tail.length()
 }
 

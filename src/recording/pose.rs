@@ -7,10 +7,10 @@ use anyhow::{bail, Result};
 use glam::{Quat, Vec3};
 
 /// `flags` bit 0: the pose was filled in (interpolated) rather than solved from a fresh sample.
-pub const POSE_FLAG_FILLED: u32 = crate::solver::FLAG_FILLED;
+pub const POSE_FLAG_FILLED: u32 = mocap_solve::solver::FLAG_FILLED;
 /// `flags` bit 1: the timeline restarts at this pose (reconnect, suit reboot, or a gap too long to fill); `/events`
 /// says why.
-pub const POSE_FLAG_GAP: u32 = crate::solver::FLAG_GAP;
+pub const POSE_FLAG_GAP: u32 = mocap_solve::solver::FLAG_GAP;
 /// Bytes before the rotations: seq 8 + t_us 8 + flags 4 + root 12 + n 2.
 pub const POSE_HEADER_LEN: usize = 34;
 const ROTATION_LEN: usize = 16;

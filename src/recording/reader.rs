@@ -24,15 +24,15 @@ use super::{
 };
 
 mod op {
-    pub const HEADER: u8 = 0x01;
-    pub const FOOTER: u8 = 0x02;
-    pub const SCHEMA: u8 = 0x03;
-    pub const CHANNEL: u8 = 0x04;
-    pub const MESSAGE: u8 = 0x05;
-    pub const CHUNK: u8 = 0x06;
-    pub const STATISTICS: u8 = 0x0B;
-    pub const METADATA: u8 = 0x0C;
-    pub const DATA_END: u8 = 0x0F;
+    pub(super) const HEADER: u8 = 0x01;
+    pub(super) const FOOTER: u8 = 0x02;
+    pub(super) const SCHEMA: u8 = 0x03;
+    pub(super) const CHANNEL: u8 = 0x04;
+    pub(super) const MESSAGE: u8 = 0x05;
+    pub(super) const CHUNK: u8 = 0x06;
+    pub(super) const STATISTICS: u8 = 0x0B;
+    pub(super) const METADATA: u8 = 0x0C;
+    pub(super) const DATA_END: u8 = 0x0F;
 }
 
 /// Opcode byte plus u64 length.

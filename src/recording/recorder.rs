@@ -7,12 +7,16 @@
 //! small backlog on the capture side and go out first when the queue has room. Messages are fixed-size, so the
 //! per-sample path does not allocate. The writer thread flushes every [`FLUSH_EVERY`] (a killed daemon leaves
 //! recoverable chunks) and finishes the take when the capture side hangs up (Ctrl-C leaves an indexed file).
+//!
+//! Besides the take's own channels, each solved pose can go out on more channels encoded on the writer thread
+//! ([`PoseChannels`]: the ROS 2 channels of `ros2::take`, given by the capture that starts the recorder, so this
+//! layer knows nothing of ROS 2).
 
 use crate::recording::{self, DeviceChannels, TakeSummary, TakeWriter};
-use crate::solver::{SolvedPose, BONES};
 use anyhow::Context;
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
 use glam::{Quat, Vec3};
+use mocap_solve::solver::{SolvedPose, BONES};
 use serde_json::json;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -83,6 +87,20 @@ pub struct Recorder {
     thread: Option<JoinHandle<anyhow::Result<TakeSummary>>>,
 }
 
+/// More channels for each solved pose, encoded on the writer thread (never on the capture thread): told the
+/// performer's skeleton (the take's `/skeleton`) and name (`/meta` `performer_name`) as they are recorded.
+pub trait PoseChannels: Send {
+    fn set_skeleton(&mut self, s: &mocap_solve::skeleton::Skeleton);
+    fn set_performer(&mut self, name: &str);
+    fn write(
+        &mut self,
+        w: &mut TakeWriter,
+        time_ns: u64,
+        root: Vec3,
+        local: &[Quat; BONES],
+    ) -> anyhow::Result<()>;
+}
+
 impl Recorder {
     /// Starts the writer thread for a take with one device.
     pub fn spawn(
@@ -100,7 +118,16 @@ impl Recorder {
         writer: TakeWriter,
         devices: &[(&str, &str, &str)],
     ) -> anyhow::Result<Self> {
-        Self::spawn_inner(writer, devices, QUEUE_CAPACITY, None)
+        Self::spawn_inner(writer, devices, QUEUE_CAPACITY, None, None)
+    }
+
+    /// As [`spawn_devices`](Self::spawn_devices), each solved pose also written on `channels`' channels.
+    pub fn spawn_devices_with(
+        writer: TakeWriter,
+        devices: &[(&str, &str, &str)],
+        channels: Box<dyn PoseChannels>,
+    ) -> anyhow::Result<Self> {
+        Self::spawn_inner(writer, devices, QUEUE_CAPACITY, None, Some(channels))
     }
 
     /// As [`spawn`](Self::spawn), with a queue capacity and, for tests, a gate the writer thread waits on before
@@ -114,7 +141,7 @@ impl Recorder {
         capacity: usize,
         gate: Option<Receiver<()>>,
     ) -> anyhow::Result<Self> {
-        Self::spawn_inner(writer, &[(device, driver, port)], capacity, gate)
+        Self::spawn_inner(writer, &[(device, driver, port)], capacity, gate, None)
     }
 
     fn spawn_inner(
@@ -122,6 +149,7 @@ impl Recorder {
         devices: &[(&str, &str, &str)],
         capacity: usize,
         gate: Option<Receiver<()>>,
+        channels: Option<Box<dyn PoseChannels>>,
     ) -> anyhow::Result<Self> {
         if devices.is_empty() || devices.len() > usize::from(u8::MAX) {
             anyhow::bail!("a take records 1..=255 devices");
@@ -140,7 +168,7 @@ impl Recorder {
                     let _ = g.recv();
                 }
                 // On a write error the thread ends: the queue hangs up, so every later record counts as dropped.
-                let r = writer_main(writer, dev, rx);
+                let r = writer_main(writer, dev, rx, channels);
                 if let Err(e) = &r {
                     let _ = failed.set(format!("{e:#}"));
                 }
@@ -319,14 +347,13 @@ fn writer_main(
     mut w: TakeWriter,
     dev: Vec<DeviceChannels>,
     rx: Receiver<Record>,
+    mut ros: Option<Box<dyn PoseChannels>>,
 ) -> anyhow::Result<TakeSummary> {
     let mut next_flush = Instant::now() + FLUSH_EVERY;
     let mut skeleton = false;
     let mut held: Vec<Record> = Vec::new();
     // `/tf` needs the performer skeleton's offsets: from the take's `/skeleton`, else the template's.
-    let mut tf = crate::foxglove::TfEncoder::template();
-    // The ROS 2 channels: the performer from `/meta`, the skeleton from `/skeleton`.
-    let mut ros = crate::ros2::take::TakeEncoder::default();
+    let mut tf = crate::formats::foxglove::TfEncoder::template();
     loop {
         match rx.recv_deadline(next_flush) {
             Ok(rec) => {
@@ -340,16 +367,18 @@ fn writer_main(
                     }
                     if let Record::Json { json, .. } = &rec {
                         if let Ok(s) =
-                            serde_json::from_value::<crate::skeleton::Skeleton>(json.clone())
+                            serde_json::from_value::<mocap_solve::skeleton::Skeleton>(json.clone())
                         {
-                            tf = crate::foxglove::TfEncoder::new(&s);
-                            ros.set_skeleton(&s);
+                            tf = crate::formats::foxglove::TfEncoder::new(&s);
+                            if let Some(r) = ros.as_mut() {
+                                r.set_skeleton(&s);
+                            }
                         }
                     }
-                    write(&mut w, &dev, &mut tf, &mut ros, rec)?;
+                    write(&mut w, &dev, &mut tf, ros.as_deref_mut(), rec)?;
                     skeleton = true;
                     for h in held.drain(..) {
-                        write(&mut w, &dev, &mut tf, &mut ros, h)?;
+                        write(&mut w, &dev, &mut tf, ros.as_deref_mut(), h)?;
                     }
                 } else if !skeleton && matches!(rec, Record::Pose { .. }) {
                     held.push(rec);
@@ -361,10 +390,12 @@ fn writer_main(
                     } = &rec
                     {
                         if let Some(name) = json["performer_name"].as_str() {
-                            ros.set_performer(name);
+                            if let Some(r) = ros.as_mut() {
+                                r.set_performer(name);
+                            }
                         }
                     }
-                    write(&mut w, &dev, &mut tf, &mut ros, rec)?;
+                    write(&mut w, &dev, &mut tf, ros.as_deref_mut(), rec)?;
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}
@@ -376,7 +407,7 @@ fn writer_main(
         }
     }
     for h in held {
-        write(&mut w, &dev, &mut tf, &mut ros, h)?;
+        write(&mut w, &dev, &mut tf, ros.as_deref_mut(), h)?;
     }
     w.finish()
 }
@@ -384,8 +415,8 @@ fn writer_main(
 fn write(
     w: &mut TakeWriter,
     devs: &[DeviceChannels],
-    tf: &mut crate::foxglove::TfEncoder,
-    ros: &mut crate::ros2::take::TakeEncoder,
+    tf: &mut crate::formats::foxglove::TfEncoder,
+    ros: Option<&mut (dyn PoseChannels + 'static)>,
     rec: Record,
 ) -> anyhow::Result<()> {
     let dev_of = |i: u8| {
@@ -418,7 +449,10 @@ fn write(
             )?;
             // The same pose for Foxglove, serialised here on the writer thread (never on the capture thread).
             w.write_tf(time_ns, tf.encode(time_ns, root, &local))?;
-            ros.write(w, time_ns, root, &local)
+            match ros {
+                Some(r) => r.write(w, time_ns, root, &local),
+                None => Ok(()),
+            }
         }
         Record::Descriptor { dev, time_ns, json } => {
             w.write_descriptor(dev_of(dev)?, time_ns, &json)

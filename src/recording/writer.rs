@@ -340,7 +340,7 @@ impl TakeWriter {
         Ok(())
     }
 
-    /// Writes one pose as `foxglove.FrameTransforms` JSON (see [`crate::foxglove`]) to `/tf`, so Foxglove and
+    /// Writes one pose as `foxglove.FrameTransforms` JSON (see [`crate::formats::foxglove`]) to `/tf`, so Foxglove and
     /// Lichtblick show the take's skeleton.
     pub fn write_tf(&mut self, time_ns: u64, json: &[u8]) -> Result<()> {
         let channel = match self.tf {
@@ -349,9 +349,9 @@ impl TakeWriter {
                 let schema = self
                     .mcap
                     .add_schema(
-                        crate::foxglove::FRAME_TRANSFORMS,
+                        crate::formats::foxglove::FRAME_TRANSFORMS,
                         "jsonschema",
-                        crate::foxglove::FRAME_TRANSFORMS_SCHEMA.as_bytes(),
+                        crate::formats::foxglove::FRAME_TRANSFORMS_SCHEMA.as_bytes(),
                     )
                     .map_err(|e| self.error("write /tf", e.into()))?;
                 let meta = BTreeMap::from([(
@@ -360,7 +360,12 @@ impl TakeWriter {
                 )]);
                 let id = self
                     .mcap
-                    .add_channel(schema, crate::foxglove::TOPIC_TF, JSON_ENCODING, &meta)
+                    .add_channel(
+                        schema,
+                        crate::formats::foxglove::TOPIC_TF,
+                        JSON_ENCODING,
+                        &meta,
+                    )
                     .map_err(|e| self.error("write /tf", e.into()))?;
                 self.tf = Some(id);
                 id
@@ -508,7 +513,7 @@ fn now_rfc3339() -> (String, u128) {
 }
 
 /// Seconds since the UNIX epoch as UTC `[year, month, day, hour, minute, second]` (proleptic Gregorian).
-pub fn civil_utc(secs: u64) -> [i64; 6] {
+pub(super) fn civil_utc(secs: u64) -> [i64; 6] {
     let (days, rem) = ((secs / 86_400) as i64, (secs % 86_400) as i64);
     // Howard Hinnant's civil_from_days.
     let z = days + 719_468;

@@ -19,11 +19,11 @@
 
 use super::rig::{limit_excess, Rig, LIMIT_TOLERANCE};
 use super::{CharacterPose, IkStats, LimitsInfo, Pivot, RetargetInput, Retargeter};
-use crate::eval::Stats;
 use crate::formats::character::{Character, CharacterSource};
 use glam::{Mat4, Vec3};
 use mocap_solve::humanoid::{idx, BONES};
 use mocap_solve::skeleton::Pose;
+use mocap_solve::stats::Stats;
 use serde::Serialize;
 use std::fmt::Write as _;
 

@@ -17,9 +17,9 @@ pub mod source;
 pub mod take;
 pub mod urdf;
 
-use crate::humanoid::BONES;
 use crate::sinks::body::Body;
 use glam::{EulerRot, Quat, Vec3};
+use mocap_solve::humanoid::BONES;
 use msg::{Header, JointState, Quaternion, TfMessage, Time, Transform, TransformStamped, Vector3};
 
 /// The namespace by default.
@@ -258,8 +258,8 @@ mod tests {
         let body = Body::template();
         let enc = Ros2Encoder::new("ana", body.clone());
         let mut local = [Quat::IDENTITY; BONES.len()];
-        local[crate::humanoid::idx::L_UPPER_ARM] = Quat::from_rotation_z(-1.0);
-        local[crate::humanoid::idx::SPINE] = Quat::from_rotation_x(0.4);
+        local[mocap_solve::humanoid::idx::L_UPPER_ARM] = Quat::from_rotation_z(-1.0);
+        local[mocap_solve::humanoid::idx::SPINE] = Quat::from_rotation_x(0.4);
         let root = Vec3::new(0.1, 0.95, 0.2);
         let mut world = [Quat::IDENTITY; BONES.len()];
         for i in 0..BONES.len() {

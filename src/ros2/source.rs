@@ -9,10 +9,10 @@
 use super::msg::{self, StringMsg, TfMessage};
 use super::sink::{latched_qos, participant, stream_qos, tf_qos};
 use super::{dds_topic, DEFAULT_PERFORMER};
-use crate::humanoid::{bone_index, BONES};
-use crate::solver::SolvedPose;
 use anyhow::Context;
 use glam::{Quat, Vec3};
+use mocap_solve::humanoid::{bone_index, BONES};
+use mocap_solve::solver::SolvedPose;
 use rustdds::no_key::DataReader;
 use rustdds::{CDRDeserializerAdapter, DomainParticipant, QosPolicies, TopicKind};
 use serde::de::DeserializeOwned;
@@ -188,8 +188,9 @@ pub fn pose_of(performer: &str, m: &TfMessage) -> Option<(u64, SolvedPose)> {
 
 /// The performer skeleton a URDF of [`super::urdf`] describes: the 1.75 m template with every bone's offset
 /// from the URDF (the publisher's calibrated limb lengths), so the sinks draw and retarget with them.
-pub fn skeleton_of_urdf(performer: &str, urdf: &str) -> crate::skeleton::Skeleton {
-    let mut s = crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.75));
+pub fn skeleton_of_urdf(performer: &str, urdf: &str) -> mocap_solve::skeleton::Skeleton {
+    let mut s =
+        mocap_solve::humanoid::skeleton(&mocap_solve::humanoid::Proportions::for_height(1.75));
     for chunk in urdf.split("<joint name=\"").skip(1) {
         let Some(name) = chunk
             .split('"')
@@ -231,7 +232,7 @@ pub struct FromRos2 {
 pub fn run_from(
     o: &FromRos2,
     sinks: crate::sinks::Sinks,
-    mut live: Option<crate::retarget::LiveRetarget>,
+    mut live: Option<crate::sinks::retarget::LiveRetarget>,
     stop: &std::sync::atomic::AtomicBool,
 ) -> anyhow::Result<()> {
     use std::sync::atomic::Ordering;
@@ -368,7 +369,8 @@ mod tests {
 
     #[test]
     fn the_urdf_gives_the_skeleton_offsets_back() {
-        let mut skel = crate::humanoid::skeleton(&crate::humanoid::Proportions::for_height(1.9));
+        let mut skel =
+            mocap_solve::humanoid::skeleton(&mocap_solve::humanoid::Proportions::for_height(1.9));
         let arm = skel.index_of("LeftLowerArm").unwrap();
         skel.joints_mut()[arm].offset *= 1.1;
         let body = Body::new(&skel);

@@ -6,11 +6,11 @@
 
 use super::msg::{self, to_cdr};
 use super::{prefix, Ros2Encoder, DEFAULT_NAMESPACE, DEFAULT_PERFORMER};
-use crate::humanoid::BONES;
 use crate::recording::TakeWriter;
 use crate::sinks::body::Body;
-use crate::skeleton::Skeleton;
 use glam::{Quat, Vec3};
+use mocap_solve::humanoid::BONES;
+use mocap_solve::skeleton::Skeleton;
 
 /// Encodes poses for [`TakeWriter::write_ros2`].
 pub struct TakeEncoder {
@@ -25,6 +25,24 @@ pub struct TakeEncoder {
 impl Default for TakeEncoder {
     fn default() -> Self {
         Self::new(DEFAULT_PERFORMER, Body::template())
+    }
+}
+
+impl crate::recording::recorder::PoseChannels for TakeEncoder {
+    fn set_skeleton(&mut self, s: &Skeleton) {
+        TakeEncoder::set_skeleton(self, s)
+    }
+    fn set_performer(&mut self, name: &str) {
+        TakeEncoder::set_performer(self, name)
+    }
+    fn write(
+        &mut self,
+        w: &mut TakeWriter,
+        time_ns: u64,
+        root: Vec3,
+        local: &[Quat; BONES.len()],
+    ) -> anyhow::Result<()> {
+        TakeEncoder::write(self, w, time_ns, root, local)
     }
 }
 

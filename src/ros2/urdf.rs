@@ -4,9 +4,9 @@
 //! mocapd's (Y up, Z forward): `/tf`'s `world` → `<performer>/root` rotation stands them up in ROS's Z-up world.
 
 use super::bones_of;
-use crate::humanoid::BONES;
 use crate::sinks::body::Body;
 use glam::{EulerRot, Quat, Vec3};
+use mocap_solve::humanoid::BONES;
 use std::fmt::Write;
 
 /// A joint angle's limits (radians): half a turn each way and a little more (the Euler angles' range, rounding).
@@ -105,7 +105,7 @@ mod tests {
         assert!(u.contains("<link name=\"ana/LeftUpperArm\">"));
         assert!(u.contains("<joint name=\"ana/LeftUpperArm_rz\""));
         // The upper arm's joint sits at the calibrated offset from the shoulder.
-        let off = body.offset[crate::humanoid::idx::L_UPPER_ARM];
+        let off = body.offset[mocap_solve::humanoid::idx::L_UPPER_ARM];
         let at = format!(
             "<parent link=\"ana/LeftShoulder\"/>\n    <child link=\"ana/LeftUpperArm_rz\"/>\n    <origin xyz=\"{}\"",
             v3(off)

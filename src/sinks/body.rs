@@ -3,10 +3,10 @@
 //! positions of a pose by forward kinematics, plus the UDP socket they send from.
 
 use super::feed::LiveFeed;
-use crate::humanoid::{self, Proportions, BONES};
-use crate::skeleton::Skeleton;
 use anyhow::Context;
 use glam::{Quat, Vec3};
+use mocap_solve::humanoid::{self, Proportions, BONES};
+use mocap_solve::skeleton::Skeleton;
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;

@@ -7,8 +7,8 @@
 //! on the rare paths (once per status interval, once per calibration); control actions go through a small
 //! bounded queue the capture loop polls with `try_recv` (full: the action is refused, the caller says so).
 
-use crate::skeleton::Skeleton;
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
+use mocap_solve::skeleton::Skeleton;
 use serde::Serialize;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};

@@ -16,17 +16,17 @@
 //! the buffers kept for `--export` and the quality figures. At the end: the quality figures, and with
 //! `--export` the character take written on the suit clock's uniform timeline (.glb, .gltf or .bvh).
 
-use crate::bonemap::{BoneMap, MappingFile};
-use crate::character::Character;
-use crate::humanoid::{self, contact_points, idx, Proportions};
+use crate::formats::character::Character;
+use crate::retarget::bonemap::{BoneMap, MappingFile};
 use crate::retarget::{
     write_character_take, CharacterIk, CharacterPose, QualityMeter, RetargetInput, Retargeter,
 };
-use crate::skeleton::{Skeleton, WorldTransform};
-use crate::solver::SolvedPose;
 use anyhow::Context;
 use crossbeam_channel::{Receiver, Sender};
 use glam::{Quat, Vec3};
+use mocap_solve::humanoid::{self, contact_points, idx, Proportions};
+use mocap_solve::skeleton::{Skeleton, WorldTransform};
+use mocap_solve::solver::SolvedPose;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -81,7 +81,7 @@ pub fn estimate_height(p: &SolvedPose) -> Option<f32> {
     let template = Proportions::for_height(1.75);
     let s = humanoid::skeleton(&template);
     let mut fk = [WorldTransform::default(); 55];
-    crate::motion::frame_fk(&s, &p.world, Vec3::ZERO, &mut fk);
+    crate::retarget::motion::frame_fk(&s, &p.world, Vec3::ZERO, &mut fk);
     let (heel, ball) = contact_points(&template);
     let lowest = [
         (idx::L_FOOT, heel),

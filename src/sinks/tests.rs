@@ -2,8 +2,8 @@
 
 use super::vmc::{to_unity_position, to_unity_rotation, FrameEncoder};
 use super::*;
-use crate::humanoid::BONES;
 use glam::{Quat, Vec3};
+use mocap_solve::humanoid::BONES;
 use rosc::{OscPacket, OscType};
 use std::time::Duration;
 

@@ -14,10 +14,10 @@
 
 use super::udp::Sender;
 use super::{Sink, SinkStats};
-use crate::humanoid::{self, Proportions, BONES};
-use crate::solver::SolvedPose;
 use anyhow::Context;
 use glam::{Quat, Vec3};
+use mocap_solve::humanoid::{self, Proportions, BONES};
+use mocap_solve::solver::SolvedPose;
 use rosc::{OscBundle, OscMessage, OscPacket, OscTime, OscType};
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::sync::atomic::{AtomicBool, Ordering};

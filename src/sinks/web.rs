@@ -16,9 +16,7 @@
 //! this listener is refused. On loopback the `Host` header must be a loopback name with our port (DNS
 //! rebinding). Tokens compare in constant time.
 
-#[allow(unreachable_pub)] // owner: capture, tightened at integration
 mod http;
-#[allow(unreachable_pub)] // owner: capture, tightened at integration
 mod protocol;
 
 pub use http::{parse_head, read_head, tokens_equal, HeadError, Policy, Request, MAX_HEAD};
@@ -27,11 +25,11 @@ pub use protocol::{client_op, message_data, ClientOp, MESSAGE_HEADER, SUBPROTOCO
 use super::feed::{Control, LiveFeed, SensorFrame};
 use super::pace::{recv_paced, Paced, Pacer, STOP_POLL};
 use super::{Sink, SinkStats};
-use crate::foxglove::{self, TfEncoder};
-use crate::recording::wall_ns;
-use crate::solver::SolvedPose;
+use crate::formats::foxglove::{self, TfEncoder};
 use anyhow::{bail, Context};
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};
+use mocap_drivers::wall_ns;
+use mocap_solve::solver::SolvedPose;
 use protocol::Channel;
 use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream, ToSocketAddrs};

@@ -2,13 +2,13 @@
 //! stream came from (the acceptance figures).
 
 use mocap_drivers::ReplayChunk;
-use mocapd::bvh::Bvh;
-use mocapd::eval::{evaluate, EvalReport};
-use mocapd::layout::SuitLayout;
-use mocapd::pipeline::replay_chunks;
+use mocap_solve::layout::SuitLayout;
+use mocap_solve::pipeline::replay_chunks;
+use mocap_solve::solver::{SolverConfig, BONES};
+use mocapd::formats::bvh::Bvh;
+use mocapd::offline::eval::{evaluate, EvalReport};
+use mocapd::offline::synth::{synthesize, SynthOptions};
 use mocapd::recording::PoseRecord;
-use mocapd::solver::{SolverConfig, BONES};
-use mocapd::synth::{synthesize, SynthOptions};
 
 use crate::support::six_channel;
 

@@ -14,21 +14,9 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-/// Imports (from → to, top-level modules) that break the rules on this branch, and who removes them. Emptied at
-/// integration.
-const ALLOWED: &[(&str, &str, &str)] = &[
-    // The domain takes clap structs (`live::run(&RunArgs)`, `SinkArgs`) and config.rs merges into them; the plan
-    // (flags over studio.toml) moves into cli/ and the domain takes it.
-    ("config", "cli", "capture"),
-    ("live", "cli", "capture"),
-    ("live", "config", "capture"),
-    // sinks/web takes the capture's `wall_ns` (`mocap_drivers::wall_ns` replaces it).
-    ("sinks", "live", "capture"),
-    // retarget's `write_character_take` calls `export::character_bvh` (one pose type from take to file, in
-    // offline/), and its quality meter takes `eval::Stats`.
-    ("retarget", "export", "offline"),
-    ("retarget", "eval", "offline"),
-];
+/// Imports (from → to, top-level modules) that break the rules, and who removes them. Empty: a new entry needs
+/// a reason and an owner, and an entry that no import matches fails the test.
+const ALLOWED: &[(&str, &str, &str)] = &[];
 
 /// The repository root.
 fn root() -> &'static Path {

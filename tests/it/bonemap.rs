@@ -4,9 +4,9 @@
 
 use crate::support::temp_dir;
 use glam::Vec3;
-use mocapd::bonemap::{BoneMap, MappedBy, CORE};
-use mocapd::character::Character;
-use mocapd::humanoid::BONES;
+use mocap_solve::humanoid::BONES;
+use mocapd::formats::character::Character;
+use mocapd::retarget::bonemap::{BoneMap, MappedBy, CORE};
 use std::path::Path;
 
 fn load(path: &str) -> Character {
@@ -290,7 +290,7 @@ fn bone_of(role: &str) -> Option<&'static str> {
 
 /// A character from the template with a convention's names.
 fn build(roles: &[Role], name: &dyn Fn(&str, &str, &str) -> String) -> Character {
-    use mocapd::character::{CharacterJoint, CharacterSource, Trs};
+    use mocapd::formats::character::{CharacterJoint, CharacterSource, Trs};
     let mut joints: Vec<CharacterJoint> = Vec::new();
     let mut index = std::collections::HashMap::new();
     for r in roles {
@@ -1022,7 +1022,7 @@ fn vrm_files_map_from_their_extension_exactly() {
 /// A walk to retarget: the performer skeleton, frames (root, local rotations), the suit's foot switches.
 struct Walk {
     name: &'static str,
-    skeleton: mocapd::skeleton::Skeleton,
+    skeleton: mocap_solve::skeleton::Skeleton,
     frames: Vec<(Vec3, [glam::Quat; 55])>,
     feet: Option<Vec<u8>>,
     dt: f64,
@@ -1032,11 +1032,16 @@ struct Walk {
 fn walks() -> &'static [Walk] {
     static W: std::sync::OnceLock<Vec<Walk>> = std::sync::OnceLock::new();
     W.get_or_init(|| {
-        let bvh = mocapd::bvh::Bvh::from_path(Path::new(&format!(
+        let bvh = mocapd::formats::bvh::Bvh::from_path(Path::new(&format!(
             "{MOTION_DIR}/cmu_max_131_01_mj_walk.bvh"
         )))
         .unwrap();
-        let m = mocapd::motion::from_bvh(&bvh, "walk", mocapd::motion::Hinges::default()).unwrap();
+        let m = mocapd::retarget::motion::from_bvh(
+            &bvh,
+            "walk",
+            mocapd::retarget::motion::Hinges::default(),
+        )
+        .unwrap();
         let mut l = [glam::Quat::IDENTITY; 55];
         let frames = (0..m.frames())
             .map(|f| {
@@ -1190,7 +1195,7 @@ fn every_humanoid_and_both_vrms_walk_with_planted_feet_within_the_limits() {
                 "glb"
             };
             let out = d.join(format!("{}.{ext}", files.len()));
-            mocapd::gltf_export::write(&c, &poses, w.dt, "walk", &out).unwrap();
+            mocapd::formats::gltf_export::write(&c, &poses, w.dt, "walk", &out).unwrap();
             files.push(out);
         }
     }
@@ -1308,7 +1313,7 @@ fn retarget_onto_a_character_missing_core_bones_fails_unless_partial() {
         stdout.contains("core bones NOT mapped: LeftShoulder"),
         "{stdout}"
     );
-    let back = mocapd::bvh::Bvh::from_path(&out).unwrap();
+    let back = mocapd::formats::bvh::Bvh::from_path(&out).unwrap();
     assert!(back.num_frames() > 100);
     // A mapping file that fills them is as good: here it maps the arms' bones onto what is left, which a
     // user may do (the hands ride on the chest).

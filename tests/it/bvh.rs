@@ -1,10 +1,10 @@
-//! Integration tests of the BVH reader/writer, FK and Euler conversion (`mocapd::bvh`).
+//! Integration tests of the BVH reader/writer, FK and Euler conversion (`mocapd::formats::bvh`).
 
 use crate::support::Rng;
 use std::path::{Path, PathBuf};
 
 use glam::{Mat3, Quat, Vec3};
-use mocapd::bvh::{euler_to_quat, quat_to_euler, Bvh, Channel};
+use mocapd::formats::bvh::{euler_to_quat, quat_to_euler, Bvh, Channel};
 
 use crate::support::six_channel;
 
@@ -701,7 +701,7 @@ fn reader_accepts_format_variants() {
     assert!(w.contains("\t\t\tEnd Site\n\t\t\t{\n\t\t\t\tOFFSET 0.000000 1.000000 0.000000\n"));
 }
 
-fn parse_err(text: &str) -> mocapd::bvh::BvhError {
+fn parse_err(text: &str) -> mocapd::formats::bvh::BvhError {
     match Bvh::parse(text) {
         Ok(b) => panic!(
             "accepted: {} joints, {} frames",

@@ -1,10 +1,10 @@
 //! The captured EXO-1 session in drivers/tests/data/captures replays into the rotations a correct host reconstructs.
 
 use mocap_drivers::ReplayChunk;
-use mocapd::humanoid;
-use mocapd::pipeline::replay_chunks;
-use mocapd::skeleton::rotation_angle;
-use mocapd::solver::SolverConfig;
+use mocap_solve::humanoid;
+use mocap_solve::pipeline::replay_chunks;
+use mocap_solve::skeleton::rotation_angle;
+use mocap_solve::solver::SolverConfig;
 
 const CAPTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/drivers/tests/data/captures");
 

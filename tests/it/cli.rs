@@ -2,7 +2,7 @@
 //! recordings, including a take that lost samples on the way.
 
 use crate::support::temp_dir;
-use mocapd::bvh::Bvh;
+use mocapd::formats::bvh::Bvh;
 use mocapd::recording::Take;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -101,10 +101,10 @@ fn lost_samples_are_filled_on_the_timeline() {
     let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let d = temp_dir("cli", "lost");
     let bvh = Bvh::from_path(Path::new(&format!("{MOTION}/cmu_max_131_01_mj_walk.bvh"))).unwrap();
-    let mut s = mocapd::synth::synthesize(
+    let mut s = mocapd::offline::synth::synthesize(
         &bvh,
         "walk",
-        &mocapd::synth::SynthOptions {
+        &mocapd::offline::synth::SynthOptions {
             seconds: Some(4.0),
             ..Default::default()
         },
@@ -121,7 +121,7 @@ fn lost_samples_are_filled_on_the_timeline() {
         !(is_sample && k > 500 && (k % 37 == 0 || (700..720).contains(&k)))
     });
     let take = d.join("lossy.mcap");
-    mocapd::synth::write_take(&s, &take, "test").unwrap();
+    mocapd::offline::synth::write_take(&s, &take, "test").unwrap();
     let out = d.join("lossy.bvh");
     let (_, e) = mocapd(&["replay", p(&take), "--export", p(&out)]);
     assert!(

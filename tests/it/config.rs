@@ -35,7 +35,7 @@ impl Rig {
         let take = Take::open(&Path::new(env!("CARGO_MANIFEST_DIR")).join(take)).unwrap();
         let dev = take.devices.iter().find(|d| d.name == "exo").unwrap();
         let (descriptor, samples) =
-            mocapd::live::suit_session(dev.raw.iter().map(|(_, b)| b.as_slice())).unwrap();
+            mocapd::capture::suit_session(dev.raw.iter().map(|(_, b)| b.as_slice())).unwrap();
         let stop = Arc::new(AtomicBool::new(false));
         let mut threads = Vec::new();
         let mut ports = Vec::new();
@@ -49,11 +49,11 @@ impl Rig {
         };
         let emulator = VirtualSuit::spawn(SerialTransport::from_tty(suit_end), samples, true, cfg);
         let mut gloves = Vec::new();
-        for g in mocapd::pipeline::glove_devices(&take)
+        for g in mocap_solve::pipeline::glove_devices(&take)
             .into_iter()
             .filter(|_| with_gloves)
         {
-            let values = Arc::new(mocapd::live::glove_session(&take, &g).unwrap());
+            let values = Arc::new(mocapd::capture::glove_session(&take, &g).unwrap());
             let (dev_end, port) = pty_pair();
             let path = serialport::SerialPort::name(&port).unwrap();
             ports.push(port);

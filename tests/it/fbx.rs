@@ -2,7 +2,7 @@
 //! `ufbx`), for every command that writes FBX. Each must see our joints, hierarchy, frame count and rate, and the
 //! joints' world positions at sampled frames must match our BVH export of the same take within 1 mm.
 
-use mocapd::bvh::Bvh;
+use mocapd::formats::bvh::Bvh;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -257,7 +257,7 @@ fn check_skin(dir: &Path, fbx: &Path, bvh: &Path, glb: &Path) {
     let meshes = b["meshes"].as_array().unwrap();
     let g = gltf::Gltf::from_slice(&std::fs::read(glb).unwrap()).unwrap();
     let blob = g.blob.clone().unwrap();
-    let character = mocapd::character::Character::load(glb).unwrap();
+    let character = mocapd::formats::character::Character::load(glb).unwrap();
     let skinned: Vec<gltf::Node<'_>> = g
         .nodes()
         .filter(|n| n.mesh().is_some() && n.skin().is_some())

@@ -4,11 +4,11 @@
 //! finger flexion error mean ≤ 3° and p95 ≤ 8° after the take calibrated itself from its opening poses.
 
 use mocap_drivers::{GloveModel, Hand};
-use mocapd::bvh::Bvh;
-use mocapd::eval::{evaluate_hands, hand_text, HandReport};
+use mocapd::formats::bvh::Bvh;
+use mocapd::offline::eval::{evaluate_hands, hand_text, HandReport};
 use mocapd::offline::resolve;
+use mocapd::offline::synth::{synthesize, write_take, GloveSynth, SynthOptions};
 use mocapd::recording::Take;
-use mocapd::synth::{synthesize, write_take, GloveSynth, SynthOptions};
 use std::path::{Path, PathBuf};
 
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/motion");
@@ -29,7 +29,7 @@ fn tmp(name: &str) -> PathBuf {
 /// Synthesizes a take with `clip` on both hands through `model`, writes and reopens it, re-solves it.
 fn run(model: GloveModel, clip: &str, seed: u64) -> Vec<HandReport> {
     let bvh = Bvh::from_path(Path::new(&format!("{DATA}/cmu_max_131_01_mj_walk.bvh"))).unwrap();
-    let hand = mocapd::leap::load(Path::new(&format!("{DATA}/hand/{clip}"))).unwrap();
+    let hand = mocapd::formats::leap::load(Path::new(&format!("{DATA}/hand/{clip}"))).unwrap();
     let mut gs = GloveSynth::new(model);
     gs.left = Some(hand.clone());
     gs.right = Some(hand.clone());
@@ -74,7 +74,8 @@ fn run(model: GloveModel, clip: &str, seed: u64) -> Vec<HandReport> {
     assert_eq!(cal.gloves.len(), 2);
     // Fingers joined to the body pose: after the opening, a finger bone of the solved pose is not at rest.
     let moved = r.poses.iter().rev().take(200).any(|p| {
-        p.local[mocapd::hand::finger_bone(Hand::Left, 1, 1)].angle_between(glam::Quat::IDENTITY)
+        p.local[mocap_solve::hand::finger_bone(Hand::Left, 1, 1)]
+            .angle_between(glam::Quat::IDENTITY)
             > 0.05
     });
     assert!(
@@ -127,7 +128,8 @@ fn every_glove_model_on_every_leap_clip_meets_the_flexion_target() {
 #[test]
 fn a_stored_glove_calibration_replays_the_same_as_the_opening() {
     let bvh = Bvh::from_path(Path::new(&format!("{DATA}/cmu_max_131_01_mj_walk.bvh"))).unwrap();
-    let hand = mocapd::leap::load(Path::new(&format!("{DATA}/hand/leap_grab.json"))).unwrap();
+    let hand =
+        mocapd::formats::leap::load(Path::new(&format!("{DATA}/hand/leap_grab.json"))).unwrap();
     let mut gs = GloveSynth::new(GloveModel::CyberGlove22);
     gs.right = Some(hand);
     let opts = SynthOptions {
@@ -142,7 +144,7 @@ fn a_stored_glove_calibration_replays_the_same_as_the_opening() {
     let first = resolve(&take, None).unwrap();
     let cal = first.calibration.clone().unwrap();
     // Through JSON, as `--calibration FILE` reads it.
-    let cal = mocapd::solver::Calibration::from_json(&cal.to_json()).unwrap();
+    let cal = mocap_solve::solver::Calibration::from_json(&cal.to_json()).unwrap();
     assert_eq!(cal.gloves.len(), 1);
     let second = resolve(&take, Some(cal)).unwrap();
     let g1 = &first.gloves[0];
@@ -164,9 +166,9 @@ fn a_stored_glove_calibration_replays_the_same_as_the_opening() {
 
 #[test]
 fn an_inverted_sensor_and_a_take_without_spread_still_calibrate() {
-    use mocapd::gloves::{solve, GloveCalibration, SensorPhysics};
-    use mocapd::hand::HandAngles;
-    let mut rng = mocapd::synth::Rng::new(5);
+    use mocap_solve::gloves::{solve, GloveCalibration, SensorPhysics};
+    use mocap_solve::hand::HandAngles;
+    let mut rng = mocapd::offline::synth::Rng::new(5);
     let model = GloveModel::FiveDt14;
     let mut ph = SensorPhysics::random(model, 4095, &mut rng);
     // Invert every sensor: open reads high, the fist low.

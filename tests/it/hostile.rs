@@ -267,9 +267,9 @@ fn hostile_bvh() -> Vec<(String, Vec<u8>)> {
     }
     // A cut that leaves a complete file (the last newline) is not hostile.
     v.extend(
-        cuts(&good)
-            .into_iter()
-            .filter(|(_, b)| mocapd::bvh::Bvh::parse(&String::from_utf8_lossy(b)).is_err()),
+        cuts(&good).into_iter().filter(|(_, b)| {
+            mocapd::formats::bvh::Bvh::parse(&String::from_utf8_lossy(b)).is_err()
+        }),
     );
     v
 }
@@ -968,7 +968,7 @@ const MESH_BAD_POSITION: &str = r#"{"asset":{"version":"2.0"},"scenes":[{"nodes"
 
 #[test]
 fn fuzz_gltf_mesh_position_out_of_range() {
-    let e = mocapd::character::Character::from_gltf_bytes(
+    let e = mocapd::formats::character::Character::from_gltf_bytes(
         MESH_BAD_POSITION.as_bytes(),
         Path::new("x.gltf"),
     )
@@ -995,7 +995,7 @@ fn fuzz_leap_clip_at_nan_time() {
             "pointables": (0..5).map(finger).collect::<Vec<_>>()})
     };
     let doc = serde_json::json!({"metadata": {"formatVersion": 1}, "frames": [frame(2e6), frame(0.0), frame(1e6)]});
-    let clip = mocapd::leap::parse(&doc, "nan").expect("a clip");
+    let clip = mocapd::formats::leap::parse(&doc, "nan").expect("a clip");
     assert_eq!(clip.duration(), 2.0);
     for t in [f64::NAN, -1.0, 0.0, 0.5, 1.5, 2.0, 9.0, f64::INFINITY] {
         let _ = clip.at(t);

@@ -4,12 +4,12 @@
 
 use mocap_drivers::exo1::{default_layout, EmulatorConfig, SuitEmulator, VecSource};
 use mocap_drivers::SerialTransport;
-use mocapd::bvh::Bvh;
-use mocapd::live;
-use mocapd::pipeline;
+use mocap_solve::pipeline;
+use mocap_solve::solver::SolverConfig;
+use mocapd::capture;
+use mocapd::formats::bvh::Bvh;
+use mocapd::offline::synth::{self, SynthOptions, SynthOutput};
 use mocapd::recording::Take;
-use mocapd::solver::SolverConfig;
-use mocapd::synth::{self, SynthOptions, SynthOutput};
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -85,7 +85,7 @@ fn run_connects_to_a_suit_symlinked_into_the_watched_folder() {
     let dir = temp_dir("run");
     let s = synthesize(3.0);
     let (descriptor, samples) =
-        live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
+        capture::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
     let n = samples.len() as u64;
     let ports = dir.join("ports");
     std::fs::create_dir_all(&ports).unwrap();

@@ -5,13 +5,13 @@ use crate::support::suit::{pty_pair, VirtualSuit};
 use crate::support::temp_dir;
 use mocap_drivers::exo1::{default_layout, EmulatorConfig};
 use mocap_drivers::SerialTransport;
-use mocapd::bvh::Bvh;
-use mocapd::layout::descriptor_json;
-use mocapd::live::{self, CaptureOptions};
-use mocapd::pipeline;
+use mocap_solve::layout::descriptor_json;
+use mocap_solve::pipeline;
+use mocap_solve::solver::{SolvedPose, SolverConfig};
+use mocapd::capture::{self, CaptureOptions};
+use mocapd::formats::bvh::Bvh;
+use mocapd::offline::synth::{self, SynthOptions, SynthOutput};
 use mocapd::recording::Take;
-use mocapd::solver::{SolvedPose, SolverConfig};
-use mocapd::synth::{self, SynthOptions, SynthOutput};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -64,7 +64,7 @@ fn live_capture_over_a_pty_gives_the_poses_of_replay() {
     let dir = temp_dir("live", "pty");
     let s = synthesize("cmu_max_jumping_jacks.bvh", 3.0, 250);
     let (descriptor, samples) =
-        live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
+        capture::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
     assert_eq!(descriptor, s.descriptor);
     assert_eq!(samples.len(), s.truth.len());
 
@@ -89,7 +89,7 @@ fn live_capture_over_a_pty_gives_the_poses_of_replay() {
     let expected = s.truth.len();
     let mut live_poses: Vec<SolvedPose> = Vec::new();
     let done = AtomicBool::new(false);
-    let report = live::capture(SerialTransport::from_tty(host), &opts, &done, &mut |p| {
+    let report = capture::capture(SerialTransport::from_tty(host), &opts, &done, &mut |p| {
         live_poses.push(*p);
         if live_poses.len() == expected {
             done.store(true, Ordering::Relaxed);
@@ -158,11 +158,12 @@ fn live_capture_over_a_pty_gives_the_poses_of_replay() {
         dev.descriptors.first(),
         Some(&descriptor_json(&s.descriptor))
     );
-    let cal =
-        mocapd::solver::Calibration::from_json(take.calibration.as_ref().expect("calibration"))
-            .unwrap();
+    let cal = mocap_solve::solver::Calibration::from_json(
+        take.calibration.as_ref().expect("calibration"),
+    )
+    .unwrap();
     assert_eq!(Some(cal), replayed.calibration);
-    let skel: mocapd::skeleton::Skeleton =
+    let skel: mocap_solve::skeleton::Skeleton =
         serde_json::from_value(take.skeleton.clone().expect("skeleton")).unwrap();
     assert_eq!(&skel, replayed.skeleton.as_ref().unwrap());
     let recorded: Vec<_> = take
@@ -190,7 +191,7 @@ fn live_capture_over_a_pty_gives_the_poses_of_replay() {
 fn demo_runs_end_to_end() {
     let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let dir = temp_dir("live", "demo");
-    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE);
+    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(capture::DEMO_TAKE);
     let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mocapd"));
     let record = dir.join("d.mcap");
     cmd.args(["demo", "--seconds", "3", "--record"])
@@ -242,7 +243,7 @@ fn stderr_lines(child: &mut std::process::Child) -> Arc<std::sync::Mutex<Vec<Str
 fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receiver() {
     let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let dir = temp_dir("live", "demo-loop");
-    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE);
+    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(capture::DEMO_TAKE);
     let length_s = {
         let t = Take::open(&bundled).unwrap();
         t.solved.len() as f32 / 240.0
@@ -347,7 +348,7 @@ fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receive
     assert_eq!(restarts.len(), 1, "one loop restart in the take");
     let i = restarts[0];
     assert!(
-        take.solved[i].flags & mocapd::solver::FLAG_GAP != 0,
+        take.solved[i].flags & mocap_solve::solver::FLAG_GAP != 0,
         "the first pose after the restart has flag bit1: {:#x}",
         take.solved[i].flags
     );
@@ -359,7 +360,7 @@ fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receive
         .iter()
         .map(|j| j["name"].as_str().unwrap())
         .collect();
-    assert_eq!(joints, mocapd::humanoid::BONES, "skeleton order");
+    assert_eq!(joints, mocap_solve::humanoid::BONES, "skeleton order");
     assert!(take
         .solved
         .iter()
@@ -406,9 +407,9 @@ fn devices_lists_without_hardware() {
         stdout.contains("serial ports:") && stdout.contains("HID devices:"),
         "{stdout}"
     );
-    assert_eq!(live::driver_for(0x1209, 0x0001), "exo1");
-    assert!(live::driver_for(0x5D70, 0x0011).starts_with("5dt5 (left hand"));
-    assert_eq!(live::driver_for(0x046d, 0xc52b), "-");
+    assert_eq!(capture::driver_for(0x1209, 0x0001), "exo1");
+    assert!(capture::driver_for(0x5D70, 0x0011).starts_with("5dt5 (left hand"));
+    assert_eq!(capture::driver_for(0x046d, 0xc52b), "-");
 }
 
 /// A virtual suit playing `samples` on the slave end of a new pty pair, kept open until `release` says so; returns
@@ -437,7 +438,7 @@ fn unplugging_the_suit_keeps_the_calibration() {
     let dir = temp_dir("live", "reconnect");
     let s = synthesize("cmu_max_jumping_jacks.bvh", 3.0, 250);
     let (descriptor, samples) =
-        live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
+        capture::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
     let (first, second) = (600, 400);
     let seen = Arc::new(std::sync::atomic::AtomicUsize::new(0));
     let done = Arc::new(AtomicBool::new(false));
@@ -471,7 +472,7 @@ fn unplugging_the_suit_keeps_the_calibration() {
         ..CaptureOptions::default()
     };
     let mut poses: Vec<SolvedPose> = Vec::new();
-    let report = live::capture_reconnecting(t1, &mut reopen, &opts, &done, &mut |p| {
+    let report = capture::capture_reconnecting(t1, &mut reopen, &opts, &done, &mut |p| {
         poses.push(*p);
         seen.store(poses.len(), Ordering::Relaxed);
         if poses.len() == first + second {

@@ -5,9 +5,9 @@
 use crate::support::glove::GloveRig;
 use crate::support::{temp_dir, Rng};
 use mocap_drivers::{GloveModel, Hand};
-use mocapd::gloves::{solve, GloveCalibration, SensorPhysics};
-use mocapd::hand::{finger_bone, HandAngles};
-use mocapd::live::{self, GloveSpec, Opener};
+use mocap_solve::gloves::{solve, GloveCalibration, SensorPhysics};
+use mocap_solve::hand::{finger_bone, HandAngles};
+use mocapd::capture::{self, GloveSpec, Opener};
 use mocapd::recording::Take;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 fn demo_captures_two_gloves_that_calibrate_and_move_the_fingers() {
     let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
     let dir = temp_dir("gloves", "demo");
-    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE);
+    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join(capture::DEMO_TAKE);
     assert!(
         bundled.is_file(),
         "the bundled demo recording {} is missing",
@@ -143,10 +143,10 @@ fn guided_calibration_walks_two_gloves_through_open_fist_and_spread() {
         openers.push(op);
         threads.push(th);
     }
-    let hands = live::glove_hands(&specs).unwrap();
+    let hands = capture::glove_hands(&specs).unwrap();
     assert_eq!(hands, vec![Hand::Left, Hand::Right]);
     let mut said = Vec::new();
-    let cals = live::calibrate(
+    let cals = capture::calibrate(
         &specs,
         &hands,
         openers,
@@ -182,7 +182,7 @@ fn guided_calibration_walks_two_gloves_through_open_fist_and_spread() {
         // The glove's own response between the poses, noise-free (curvature and crosstalk included).
         let mut quiet = ph.clone();
         quiet.noise = 0.0;
-        let mut qrng = mocapd::synth::Rng::new(1);
+        let mut qrng = mocapd::offline::synth::Rng::new(1);
         let nq = spec.model.sensors();
         let mut read = |a: &HandAngles| {
             let mut r = [0u16; 24];
@@ -190,7 +190,10 @@ fn guided_calibration_walks_two_gloves_through_open_fist_and_spread() {
             r
         };
         let (r_flat, r_fist, r_spread) = (read(&flat), read(&fist), read(&spread));
-        for (i, q) in mocapd::gloves::quantities(spec.model).iter().enumerate() {
+        for (i, q) in mocap_solve::gloves::quantities(spec.model)
+            .iter()
+            .enumerate()
+        {
             let (pose, r_pose) = match c.gain_source[i].as_str() {
                 "fist" => (&fist, &r_fist),
                 "spread" => (&spread, &r_spread),
@@ -215,14 +218,14 @@ fn guided_calibration_walks_two_gloves_through_open_fist_and_spread() {
             );
         }
         // And the calibration reads a half-closed hand back to within a few degrees.
-        let mut rng = mocapd::synth::Rng::new(9);
+        let mut rng = mocapd::offline::synth::Rng::new(9);
         let half = flat.lerp(&fist, 0.5);
         let mut raw = [0u16; 24];
         let n = spec.model.sensors();
         ph.raw(spec.model, &half, &mut rng, &mut raw[..n]);
         let mut out = HandAngles::default();
         solve(spec.model, c, &raw[..n], &mut out);
-        for q in mocapd::gloves::quantities(spec.model)
+        for q in mocap_solve::gloves::quantities(spec.model)
             .iter()
             .filter(|q| q.is_flexion())
         {
@@ -233,7 +236,7 @@ fn guided_calibration_walks_two_gloves_through_open_fist_and_spread() {
     // The file `--calibration` reads.
     let dir = temp_dir("gloves", "cal");
     let path = dir.join("gloves.json");
-    live::write_glove_calibration(&cals, &path).unwrap();
+    capture::write_glove_calibration(&cals, &path).unwrap();
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     let back: Vec<GloveCalibration> = serde_json::from_value(v["gloves"].clone()).unwrap();

@@ -4,12 +4,12 @@
 //! rate), and a capture whose receivers are gone loses nothing.
 
 use glam::{Quat, Vec3};
-use mocapd::humanoid::{self, Proportions, BONES};
+use mocap_solve::humanoid::{self, Proportions, BONES};
+use mocap_solve::skeleton::{Pose, Skeleton};
+use mocap_solve::solver::SolvedPose;
 use mocapd::recording::Take;
 use mocapd::sinks::vrchat::{VrchatConfig, VrchatSender};
 use mocapd::sinks::{Sinks, SINK_QUEUE};
-use mocapd::skeleton::{Pose, Skeleton};
-use mocapd::solver::SolvedPose;
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};

@@ -4,8 +4,8 @@
 //! what the take holds: its real length in frames, the same bytes from the recorded poses as from the
 //! re-solve.
 
-use mocapd::bvh::Bvh;
-use mocapd::synth::{write_long_take, LongTake, SynthOptions};
+use mocapd::formats::bvh::Bvh;
+use mocapd::offline::synth::{write_long_take, LongTake, SynthOptions};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;

@@ -3,14 +3,14 @@
 //! override, and every export passes third-party readers (Khronos glTF-Validator, three.js BVHLoader, bvhio).
 
 use glam::{Quat, Vec3};
-use mocapd::bonemap::{BoneMap, MappedBy, MappingFile};
-use mocapd::bvh::Bvh;
-use mocapd::character::Character;
-use mocapd::humanoid::{bone_index, BONES};
-use mocapd::motion::{self, HumanoidMotion};
+use mocap_solve::humanoid::{bone_index, BONES};
+use mocap_solve::skeleton::rotation_angle;
+use mocapd::formats::bvh::Bvh;
+use mocapd::formats::character::Character;
 use mocapd::recording::Take;
+use mocapd::retarget::bonemap::{BoneMap, MappedBy, MappingFile};
+use mocapd::retarget::motion::{self, HumanoidMotion};
 use mocapd::retarget::{CharacterPose, RetargetInput, Retargeter};
-use mocapd::skeleton::rotation_angle;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -319,7 +319,7 @@ fn own_skeleton_round_trip_through_our_bvh_writer() {
     let c = Character::from_skeleton(&m.skeleton);
     let map = BoneMap::new(&c, None).unwrap();
     let (_, poses, _) = retarget(&m, &c, &map, 0..2);
-    let (bvh, info) = mocapd::export::character_bvh(&c, &poses, m.frame_time).unwrap();
+    let (bvh, info) = mocapd::offline::export::character_bvh(&c, &poses, m.frame_time).unwrap();
     assert!(info.dropped.is_empty());
     let d = temp_dir("retarget", "own-bvh");
     let path = d.join("performer.bvh");
@@ -554,11 +554,12 @@ fn exports_pass_the_gltf_validator_bvhloader_and_bvhio() {
                 continue;
             }
             let out = d.join(format!("{k}-{}.{ext}", c.name));
-            let info = mocapd::gltf_export::write(c, &poses, m.frame_time, "walk", &out).unwrap();
+            let info =
+                mocapd::formats::gltf_export::write(c, &poses, m.frame_time, "walk", &out).unwrap();
             assert_eq!(info.frames, nf);
             gltfs.push(out);
         }
-        let (bvh, _) = mocapd::export::character_bvh(c, &poses, m.frame_time).unwrap();
+        let (bvh, _) = mocapd::offline::export::character_bvh(c, &poses, m.frame_time).unwrap();
         let out = d.join(format!("{k}-{}.bvh", c.name));
         let text = bvh.write();
         std::fs::write(&out, &text).unwrap();
@@ -634,7 +635,7 @@ fn transfer_keeps_the_performers_bone_directions_and_floor() {
         let (r, poses, _) = retarget(m, &c, &map, range.clone());
         let f = r.facing().inverse();
         let j = |b: &str| map.bones[bone_index(b).unwrap()].unwrap();
-        let mut src = [mocapd::skeleton::WorldTransform::default(); 55];
+        let mut src = [mocap_solve::skeleton::WorldTransform::default(); 55];
         let mut fk = Vec::new();
         let mut worst = 0.0f32;
         let mut lowest = f32::INFINITY;
@@ -744,7 +745,7 @@ fn replay_exports_a_take_on_a_character() {
     assert!(o.status.success(), "{stderr}");
     assert!(String::from_utf8_lossy(&o.stdout).contains("mapping onto CesiumMan"));
     let c = Character::load(&out).unwrap();
-    let mocapd::character::CharacterSource::Gltf { document, .. } = &c.source else {
+    let mocapd::formats::character::CharacterSource::Gltf { document, .. } = &c.source else {
         panic!("not glTF")
     };
     let anims = document["animations"].as_array().unwrap();
@@ -862,7 +863,7 @@ fn command_exports_through_ik_pass_the_checkers() {
         out.clone(),
     );
     let back = Character::load(&out).unwrap();
-    let mocapd::character::CharacterSource::Gltf { document, .. } = &back.source else {
+    let mocapd::formats::character::CharacterSource::Gltf { document, .. } = &back.source else {
         panic!("not glTF")
     };
     assert_eq!(document["animations"].as_array().unwrap().len(), 2);
@@ -909,7 +910,7 @@ fn run_retargets_a_live_suit_onto_a_character() {
     .unwrap();
     let dev = take.devices.iter().find(|d| d.name == "exo").unwrap();
     let (descriptor, samples) =
-        mocapd::live::suit_session(dev.raw.iter().map(|(_, b)| b.as_slice())).unwrap();
+        mocapd::capture::suit_session(dev.raw.iter().map(|(_, b)| b.as_slice())).unwrap();
     let (suit, port) = pty_pair();
     let path = serialport::SerialPort::name(&port).expect("pty path");
     let cfg = EmulatorConfig {

@@ -7,13 +7,13 @@
 //! shown to fail the same gates.
 
 use glam::{Quat, Vec3};
-use mocapd::bonemap::BoneMap;
-use mocapd::bvh::Bvh;
-use mocapd::character::Character;
+use mocap_solve::skeleton::Skeleton;
+use mocapd::formats::bvh::Bvh;
+use mocapd::formats::character::Character;
+use mocapd::retarget::bonemap::BoneMap;
 use mocapd::retarget::{
     CharacterIk, CharacterPose, IkStage, QualityMeter, QualityReport, Retargeter,
 };
-use mocapd::skeleton::Skeleton;
 use std::path::Path;
 use std::sync::OnceLock;
 
@@ -50,7 +50,9 @@ fn six_channel_clip(file: &str, step: usize) -> Walk {
 }
 
 fn clip_of(file: &str, bvh: &Bvh) -> Walk {
-    let m = mocapd::motion::from_bvh(bvh, file, mocapd::motion::Hinges::default()).expect("motion");
+    let m =
+        mocapd::retarget::motion::from_bvh(bvh, file, mocapd::retarget::motion::Hinges::default())
+            .expect("motion");
     let frames = (0..m.frames())
         .map(|f| {
             let mut l = [Quat::IDENTITY; 55];
@@ -245,7 +247,7 @@ fn the_meter_measures_a_known_slide_and_a_known_violation() {
     let hips = (side(17) + side(21)) / 2.0;
     let stand = [Quat::IDENTITY; 55];
     let mut bent = stand;
-    bent[mocapd::humanoid::idx::L_LOWER_LEG] = Quat::from_rotation_x(-20f32.to_radians());
+    bent[mocap_solve::humanoid::idx::L_LOWER_LEG] = Quat::from_rotation_x(-20f32.to_radians());
     let glide: Vec<(Vec3, [Quat; 55])> = (0..n)
         .map(|f| (Vec3::new(0.1 * f as f32 * dt, hips, 0.0), stand))
         .chain(std::iter::once((

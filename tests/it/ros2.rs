@@ -6,9 +6,9 @@
 //! ROS 2 channels decode with `mcap-ros2-support`; a subscriber that never reads costs a 1000 Hz capture nothing.
 
 use glam::{Quat, Vec3};
-use mocapd::humanoid::BONES;
+use mocap_solve::humanoid::BONES;
+use mocap_solve::skeleton::{Pose, Skeleton};
 use mocapd::recording::Take;
-use mocapd::skeleton::{Pose, Skeleton};
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -434,7 +434,7 @@ fn the_takes_ros2_channels_decode_with_mcap_ros2_support() {
                 .unwrap()
                 .strip_suffix("_rz")
                 .unwrap();
-            let i = mocapd::humanoid::bone_index(bone).unwrap();
+            let i = mocap_solve::humanoid::bone_index(bone).unwrap();
             let want = mocapd::ros2::joint_angles(p.rotations[i]);
             for (g, w) in chunk.iter().zip(want) {
                 assert!((g - w).abs() < 1e-6, "{bone}: {chunk:?} vs {want:?}");
@@ -449,11 +449,11 @@ fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
     let _alone = support::alone(); // a subscriber process while its own pty must hang up
     use mocap_drivers::exo1::{default_layout, EmulatorConfig, SuitEmulator, VecSource};
     use mocap_drivers::SerialTransport;
-    use mocapd::bvh::Bvh;
-    use mocapd::live::{self, CaptureOptions};
+    use mocapd::capture::{self, CaptureOptions};
+    use mocapd::formats::bvh::Bvh;
+    use mocapd::offline::synth::{self, SynthOptions};
     use mocapd::ros2::sink::{Ros2Config, Ros2Sink};
     use mocapd::sinks::{Sinks, SINK_QUEUE};
-    use mocapd::synth::{self, SynthOptions};
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
 
@@ -474,7 +474,7 @@ fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
     };
     let s = synth::synthesize(&bvh, "jumping jacks", &opts).unwrap();
     let (descriptor, samples) =
-        live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
+        capture::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
     let expected = samples.len();
 
     let (stalled, stalled_out) = subscriber(&dir, domain, 30.0, "stall", &["--stall"]);
@@ -533,7 +533,7 @@ fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
     };
     let done = AtomicBool::new(false);
     let mut poses = 0usize;
-    let report = live::capture(SerialTransport::from_tty(host), &copts, &done, &mut |p| {
+    let report = capture::capture(SerialTransport::from_tty(host), &copts, &done, &mut |p| {
         sinks.push(p);
         poses += 1;
         if poses == expected {

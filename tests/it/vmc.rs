@@ -3,14 +3,14 @@
 
 use mocap_drivers::exo1::{default_layout, EmulatorConfig};
 use mocap_drivers::SerialTransport;
-use mocapd::bvh::Bvh;
-use mocapd::humanoid::BONES;
-use mocapd::live::{self, CaptureOptions};
+use mocap_solve::humanoid::BONES;
+use mocap_solve::solver::SolvedPose;
+use mocapd::capture::{self, CaptureOptions};
+use mocapd::formats::bvh::Bvh;
+use mocapd::offline::synth::{self, SynthOptions};
 use mocapd::recording::Take;
 use mocapd::sinks::vmc::{VmcConfig, VmcSender};
 use mocapd::sinks::{Sinks, SINK_QUEUE};
-use mocapd::solver::SolvedPose;
-use mocapd::synth::{self, SynthOptions};
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -162,7 +162,7 @@ fn a_vmc_receiver_that_never_reads_loses_nothing_from_the_take() {
     };
     let s = synth::synthesize(&bvh, "jumping jacks", &opts).unwrap();
     let (descriptor, samples) =
-        live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
+        capture::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
     let expected = samples.len();
 
     // One receiver bound and never read (its buffer fills), one port nobody listens on.
@@ -199,7 +199,7 @@ fn a_vmc_receiver_that_never_reads_loses_nothing_from_the_take() {
     };
     let done = AtomicBool::new(false);
     let mut poses = 0usize;
-    let report = live::capture(SerialTransport::from_tty(host), &opts, &done, &mut |p| {
+    let report = capture::capture(SerialTransport::from_tty(host), &opts, &done, &mut |p| {
         sinks.push(p);
         poses += 1;
         if poses == expected {

@@ -7,15 +7,15 @@ use crate::support::suit::VirtualSuit;
 use crate::support::temp_dir;
 use mocap_drivers::exo1::{default_layout, EmulatorConfig};
 use mocap_drivers::SerialTransport;
-use mocapd::bvh::Bvh;
-use mocapd::humanoid::BONES;
-use mocapd::live::{self, CaptureOptions, CaptureReport};
+use mocap_solve::humanoid::BONES;
+use mocapd::capture::{self, CaptureOptions, CaptureReport};
+use mocapd::formats::bvh::Bvh;
+use mocapd::offline::synth::{self, SynthOptions};
 use mocapd::recording::Take;
 use mocapd::sinks::feed::{Control, LiveFeed};
 use mocapd::sinks::vmc::{VmcConfig, VmcSender};
 use mocapd::sinks::web::{WebConfig, WebSink};
 use mocapd::sinks::{SinkStats, Sinks, SINK_QUEUE};
-use mocapd::synth::{self, SynthOptions};
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
@@ -280,7 +280,7 @@ fn live_with_vmc(
     };
     let s = synth::synthesize(&bvh, clip, &opts).unwrap();
     let (descriptor, samples) =
-        live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
+        capture::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
     let expected = samples.len();
     let mut sinks = Sinks::new();
     let feed = sinks.feed_or_new();
@@ -316,7 +316,7 @@ fn live_with_vmc(
             ..CaptureOptions::default()
         };
         let mut poses = 0u64;
-        let report = live::capture(SerialTransport::from_tty(host), &opts, &st, &mut |p| {
+        let report = capture::capture(SerialTransport::from_tty(host), &opts, &st, &mut |p| {
             sinks.push(p);
             poses += 1;
             if !looping && poses == expected as u64 {
@@ -632,7 +632,7 @@ fn a_stalled_websocket_client_and_a_deaf_vmc_receiver_slow_nothing_and_the_take_
         take.events
     );
     let (_, samples) =
-        live::suit_session(take.devices[0].raw.iter().map(|(_, b)| b.as_slice())).unwrap();
+        capture::suit_session(take.devices[0].raw.iter().map(|(_, b)| b.as_slice())).unwrap();
     assert_eq!(
         samples.len(),
         expected,
@@ -834,16 +834,18 @@ fn web_flags_default_to_loopback_and_a_busy_port_fails_run_but_not_demo() {
         web: Some(taken.clone()),
         ..mocapd::cli::SinkArgs::default()
     };
-    let e = live::start_sinks(&args).err().expect("a busy port fails");
+    let e = capture::start_sinks(&args)
+        .err()
+        .expect("a busy port fails");
     assert!(format!("{e:#}").contains("busy"), "{e:#}");
-    let sinks = live::start_sinks_with_fallback(&args).unwrap();
+    let sinks = capture::start_sinks_with_fallback(&args).unwrap();
     assert!(sinks.feed().is_some());
     sinks.finish();
     let args = mocapd::cli::SinkArgs {
         web: Some("0.0.0.0:0".into()),
         ..mocapd::cli::SinkArgs::default()
     };
-    let e = live::start_sinks(&args)
+    let e = capture::start_sinks(&args)
         .err()
         .expect("beyond loopback without a token");
     assert!(format!("{e:#}").contains("--web-token"), "{e:#}");
@@ -883,7 +885,8 @@ fn a_calibrate_action_retakes_the_suit_zeros_from_the_next_half_second() {
         "{:?}",
         take.events
     );
-    let last = mocapd::solver::Calibration::from_json(take.calibration.as_ref().unwrap()).unwrap();
+    let last =
+        mocap_solve::solver::Calibration::from_json(take.calibration.as_ref().unwrap()).unwrap();
     assert_eq!(
         (&last.zeros, last.source.as_str()),
         (&c.zeros, "recalibrated (t-pose)"),

@@ -7,9 +7,9 @@
 //! measures.
 
 use super::Stats;
-use crate::gloves::{measured_joints, quantities};
-use crate::hand::{HandAngles, FINGERS, JOINTS};
-use crate::pipeline::ReplayedGlove;
+use mocap_solve::gloves::{measured_joints, quantities};
+use mocap_solve::hand::{HandAngles, FINGERS, JOINTS};
+use mocap_solve::pipeline::ReplayedGlove;
 use serde::Serialize;
 use std::collections::HashMap;
 

@@ -7,12 +7,12 @@
 //! counts into the model's wire format, stamped with the host receive time on the suit's clock.
 
 use super::Rng;
-use crate::gloves::SensorPhysics;
-use crate::hand::HandAngles;
-use crate::leap::HandClip;
+use crate::formats::leap::HandClip;
 use glam::{Quat, Vec3};
 use mocap_drivers::glove::MAX_SENSORS;
 use mocap_drivers::{GloveModel, Hand};
+use mocap_solve::gloves::SensorPhysics;
+use mocap_solve::hand::HandAngles;
 
 /// How to synthesize gloves.
 #[derive(Debug, Clone)]
@@ -159,10 +159,10 @@ impl HandTimeline {
 pub fn wrist_angles(hand: Hand, local: Quat) -> [f32; 2] {
     let q = match hand {
         Hand::Left => local,
-        Hand::Right => crate::hand::mirror_x(local),
+        Hand::Right => mocap_solve::hand::mirror_x(local),
     };
     let d = q * Vec3::X;
-    let pitch = crate::hand::hinge_angle(-Vec3::Z, Vec3::X, d);
+    let pitch = mocap_solve::hand::hinge_angle(-Vec3::Z, Vec3::X, d);
     let yaw = d.z.atan2(d.x);
     [pitch, yaw]
 }

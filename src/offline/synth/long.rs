@@ -3,9 +3,9 @@
 //! one-hour take costs the memory of one clip.
 
 use super::{synthesize, SynthOptions};
-use crate::layout::descriptor_json;
 use crate::recording::{self, TakeWriter};
 use mocap_drivers::exo1::{encode, Message, Sample, StreamDecoder};
+use mocap_solve::layout::descriptor_json;
 use serde_json::json;
 use std::path::Path;
 
@@ -21,7 +21,7 @@ pub struct LongTake {
 /// hold first), then its samples after the hold looped until the take is long enough. Returns the samples
 /// written.
 pub fn write_long_take(
-    clip: &crate::bvh::Bvh,
+    clip: &crate::formats::bvh::Bvh,
     name: &str,
     opts: &SynthOptions,
     seconds: f64,
@@ -64,7 +64,7 @@ pub fn write_long_take(
     )?;
     w.write_descriptor(&dev, rx0, &descriptor_json(&s.descriptor))?;
     let mut suit = what.solved.then(|| {
-        let cfg = crate::solver::SolverConfig::default();
+        let cfg = mocap_solve::solver::SolverConfig::default();
         super::super::replay::SuitStream::new(cfg)
     });
     for (rx, b) in &head {

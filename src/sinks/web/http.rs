@@ -9,9 +9,9 @@ use std::io::{ErrorKind, Read, Write};
 /// Largest request head read (request line and headers).
 pub const MAX_HEAD: usize = 8 * 1024;
 /// Most headers parsed.
-pub const MAX_HEADERS: usize = 32;
+pub(super) const MAX_HEADERS: usize = 32;
 /// Largest request body read (and discarded) on a POST.
-pub const MAX_BODY: usize = 4 * 1024;
+pub(super) const MAX_BODY: usize = 4 * 1024;
 
 /// Why a head could not be read.
 #[derive(Debug, PartialEq, Eq)]
@@ -193,7 +193,7 @@ pub struct Policy {
 }
 
 /// Why a request is refused: status code and reason.
-pub type Refusal = (u16, &'static str);
+pub(super) type Refusal = (u16, &'static str);
 
 impl Policy {
     fn token_ok(&self, req: &Request) -> bool {
@@ -238,7 +238,7 @@ impl Policy {
 }
 
 /// Writes a whole response and closes the exchange (`Connection: close`).
-pub fn respond(
+pub(super) fn respond(
     w: &mut impl Write,
     code: u16,
     content_type: &str,
@@ -274,7 +274,7 @@ pub fn respond(
 }
 
 /// A JSON error body.
-pub fn error_body(reason: &str) -> Vec<u8> {
+pub(super) fn error_body(reason: &str) -> Vec<u8> {
     serde_json::to_vec(&serde_json::json!({ "error": reason })).unwrap_or_default()
 }
 

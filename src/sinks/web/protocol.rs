@@ -7,13 +7,13 @@ use serde_json::{json, Value};
 /// The subprotocol clients must ask for.
 pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
 /// Binary opcode of Message Data.
-pub const OP_MESSAGE_DATA: u8 = 0x01;
+pub(super) const OP_MESSAGE_DATA: u8 = 0x01;
 /// Bytes before the payload in a Message Data frame.
 pub const MESSAGE_HEADER: usize = 1 + 4 + 8;
 
 /// A channel we advertise.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Channel {
+pub(super) struct Channel {
     pub id: u32,
     pub topic: String,
     pub schema_name: &'static str,
@@ -21,7 +21,7 @@ pub struct Channel {
 }
 
 /// The `serverInfo` message.
-pub fn server_info(session: &str) -> String {
+pub(super) fn server_info(session: &str) -> String {
     json!({
         "op": "serverInfo",
         "name": concat!("mocapd ", env!("CARGO_PKG_VERSION")),
@@ -34,7 +34,7 @@ pub fn server_info(session: &str) -> String {
 }
 
 /// The `advertise` message for `channels`.
-pub fn advertise(channels: &[Channel]) -> String {
+pub(super) fn advertise(channels: &[Channel]) -> String {
     let list: Vec<Value> = channels
         .iter()
         .map(|c| {
@@ -150,8 +150,8 @@ mod tests {
         let a: Value = serde_json::from_str(&advertise(&[Channel {
             id: 1,
             topic: "/tf".into(),
-            schema_name: crate::foxglove::FRAME_TRANSFORMS,
-            schema: crate::foxglove::FRAME_TRANSFORMS_SCHEMA,
+            schema_name: crate::formats::foxglove::FRAME_TRANSFORMS,
+            schema: crate::formats::foxglove::FRAME_TRANSFORMS_SCHEMA,
         }]))
         .unwrap();
         assert_eq!(a["op"], "advertise");

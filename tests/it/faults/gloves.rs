@@ -11,8 +11,8 @@ use crate::support::suit::pty_pair;
 
 /// A glove the studio can unplug and plug in again.
 struct VirtualGlove {
-    spec: live::GloveSpec,
-    opener: live::Opener,
+    spec: capture::GloveSpec,
+    opener: capture::Opener,
     /// `false` pulls the plug, `true` plugs it in again.
     plug: Box<dyn FnMut(bool) + Send>,
 }
@@ -90,11 +90,14 @@ impl<T: Transport> Transport for Pullable<T> {
 fn virtual_gloves(
     dir: &Path,
     take: &Take,
-) -> (Vec<VirtualGlove>, Vec<mocapd::gloves::GloveCalibration>) {
+) -> (
+    Vec<VirtualGlove>,
+    Vec<mocap_solve::gloves::GloveCalibration>,
+) {
     let replayed = mocapd::offline::resolve(take, None).unwrap();
     let mut out = Vec::new();
     let mut cals = Vec::new();
-    for (g, r) in mocapd::pipeline::glove_devices(take)
+    for (g, r) in mocap_solve::pipeline::glove_devices(take)
         .iter()
         .zip(&replayed.gloves)
     {
@@ -112,7 +115,7 @@ fn virtual_gloves(
                 .replay_chunks();
             let plugged = Arc::new(AtomicBool::new(true));
             let p = plugged.clone();
-            let opener: live::Opener = Box::new(move || {
+            let opener: capture::Opener = Box::new(move || {
                 if !p.load(Ordering::Relaxed) {
                     anyhow::bail!("no 5DT glove found");
                 }
@@ -123,7 +126,7 @@ fn virtual_gloves(
                 }) as Box<dyn Transport>)
             });
             out.push(VirtualGlove {
-                spec: live::GloveSpec {
+                spec: capture::GloveSpec {
                     model: g.model,
                     path: "hid-replay".into(),
                     hand: Some(g.hand),
@@ -135,17 +138,17 @@ fn virtual_gloves(
             continue;
         }
         let link = dir.join(format!("glove-{}", g.hand));
-        let spec = live::GloveSpec {
+        let spec = capture::GloveSpec {
             model: g.model,
             path: link.to_string_lossy().into_owned(),
             hand: Some(g.hand),
             full_scale: g.full_scale,
         };
-        let values = Arc::new(live::glove_session(take, g).unwrap());
+        let values = Arc::new(capture::glove_session(take, g).unwrap());
         let (model, fs) = (g.model, g.full_scale);
         let mut current = Some(plug_serial_glove(&link, model, fs, values.clone(), 0));
         out.push(VirtualGlove {
-            opener: live::hardware_opener(&spec, g.hand),
+            opener: capture::hardware_opener(&spec, g.hand),
             spec,
             plug: Box::new(move |on| {
                 // Unplugged: the pty closes and the path goes away. Back: a new pty under the same path.
@@ -163,7 +166,8 @@ fn virtual_gloves(
 /// The bundled take's two CyberGloves, or a synthesized take with two gloves of `model`.
 fn glove_take(dir: &Path, model: &str) -> Take {
     if model == "cyberglove22" {
-        return Take::open(&Path::new(env!("CARGO_MANIFEST_DIR")).join(live::DEMO_TAKE)).unwrap();
+        return Take::open(&Path::new(env!("CARGO_MANIFEST_DIR")).join(capture::DEMO_TAKE))
+            .unwrap();
     }
     let motion = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/motion");
     let out = dir.join(format!("{model}.mcap"));
@@ -196,7 +200,7 @@ fn gloves_unplugged_and_replugged(test: &str, model: &str, done: &'static Atomic
     let _ptys = ptys();
     let (gloves, stored_gloves) = virtual_gloves(&dir, &take);
     assert_eq!(gloves.len(), 2);
-    let specs: Vec<live::GloveSpec> = gloves.iter().map(|g| g.spec.clone()).collect();
+    let specs: Vec<capture::GloveSpec> = gloves.iter().map(|g| g.spec.clone()).collect();
     let mut plugs = Vec::new();
     let mut openers = Vec::new();
     for g in gloves {
@@ -253,7 +257,7 @@ fn gloves_unplugged_and_replugged(test: &str, model: &str, done: &'static Atomic
         done.store(true, Ordering::Relaxed);
         (windows, plugs)
     });
-    let report = live::capture_with_gloves(
+    let report = capture::capture_with_gloves(
         SerialTransport::from_tty(host),
         None,
         openers,
@@ -324,7 +328,7 @@ fn gloves_unplugged_and_replugged(test: &str, model: &str, done: &'static Atomic
     }
     // The gloves kept their calibrations (the stored ones, never replaced) and solved samples after coming back.
     let cal = rec.calibration.as_ref().unwrap();
-    let recorded: Vec<mocapd::gloves::GloveCalibration> =
+    let recorded: Vec<mocap_solve::gloves::GloveCalibration> =
         serde_json::from_value(cal["gloves"].clone()).unwrap();
     assert_eq!(recorded.len(), 2);
     for (r, st) in recorded.iter().zip(&stored_gloves) {

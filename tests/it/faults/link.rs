@@ -71,7 +71,7 @@ fn run_link(test: &str, n: usize, t0_us: u32, plan: Plan, mid_stream: bool) -> L
     let done = AtomicBool::new(false);
     // The suit numbers its samples from 0: the last one is n - 1.
     let last = n as u64 - 1;
-    let report = live::capture(host, &opts, &done, &mut |p| {
+    let report = capture::capture(host, &opts, &done, &mut |p| {
         if p.seq == last {
             done.store(true, Ordering::Relaxed);
         }
@@ -272,7 +272,7 @@ fn suit_clock_wraps_mid_take() {
 #[test]
 fn mag_and_stale_words_keep_the_last_good_value() {
     // Channel 27 is the left knee (LeftLowerLeg's only stage): STALE on every 10th sample, MAG on the 5th of ten.
-    let knee = mocapd::humanoid::idx::L_LOWER_LEG;
+    let knee = mocap_solve::humanoid::idx::L_LOWER_LEG;
     let mut k = 0u64;
     let plan: Plan = Box::new(move |m, data, out| {
         let Message::Sample(s) = m else {
@@ -405,7 +405,7 @@ fn corrupted_channel_descriptor_is_asked_for_again() {
     assert_eq!(d.len(), 1);
     assert_eq!(
         d[0],
-        mocapd::layout::descriptor_json(&session().descriptor),
+        mocap_solve::layout::descriptor_json(&session().descriptor),
         "the descriptor recorded is the whole layout"
     );
     assert!(r.report.decode_errors >= 3);

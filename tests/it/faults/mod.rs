@@ -39,11 +39,11 @@
 
 use mocap_drivers::exo1::*;
 use mocap_drivers::{SerialTransport, Transport, TransportError};
-use mocapd::bvh::Bvh;
-use mocapd::live::{self, CaptureOptions, CaptureReport, SuitPorts};
+use mocap_solve::solver::{Calibration, SolvedPose, SolverConfig};
+use mocapd::capture::{self, CaptureOptions, CaptureReport, SuitPorts};
+use mocapd::formats::bvh::Bvh;
+use mocapd::offline::synth::{self, SynthOptions};
 use mocapd::recording::{PoseRecord, Take, POSE_FLAG_FILLED, POSE_FLAG_GAP};
-use mocapd::solver::{Calibration, SolvedPose, SolverConfig};
-use mocapd::synth::{self, SynthOptions};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -98,7 +98,7 @@ fn session() -> &'static Session {
         };
         let s = synth::synthesize(&bvh, "jumping jacks", &opts).unwrap();
         let (descriptor, samples) =
-            live::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
+            capture::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
         let chunks = s
             .chunks
             .iter()
@@ -107,8 +107,8 @@ fn session() -> &'static Session {
                 data: b.clone(),
             })
             .collect();
-        let r =
-            mocapd::pipeline::replay_chunks(chunks, SolverConfig::default(), |_, _| {}).unwrap();
+        let r = mocap_solve::pipeline::replay_chunks(chunks, SolverConfig::default(), |_, _| {})
+            .unwrap();
         assert_eq!(r.poses.len(), samples.len());
         for (k, p) in r.poses.iter().enumerate() {
             assert_eq!((p.seq, p.flags), (k as u64, 0), "clean replay");

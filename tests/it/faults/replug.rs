@@ -96,7 +96,7 @@ fn replugs(
     );
     let spec = spec_of(&dir);
     let mut ports = SuitPorts::new(&spec);
-    let (t, _) = ports.open(live::BAUD).unwrap();
+    let (t, _) = ports.open(capture::BAUD).unwrap();
     let seen = Arc::new(Mutex::new(Seen::default()));
     let done = Arc::new(AtomicBool::new(false));
     let take_path = dir.join("take.mcap");
@@ -159,9 +159,9 @@ fn replugs(
         (wires, current, backs, others)
     });
     // `run`'s own reopen.
-    let mut open = live::reopen_suit(ports, opts.quiet);
+    let mut open = capture::reopen_suit(ports, opts.quiet);
     let seen3 = seen.clone();
-    let report = live::capture_reconnecting(t, &mut open, &opts, &done, &mut |p| {
+    let report = capture::capture_reconnecting(t, &mut open, &opts, &done, &mut |p| {
         seen3.lock().unwrap().poses.push((Instant::now(), *p));
     })
     .unwrap();
@@ -240,8 +240,9 @@ impl ReplugRun {
         );
         assert_eq!(self.poses.len(), self.samples, "{what}");
         // The take replays into the poses it was captured with, across the replug.
-        let again = mocapd::pipeline::replay(&self.take, "exo", SolverConfig::default(), |_, _| {})
-            .unwrap();
+        let again =
+            mocap_solve::pipeline::replay(&self.take, "exo", SolverConfig::default(), |_, _| {})
+                .unwrap();
         assert_eq!(again.poses.len(), self.take.solved.len(), "{what}: replay");
         for (r, p) in again.poses.iter().zip(&self.take.solved) {
             assert_eq!(
@@ -345,7 +346,7 @@ fn a_take_across_two_unplugs_exports_at_its_real_length() {
         real_us.push(offsets[conn] + f64::from(t));
     }
     assert_eq!(conn, 2, "three connections");
-    let skel: mocapd::skeleton::Skeleton =
+    let skel: mocap_solve::skeleton::Skeleton =
         serde_json::from_value(take.skeleton.clone().expect("skeleton")).unwrap();
     let rate = f64::from(RATE);
     let frame_us = 1e6 / rate;
@@ -574,7 +575,7 @@ fn suit_reboots_with_a_new_clock_on_the_same_port() {
     };
     let done = AtomicBool::new(false);
     let mut n = 0usize;
-    let report = live::capture(SerialTransport::from_tty(host), &opts, &done, &mut |_| {
+    let report = capture::capture(SerialTransport::from_tty(host), &opts, &done, &mut |_| {
         n += 1;
         progress.store(n, Ordering::Relaxed);
         if n == 1500 {

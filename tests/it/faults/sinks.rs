@@ -71,7 +71,7 @@ fn vmc_receiver_vanishes_and_comes_back() {
     };
     let done = AtomicBool::new(false);
     let last = n as u64 - 1;
-    let report = live::capture(SerialTransport::from_tty(host), &opts, &done, &mut |p| {
+    let report = capture::capture(SerialTransport::from_tty(host), &opts, &done, &mut |p| {
         sinks.push(p);
         if p.seq == last {
             done.store(true, Ordering::Relaxed);

@@ -6,7 +6,7 @@
 //! the five curls, then the five splays), and returns false to end the stream.
 
 use mocap_drivers::{GloveModel, SerialTransport, Transport};
-use mocapd::live::{GloveSpec, Opener};
+use mocapd::capture::{GloveSpec, Opener};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::thread::JoinHandle;

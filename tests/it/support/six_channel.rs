@@ -12,7 +12,7 @@
 //! position and rotation it had in the CMU clip (times the unit scale).
 
 use glam::{Quat, Vec3};
-use mocapd::bvh::{quat_to_euler, Bvh, Channel};
+use mocapd::formats::bvh::{quat_to_euler, Bvh, Channel};
 
 /// CMU "3dsMax-friendly" joint → the Bandai-style name it becomes; CMU joints not listed are folded away.
 pub(crate) const BANDAI_NAMES: [(&str, &str); 21] = [

@@ -1,7 +1,7 @@
 //! Retargeted poses as BVH on the character's own skeleton (`replay --character OUT.bvh`, `retarget`), in
 //! memory: one frame per pose.
 
-use crate::bvh::{Bvh, BvhJoint, Channel};
+use crate::formats::bvh::{Bvh, BvhJoint, Channel};
 use glam::{Quat, Vec3};
 
 /// What a character BVH export left out.
@@ -16,8 +16,8 @@ pub struct CharacterBvhInfo {
 /// its channels; other joints have ZXY rotation channels and their rest offsets; the character's world
 /// frame and units (scales above a joint are multiplied into its offset). One frame per pose.
 pub fn character_bvh(
-    c: &crate::character::Character,
-    poses: &[crate::retarget::CharacterPose],
+    c: &crate::formats::character::Character,
+    poses: &[crate::formats::character::CharacterPose],
     frame_time: f64,
 ) -> anyhow::Result<(Bvh, CharacterBvhInfo)> {
     anyhow::ensure!(!poses.is_empty(), "no poses to export");
