@@ -65,6 +65,24 @@ pub fn dds_topic(ros_topic: &str) -> String {
     format!("rt{ros_topic}")
 }
 
+/// The DDS topic of ROS 2 topic `ros_topic` (no key) with its type and QoS, on `dp`.
+pub(crate) fn dds_topic_on(
+    dp: &rustdds::DomainParticipant,
+    ros_topic: &str,
+    type_name: &str,
+    qos: &rustdds::QosPolicies,
+) -> anyhow::Result<rustdds::Topic> {
+    use anyhow::Context;
+    dp.create_topic(
+        dds_topic(ros_topic),
+        type_name.to_string(),
+        qos,
+        rustdds::TopicKind::NoKey,
+    )
+    .map_err(|e| anyhow::anyhow!("{e:?}"))
+    .with_context(|| format!("DDS topic {ros_topic}"))
+}
+
 /// Builds the JointState and TFMessage of poses on one skeleton; the names are made once.
 pub struct Ros2Encoder {
     pub performer: String,

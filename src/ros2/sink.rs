@@ -16,7 +16,7 @@
 //! vanishes costs nothing upstream; the queue in front of this thread is what keeps capture from waiting on it.
 
 use super::msg::{self, DiagnosticArray, DiagnosticStatus, Header, KeyValue, StringMsg, Time};
-use super::{dds_topic, host_now_ns, prefix, Ros2Encoder, Stamper};
+use super::{dds_topic_on, host_now_ns, prefix, Ros2Encoder, Stamper};
 use crate::sinks::body::BodySource;
 use crate::sinks::feed::LiveFeed;
 use crate::sinks::{Sink, SinkStats};
@@ -24,7 +24,7 @@ use anyhow::Context;
 use mocap_solve::solver::SolvedPose;
 use rustdds::no_key::DataWriter;
 use rustdds::policy::{Durability, History, Reliability};
-use rustdds::{CDRSerializerAdapter, DomainParticipant, QosPolicies, QosPolicyBuilder, TopicKind};
+use rustdds::{CDRSerializerAdapter, DomainParticipant, QosPolicies, QosPolicyBuilder};
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -131,15 +131,7 @@ pub fn writer<T: Serialize>(
     type_name: &str,
     qos: &QosPolicies,
 ) -> anyhow::Result<Writer<T>> {
-    let topic = dp
-        .create_topic(
-            dds_topic(ros_topic),
-            type_name.to_string(),
-            qos,
-            TopicKind::NoKey,
-        )
-        .map_err(|e| anyhow::anyhow!("{e:?}"))
-        .with_context(|| format!("DDS topic {ros_topic}"))?;
+    let topic = dds_topic_on(dp, ros_topic, type_name, qos)?;
     let publisher = dp
         .create_publisher(qos)
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;

@@ -8,13 +8,13 @@
 
 use super::msg::{self, StringMsg, TfMessage};
 use super::sink::{latched_qos, participant, stream_qos, tf_qos};
-use super::{dds_topic, DEFAULT_PERFORMER};
+use super::{dds_topic_on, DEFAULT_PERFORMER};
 use anyhow::Context;
 use glam::{Quat, Vec3};
 use mocap_solve::humanoid::{bone_index, BONES};
 use mocap_solve::solver::SolvedPose;
 use rustdds::no_key::DataReader;
-use rustdds::{CDRDeserializerAdapter, DomainParticipant, QosPolicies, TopicKind};
+use rustdds::{CDRDeserializerAdapter, DomainParticipant, QosPolicies};
 use serde::de::DeserializeOwned;
 
 type Reader<T> = DataReader<T, CDRDeserializerAdapter<T>>;
@@ -26,15 +26,7 @@ pub fn reader<T: DeserializeOwned + 'static>(
     type_name: &str,
     qos: &QosPolicies,
 ) -> anyhow::Result<Reader<T>> {
-    let topic = dp
-        .create_topic(
-            dds_topic(ros_topic),
-            type_name.to_string(),
-            qos,
-            TopicKind::NoKey,
-        )
-        .map_err(|e| anyhow::anyhow!("{e:?}"))
-        .with_context(|| format!("DDS topic {ros_topic}"))?;
+    let topic = dds_topic_on(dp, ros_topic, type_name, qos)?;
     let sub = dp
         .create_subscriber(qos)
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
