@@ -8,11 +8,11 @@
 //! `/tmp/mocap-peers`); without it the bench runs ours and k's only.
 //!
 //! Models: the joint trees in `fk/models.rs`, generated from example-robot-data 6.0.0's
-//! `human_description/robots/human.urdf` (BSD-2-Clause, Gepetto team) and `panda_description/urdf/panda.urdf` (Apache-2.0, Franka Emika): per movable
-//! joint, depth-first in file order like Pinocchio's parser, its parent, its origin (fixed joints folded in),
-//! axis and limits. With the peer installed they are checked against the URDF files through `k`'s URDF loader
-//! (every joint's world placement on 16 configurations), and k's own model is built from the same constants, so
-//! the three libraries compute the same placements.
+//! `human_description/robots/human.urdf` (BSD-2-Clause, Gepetto team) and `panda_description/urdf/panda.urdf`
+//! (Apache-2.0, Franka Emika): per movable joint, depth-first in file order like Pinocchio's parser, its parent, its
+//! origin (fixed joints folded in), axis and limits. With the peer installed they are checked against the URDF files
+//! through `k`'s URDF loader (every joint's world placement on 16 configurations), and k's own model is built from the
+//! same constants, so the three libraries compute the same placements.
 //!
 //! Workload, as `bench.cpp`'s: 64 configurations from Pinocchio's `randomConfiguration` with limits clipped to
 //! ±3 (glibc `rand()` from its default seed, replicated; the stream runs through human36, human36 with a free
