@@ -1,4 +1,4 @@
-//! The chains: the URDF joints of example-robot-data's panda and human, ours and k's built from them, checked against the URDFs.
+//! The chains: the panda's and the human's URDF joints, ours and k's built from them, checked against the URDFs.
 
 use super::*;
 use glam::{DAffine3, DQuat, DVec3, EulerRot};
