@@ -33,7 +33,7 @@
 //! - sink stalls / vanishes: `tests/vmc.rs` (a receiver that never reads) → one that goes and comes back:
 //!   [`sinks::vmc_receiver_vanishes_and_comes_back`].
 //! - disk full: nothing → [`process::disk_full_during_a_take_capture_goes_on_and_says_so`].
-//! - kill -9: `tests/recording.rs` (a child writer, not the daemon) → `mocapd run` killed:
+//! - kill -9: `tests/it/recording/killed.rs` (a child writer, not the daemon) → `mocapd run` killed:
 //!   [`process::kill_9_during_a_take_recovers_up_to_the_last_chunk`].
 //! - Ctrl-C: nothing → [`process::ctrl_c_during_a_take_leaves_a_clean_indexed_file`].
 
