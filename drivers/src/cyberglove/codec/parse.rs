@@ -74,7 +74,7 @@ pub(crate) enum Parsed {
 }
 
 /// Parses whatever starts at `buf[0]` in format `f`. Pure; never panics; reads at most
-/// [`MAX_RECORD`] bytes.
+/// [`MAX_RECORD`](super::MAX_RECORD) bytes.
 pub(crate) fn parse(buf: &[u8], f: &RecordFormat, values: &mut [u16; MAX_SENSORS]) -> Parsed {
     let Some(&b0) = buf.first() else {
         return Parsed::NeedMore;
