@@ -94,8 +94,10 @@ fn run(dir: &Path, watch_port: bool, seed: &mut u64) -> Vec<Duration> {
         std::fs::remove_file(&link).unwrap();
     }
     stop.store(true, Ordering::Relaxed);
+    // Each trial's HELLO was checked above. The linked ports never answer with an IDENT, so none of them is a
+    // reconnect (`capture::link`: a reconnect is the take's suit answering on a reopened port).
     let report = capture.join().unwrap();
-    assert!(report.reconnects >= TRIALS as u64, "{report:?}");
+    assert_eq!(report.reconnects, 0, "{report:?}");
     let _ = std::fs::remove_dir_all(dir);
     out
 }
