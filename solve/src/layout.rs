@@ -7,7 +7,7 @@
 use crate::humanoid;
 use crate::stages::MAX_STAGES;
 use glam::Vec3;
-use mocap_drivers::exo1::{ChannelKind, Descriptor};
+use mocap_drivers::exo1::{ChannelDesc, ChannelKind, Descriptor, MAX_CHANNELS};
 use serde_json::json;
 
 /// The rotary stages of one bone.
@@ -124,6 +124,29 @@ impl SuitLayout {
             channels: d.channels.len(),
         }
     }
+}
+
+/// A channel's name: `<bone>_<stage>` for a rotary stage (`LeftUpperArm_0`), `<bone>_length` for a linear one.
+pub fn encoder_channel_name(c: &ChannelDesc) -> String {
+    match c.kind {
+        ChannelKind::Rotary => format!("{}_{}", c.bone_str(), c.stage),
+        ChannelKind::Linear => format!("{}_length", c.bone_str()),
+    }
+}
+
+/// The channels of `d` that `layout` uses (a rotary stage or a linear length), as (channel index, name), in
+/// descriptor order.
+pub fn encoder_channels(d: &Descriptor, layout: &SuitLayout) -> Vec<(usize, String)> {
+    let used = |i: usize| {
+        i < MAX_CHANNELS
+            && (layout.bones.iter().any(|b| b.channels.contains(&i))
+                || layout.linear.iter().any(|l| l.channel == i))
+    };
+    d.channels
+        .iter()
+        .filter(|c| used(c.index as usize))
+        .map(|c| (c.index as usize, encoder_channel_name(c)))
+        .collect()
 }
 
 /// The descriptor as JSON, for recordings and tools.

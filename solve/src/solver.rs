@@ -158,6 +158,10 @@ pub struct SolvedPose {
     pub world: [Quat; BONES],
     /// Foot switches as sent by the suit.
     pub feet: u8,
+    /// Each suit channel's calibrated value, by descriptor channel index: a rotary channel's stage angle against
+    /// its calibrated zero (radians, -π..π), a linear channel's length (metres); 0 for channels the layout does
+    /// not use (see [`Solver::encoder_channels`]). A filled pose holds the previous pose's values.
+    pub encoders: [f32; MAX_CHANNELS],
 }
 
 impl Default for SolvedPose {
@@ -170,6 +174,7 @@ impl Default for SolvedPose {
             local: [Quat::IDENTITY; BONES],
             world: [Quat::IDENTITY; BONES],
             feet: 0,
+            encoders: [0.0; MAX_CHANNELS],
         }
     }
 }
@@ -196,6 +201,7 @@ struct Held {
 /// Turns samples of one suit into poses.
 pub struct Solver {
     layout: SuitLayout,
+    encoder_channels: Vec<(usize, String)>,
     cfg: SolverConfig,
     serial: String,
     calibration: Option<Calibration>,
@@ -222,12 +228,14 @@ pub struct Solver {
 impl Solver {
     pub fn new(desc: &Descriptor, cfg: SolverConfig) -> Self {
         let layout = SuitLayout::from_descriptor(desc);
+        let encoder_channels = crate::layout::encoder_channels(desc, &layout);
         let rate = desc.ident.rate_hz.max(1) as f32;
         let props = cfg
             .proportions
             .unwrap_or_else(|| Proportions::for_height(1.75));
         let mut s = Solver {
             layout,
+            encoder_channels,
             serial: desc.ident.serial_str().to_string(),
             calibration: None,
             zeros: [0.0; MAX_CHANNELS],
@@ -256,6 +264,12 @@ impl Solver {
 
     pub fn layout(&self) -> &SuitLayout {
         &self.layout
+    }
+
+    /// The channels whose calibrated values [`SolvedPose::encoders`] carries, as (channel index, name), in
+    /// descriptor order (names from [`crate::layout::encoder_channel_name`]).
+    pub fn encoder_channels(&self) -> &[(usize, String)] {
+        &self.encoder_channels
     }
 
     pub fn calibration(&self) -> Option<&Calibration> {
@@ -473,8 +487,14 @@ impl Solver {
                 angles[k] = wrap_pi(
                     (self.last_word[ch] as f32 - self.zeros[ch]) * std::f32::consts::TAU / full,
                 );
+                pose.encoders[ch] = angles[k];
             }
             pose.local[b.bone] = stages::compose(&b.axes, &angles[..b.axes.len()]);
+        }
+        for l in &self.layout.linear {
+            if l.channel < MAX_CHANNELS {
+                pose.encoders[l.channel] = l.length(self.last_word[l.channel]);
+            }
         }
         self.skeleton.world_rotations(&pose.local, &mut pose.world);
         pose.seq = seq;
@@ -503,6 +523,7 @@ impl Solver {
                         f.local[b] = prev.local[b].slerp(self.pose.local[b], s);
                     }
                     f.feet = prev.feet;
+                    f.encoders = prev.encoders;
                     self.skeleton.world_rotations(&f.local, &mut f.world);
                     self.stats.filled += 1;
                     emit(&self.fill);

@@ -418,6 +418,7 @@ impl Session<'_> {
             return;
         }
         if let Some(f) = &self.feed {
+            f.set_encoder_channels(solver.encoder_channels());
             f.set_skeleton(solver.skeleton());
         }
         if let Some(r) = &mut self.take.rec {

@@ -9,7 +9,8 @@
 //! joints in the URDF, `ana/<Bone>_rz`, `_ry`, `_rx` (Z, then Y, then X: intrinsic ZYX Euler angles, in the bone's
 //! own T-pose frame), with two massless links between them (`ana/<Bone>_rz`, `ana/<Bone>_ry`); `/tf` carries
 //! every link of the URDF, so RViz draws the model without `robot_state_publisher`, and one that runs gives the
-//! same transforms.
+//! same transforms. The suit's channels are `encoders`, a second JointState of the calibrated stage angles and
+//! lengths named `ana/<bone>_<stage>` / `ana/<bone>_length` after the suit's descriptor ([`sink::EncoderChannels`]).
 
 pub mod msg;
 pub mod sink;

@@ -8,6 +8,11 @@
 //!   `errors`, until discovery drops it;
 //! - `robot_description` (`std_msgs/String`, the URDF of [`super::urdf`]): reliable, transient local, keep last 1,
 //!   so a subscriber that joins late gets it; published again when the calibration changes the skeleton;
+//! - `encoders` (`sensor_msgs/JointState`): each suit channel's calibrated value ([`SolvedPose::encoders`]: a
+//!   rotary stage's angle in radians, a linear channel's length in metres) named `<performer>/<channel>` after
+//!   the descriptor ([`mocap_solve::layout::encoder_channel_name`]), for mapping the exoskeleton's joints onto a
+//!   robot's one to one; best effort, keep last 1; only while the capture names the channels (a suit, not
+//!   `--from-ros2`);
 //! - `diagnostics` (`diagnostic_msgs/DiagnosticArray`): per device rate, lost samples, battery and latency from
 //!   the capture's status, once a second, best effort.
 //!
@@ -141,10 +146,50 @@ pub fn writer<T: Serialize>(
         .with_context(|| format!("DDS writer for {ros_topic}"))
 }
 
+/// Builds the `encoders` JointState of the suit's channels; the names are made once per descriptor.
+#[derive(Debug, Default, Clone)]
+pub struct EncoderChannels {
+    /// `<performer>/<channel name>`, in descriptor order.
+    pub names: Vec<String>,
+    /// Channel index of each name.
+    pub index: Vec<usize>,
+}
+
+impl EncoderChannels {
+    pub fn new(performer: &str, channels: &[(usize, String)]) -> Self {
+        EncoderChannels {
+            names: channels
+                .iter()
+                .map(|(_, n)| format!("{performer}/{n}"))
+                .collect(),
+            index: channels.iter().map(|(i, _)| *i).collect(),
+        }
+    }
+
+    /// The calibrated values of `encoders` ([`SolvedPose::encoders`]) by name.
+    pub fn joint_state(&self, stamp_ns: u64, encoders: &[f32]) -> msg::JointState {
+        msg::JointState {
+            header: Header {
+                stamp: Time::from_ns(stamp_ns),
+                frame_id: String::new(),
+            },
+            name: self.names.clone(),
+            position: self
+                .index
+                .iter()
+                .map(|&i| encoders.get(i).copied().unwrap_or(0.0) as f64)
+                .collect(),
+            velocity: Vec::new(),
+            effort: Vec::new(),
+        }
+    }
+}
+
 /// The ROS 2 sink.
 pub struct Ros2Sink {
     cfg: Ros2Config,
     joints: Writer<msg::JointState>,
+    encoders: Writer<msg::JointState>,
     tf: Writer<msg::TfMessage>,
     description: Writer<StringMsg>,
     diagnostics: Writer<DiagnosticArray>,
@@ -161,6 +206,12 @@ impl Ros2Sink {
         let joints = writer(
             &dp,
             &format!("{p}/joint_states"),
+            msg::TYPE_JOINT_STATE,
+            &stream_qos(),
+        )?;
+        let encoders = writer(
+            &dp,
+            &format!("{p}/encoders"),
             msg::TYPE_JOINT_STATE,
             &stream_qos(),
         )?;
@@ -181,6 +232,7 @@ impl Ros2Sink {
             cfg,
             _dp: dp,
             joints,
+            encoders,
             tf,
             description,
             diagnostics,
@@ -194,7 +246,7 @@ impl Ros2Sink {
         let s = Self::new(cfg, feed)?;
         let p = s.cfg.prefix();
         eprintln!(
-            "ros2: DDS domain {} at {} Hz: {p}/joint_states, {p}/robot_description (URDF), {p}/diagnostics, /tf (frames {}/...)",
+            "ros2: DDS domain {} at {} Hz: {p}/joint_states, {p}/encoders, {p}/robot_description (URDF), {p}/diagnostics, /tf (frames {}/...)",
             s.cfg.domain, s.cfg.rate_hz, s.cfg.performer
         );
         eprintln!(
@@ -260,6 +312,8 @@ impl Sink for Ros2Sink {
         let mut stamper = Stamper::default();
         let mut enc: Option<Ros2Encoder> = None;
         let mut skeleton_seen = u64::MAX;
+        let mut channels_seen = u64::MAX;
+        let mut channels = EncoderChannels::default();
         let mut next_diag = Instant::now();
         let rate = self.cfg.rate_hz;
         let this = &mut *self;
@@ -296,6 +350,21 @@ impl Sink for Ros2Sink {
                 ok = false;
             }
             if this.tf.write(e.tf(stamp, p.root, &p.local), None).is_err() {
+                ok = false;
+            }
+            if let Some(f) = &this.feed {
+                let seq = f.encoder_channels_seq.load(Ordering::Acquire);
+                if seq != channels_seen {
+                    channels_seen = seq;
+                    channels = EncoderChannels::new(&this.cfg.performer, &f.encoder_channels());
+                }
+            }
+            if !channels.names.is_empty()
+                && this
+                    .encoders
+                    .write(channels.joint_state(stamp, &p.encoders), None)
+                    .is_err()
+            {
                 ok = false;
             }
             if !ok {

@@ -173,6 +173,9 @@ pub struct LiveFeed {
     pub skeleton_seq: AtomicU64,
     devices: Mutex<Vec<String>>,
     pub devices_seq: AtomicU64,
+    encoder_channels: Mutex<Vec<(usize, String)>>,
+    /// Bumped at every [`LiveFeed::set_encoder_channels`].
+    pub encoder_channels_seq: AtomicU64,
 }
 
 impl LiveFeed {
@@ -191,6 +194,8 @@ impl LiveFeed {
             skeleton_seq: AtomicU64::new(0),
             devices: Mutex::new(Vec::new()),
             devices_seq: AtomicU64::new(0),
+            encoder_channels: Mutex::new(Vec::new()),
+            encoder_channels_seq: AtomicU64::new(0),
         })
     }
 
@@ -258,5 +263,26 @@ impl LiveFeed {
 
     pub fn devices(&self) -> Vec<String> {
         self.devices.lock().map(|g| g.clone()).unwrap_or_default()
+    }
+
+    /// Names the suit's channels whose calibrated values the poses carry ([`SolvedPose::encoders`]): (channel
+    /// index, descriptor channel name), set once per suit descriptor like the skeleton.
+    ///
+    /// [`SolvedPose::encoders`]: mocap_solve::solver::SolvedPose::encoders
+    pub fn set_encoder_channels(&self, channels: &[(usize, String)]) {
+        if let Ok(mut g) = self.encoder_channels.lock() {
+            if g.as_slice() == channels {
+                return;
+            }
+            *g = channels.to_vec();
+        }
+        self.encoder_channels_seq.fetch_add(1, Ordering::Release);
+    }
+
+    pub fn encoder_channels(&self) -> Vec<(usize, String)> {
+        self.encoder_channels
+            .lock()
+            .map(|g| g.clone())
+            .unwrap_or_default()
     }
 }

@@ -6,7 +6,9 @@ Usage: ros2_subscribe.py DOMAIN SECONDS PERFORMER[,PERFORMER...] [--namespace NS
 
 Per performer: `<ns>/<performer>/joint_states` (sensor_msgs/JointState, best effort), `<ns>/<performer>/
 robot_description` (std_msgs/String, reliable, transient local: received even when this joins late) and `/tf`
-(tf2_msgs/TFMessage, reliable), and `<ns>/<performer>/diagnostics` (diagnostic_msgs/DiagnosticArray), told apart by topic and frame prefix. The report has each performer's message
+(tf2_msgs/TFMessage, reliable), `<ns>/<performer>/encoders` (sensor_msgs/JointState, best effort: the suit
+channels' calibrated values; the report has the last message's names and the positions of the first few hundred
+messages) and `<ns>/<performer>/diagnostics` (diagnostic_msgs/DiagnosticArray), told apart by topic and frame prefix. The report has each performer's message
 counts and rates, the URDF's size and links as yourdfpy parsed them, and the forward-kinematics check: for
 joint_states messages with a /tf message of the same stamp, yourdfpy's FK of the received joint positions (from the
 URDF's root link, the hips, placed by /tf's world -> root -> hips) against the bone frames composed from /tf, the
@@ -170,6 +172,7 @@ def main():
             DataReader(dp, Topic(dp, f"rt{ns}/{p}/joint_states", JointState), qos=stream),
             DataReader(dp, Topic(dp, f"rt{ns}/{p}/robot_description", String_), qos=latched),
             DataReader(dp, Topic(dp, f"rt{ns}/{p}/diagnostics", DiagnosticArray), qos=stream),
+            DataReader(dp, Topic(dp, f"rt{ns}/{p}/encoders", JointState), qos=stream),
         )
     print("ready", flush=True)
     if stall:
@@ -177,7 +180,7 @@ def main():
         print(json.dumps({"stalled": True}), flush=True)
         return
 
-    got = {p: {"joints": [], "tf": {}, "tf_count": 0, "tf_times": [], "joint_times": [], "urdf": None, "diagnostics": []} for p in performers}
+    got = {p: {"joints": [], "tf": {}, "tf_count": 0, "tf_times": [], "joint_times": [], "urdf": None, "diagnostics": [], "encoders": [], "encoder_count": 0} for p in performers}
     end = time.time() + seconds
     while time.time() < end:
         idle = True
@@ -193,7 +196,15 @@ def main():
                     g["tf_times"].append(time.time())
                     if len(g["tf"]) < 2000:
                         g["tf"][stamp_ns(mine[0].header)] = t
-        for p, (jr, dr, gr) in readers.items():
+        for p, (jr, dr, gr, er) in readers.items():
+            for m in er.take(200):
+                idle = False
+                if not isinstance(m, JointState):
+                    continue
+                g = got[p]
+                g["encoder_count"] += 1
+                if len(g["encoders"]) < 300:
+                    g["encoders"].append(m)
             for m in gr.take(10):
                 if isinstance(m, DiagnosticArray):
                     got[p]["diagnostics"].append(
@@ -223,6 +234,11 @@ def main():
             m = g["joints"][-1]
             r["joint_names"] = list(m.name)
             r["frame_names"] = sorted({x.child_frame_id for x in g["tf"][max(g["tf"])].transforms}) if g["tf"] else []
+        r["encoders"] = g["encoder_count"]
+        if g["encoders"]:
+            r["encoder_names"] = list(g["encoders"][-1].name)
+            r["encoder_positions"] = [list(m.position) for m in g["encoders"]]
+            r["encoder_names_constant"] = all(list(m.name) == r["encoder_names"] for m in g["encoders"])
         r["description_bytes"] = len(g["urdf"] or "")
         r["diagnostics"] = g["diagnostics"][-1:]
         r["diagnostics_count"] = len(g["diagnostics"])

@@ -1,7 +1,8 @@
 //! ROS 2 over DDS, checked by an independent DDS implementation and third-party ROS 2 readers, on loopback only
 //! (each test on its own DDS domain): Eclipse Cyclone DDS (PyPI `cyclonedds`) receives `demo --ros2`'s
 //! `joint_states`, `/tf` and a late-joiner's transient-local `robot_description`, whose URDF `yourdfpy` parses and
-//! whose forward kinematics of the received joint states lands on the take's solved joints; two performers at once
+//! whose forward kinematics of the received joint states lands on the take's solved joints, and `encoders`, named
+//! after the suit's descriptor, carries the calibrated channel values the solver gives re-solving the take; two performers at once
 //! are told apart at their rates; `run --from-ros2` reproduces the publisher's poses and retargets them; the take's
 //! ROS 2 channels decode with `mcap-ros2-support`; a subscriber that never reads costs a 1000 Hz capture nothing.
 
@@ -232,7 +233,99 @@ fn cyclone_dds_receives_demo_and_yourdfpy_fk_of_the_joint_states_lands_on_the_so
         samples.len()
     );
     assert!(worst < 1e-3, "{} mm", worst * 1000.0);
+    check_encoders(a, &t);
     let _ = std::fs::remove_dir_all(d);
+}
+
+/// `encoders`: named after the take's suit descriptor (`ana/<bone>_<stage>`, `ana/<bone>_length`, in descriptor
+/// order), each message the calibrated channel values of one pose as the solver re-solving the take's suit
+/// samples with the take's calibration gives them (the best-matching pose, as the stamps are not the take's).
+fn check_encoders(a: &Value, t: &Take) {
+    use mocap_solve::solver::{Calibration, Solver, SolverConfig};
+    assert!(a["encoders"].as_u64().unwrap() > 100, "{a}");
+    assert_eq!(a["encoder_names_constant"], true);
+    let suit = &t.devices[0];
+    let desc_json = suit.descriptors.last().expect("the suit's descriptor");
+    let expected: Vec<String> = desc_json["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| match c["kind"].as_str().unwrap() {
+            "linear" => format!("ana/{}_length", c["bone"].as_str().unwrap()),
+            _ => format!("ana/{}_{}", c["bone"].as_str().unwrap(), c["stage"]),
+        })
+        .collect();
+    let names: Vec<String> = a["encoder_names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(
+        names, expected,
+        "encoders names vs the descriptor's channels"
+    );
+    let (desc, samples) =
+        mocapd::capture::suit_session(suit.raw.iter().map(|(_, b)| b.as_slice())).unwrap();
+    let cal = Calibration::from_json(t.calibration.as_ref().expect("/calibration")).unwrap();
+    let mut solver = Solver::new(
+        &desc,
+        SolverConfig {
+            calibration: Some(cal),
+            ..SolverConfig::default()
+        },
+    );
+    let index: Vec<usize> = solver.encoder_channels().iter().map(|c| c.0).collect();
+    assert_eq!(index.len(), names.len());
+    let mut truth: Vec<Vec<f64>> = Vec::new();
+    for (k, s) in samples.iter().enumerate() {
+        solver.push(k as u64, k as u64 * 4167, 0, s, &mut |p| {
+            truth.push(index.iter().map(|&i| p.encoders[i] as f64).collect())
+        });
+    }
+    assert!(truth.len() > 1000, "{} poses re-solved", truth.len());
+    let got = a["encoder_positions"].as_array().unwrap();
+    assert!(got.len() >= 50, "{} encoders messages kept", got.len());
+    let (mut worst, mut spread) = (0.0f64, 0.0f64);
+    let first: Vec<f64> = got[0]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    for m in got {
+        let v: Vec<f64> = m
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert_eq!(v.len(), names.len());
+        assert!(v.iter().all(|x| x.is_finite() && x.abs() <= 10.0), "{v:?}");
+        spread = v
+            .iter()
+            .zip(&first)
+            .map(|(a, b)| (a - b).abs())
+            .fold(spread, f64::max);
+        let best = truth
+            .iter()
+            .map(|p| {
+                p.iter()
+                    .zip(&v)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max)
+            })
+            .fold(f64::MAX, f64::min);
+        worst = worst.max(best);
+    }
+    eprintln!(
+        "encoders: {} names, {} messages checked against the re-solved take: max error {worst:.3e} (values move by up to {spread:.3})",
+        names.len(),
+        got.len()
+    );
+    // The received values move (a performance, not a held pose) and each message is one re-solved pose's.
+    assert!(spread > 0.1, "{spread}");
+    assert!(worst < 1e-6, "{worst}");
 }
 
 #[test]
