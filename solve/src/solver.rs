@@ -709,3 +709,86 @@ impl RootSolver {
         self.root
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mocap_drivers::exo1::{default_layout, ChannelKind};
+
+    #[test]
+    fn encoders_are_each_channels_calibrated_angle_or_length_by_descriptor_name() {
+        let desc = default_layout();
+        let n = desc.channels.len();
+        let zeros: Vec<Option<f32>> = desc
+            .channels
+            .iter()
+            .map(|c| (c.kind == ChannelKind::Rotary).then_some(1000.0 + c.index as f32))
+            .collect();
+        let cal = Calibration {
+            zeros: zeros.clone(),
+            lengths: Default::default(),
+            proportions: Proportions::for_height(1.75),
+            source: "stored".into(),
+            samples: 0,
+            serial: desc.ident.serial_str().to_string(),
+            gloves: Vec::new(),
+        };
+        let mut s = Solver::new(
+            &desc,
+            SolverConfig {
+                calibration: Some(cal),
+                ..SolverConfig::default()
+            },
+        );
+        let names = s.encoder_channels().to_vec();
+        assert_eq!(
+            names.len(),
+            n,
+            "every channel of the default layout is used"
+        );
+        assert_eq!(names[0], (0, "Spine_0".to_string()));
+        assert!(names.iter().any(|(_, n)| n.ends_with("_length")));
+        let mut sample = Sample {
+            seq: 0,
+            t_us: 0,
+            flags: 0,
+            n: n as u8,
+            words: [0; MAX_CHANNELS],
+            quat: None,
+            feet: None,
+        };
+        for (i, w) in sample.words.iter_mut().enumerate().take(n) {
+            *w = (i as u16 * 997 + 3000) % 16384;
+        }
+        for c in desc
+            .channels
+            .iter()
+            .filter(|c| c.kind == ChannelKind::Linear)
+        {
+            sample.words[c.index as usize] %= 4096;
+        }
+        let mut got = None;
+        s.push(0, 0, 0, &sample, &mut |p| got = Some(p.encoders));
+        let got = got.expect("a pose");
+        for c in &desc.channels {
+            let i = c.index as usize;
+            let w = sample.words[i] as f64;
+            let want = match c.kind {
+                ChannelKind::Rotary => {
+                    let a = (w - zeros[i].unwrap() as f64) / 16384.0 * std::f64::consts::TAU;
+                    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                        - std::f64::consts::PI
+                }
+                ChannelKind::Linear => {
+                    c.range_min as f64 + w / 4095.0 * (c.range_max - c.range_min) as f64
+                }
+            };
+            assert!(
+                (got[i] as f64 - want).abs() < 1e-5,
+                "channel {i} ({:?}): {} vs {want}",
+                c.kind,
+                got[i]
+            );
+        }
+    }
+}
