@@ -2,7 +2,8 @@
 //! EXO-1 suit the moment its pty is symlinked in, and `mocapd devices --watch-dir` prints a node's arrival and
 //! departure. The USB path needs real hardware and is `#[ignore]`d.
 
-use mocap_drivers::exo1::{default_layout, EmulatorConfig, SuitEmulator, VecSource};
+use crate::support::suit::VirtualSuit;
+use mocap_drivers::exo1::{default_layout, EmulatorConfig};
 use mocap_drivers::SerialTransport;
 use mocap_solve::pipeline;
 use mocap_solve::solver::SolverConfig;
@@ -10,11 +11,9 @@ use mocapd::capture;
 use mocapd::formats::bvh::Bvh;
 use mocapd::offline::synth::{self, SynthOptions, SynthOutput};
 use mocapd::recording::Take;
-use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// A fresh folder for one test.
@@ -40,18 +39,6 @@ fn synthesize(seconds: f32) -> SynthOutput {
         ..SynthOptions::default()
     };
     synth::synthesize(&bvh, clip, &opts).unwrap()
-}
-
-/// Collects a child's stream, line by line, on a thread.
-fn lines_of(r: impl std::io::Read + Send + 'static) -> Arc<Mutex<Vec<String>>> {
-    let lines = Arc::new(Mutex::new(Vec::new()));
-    let l = lines.clone();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(r).lines().map_while(Result::ok) {
-            l.lock().unwrap().push(line);
-        }
-    });
-    lines
 }
 
 /// Waits (up to `secs`) until `ok` holds for the lines so far; whether it did.
@@ -101,7 +88,7 @@ fn run_connects_to_a_suit_symlinked_into_the_watched_folder() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let lines = lines_of(child.stderr.take().unwrap());
+    let lines = crate::support::lines_of(child.stderr.take().unwrap());
     // No port yet: the daemon waits (and says how it watches) instead of failing.
     let waiting = wait_until(&lines, 120, |l| {
         l.iter().any(|x| x.contains("waiting for the suit on"))
@@ -127,8 +114,6 @@ fn run_connects_to_a_suit_symlinked_into_the_watched_folder() {
         use serialport::SerialPort;
         slave.name().unwrap()
     };
-    let release = Arc::new(AtomicBool::new(false));
-    let r = release.clone();
     let cfg = EmulatorConfig {
         descriptor: descriptor.clone(),
         realtime: false,
@@ -136,27 +121,14 @@ fn run_connects_to_a_suit_symlinked_into_the_watched_folder() {
         t0_us: s.options.suit_t0_us,
         status_every_s: 1.0,
     };
-    let suit = std::thread::spawn(move || {
-        let never = AtomicBool::new(false);
-        let mut emu = SuitEmulator::new(
-            SerialTransport::from_tty(master),
-            VecSource::new(samples, false),
-            cfg,
-        );
-        let stats = emu.run(&never).unwrap();
-        // The port stays plugged until the daemon has read everything.
-        while !r.load(Ordering::Relaxed) {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        stats
-    });
+    // The port stays plugged after the samples until the daemon has read everything (`finish` below).
+    let suit = VirtualSuit::spawn(SerialTransport::from_tty(master), samples, false, cfg);
     std::os::unix::fs::symlink(&pts, ports.join("suit0")).unwrap();
     let all_in = wait_until(&lines, 120, |l| {
         l.iter().filter_map(|x| poses_of(x)).any(|p| p >= n)
     });
     let status = interrupt(&mut child);
-    release.store(true, Ordering::Relaxed);
-    let stats = suit.join().unwrap();
+    let stats = suit.finish();
     drop(slave);
     let stderr = lines.lock().unwrap().join("\n");
     assert!(all_in, "never saw {n} poses:\n{stderr}");
@@ -208,8 +180,8 @@ fn devices_watch_prints_a_node_arriving_and_leaving() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let out = lines_of(child.stdout.take().unwrap());
-    let err = lines_of(child.stderr.take().unwrap());
+    let out = crate::support::lines_of(child.stdout.take().unwrap());
+    let err = crate::support::lines_of(child.stderr.take().unwrap());
     let watching = wait_until(&err, 120, |l| l.iter().any(|x| x.starts_with("watching (")));
     assert!(watching, "{:?}", err.lock().unwrap());
     assert!(

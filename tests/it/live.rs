@@ -225,20 +225,6 @@ fn demo_runs_end_to_end() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Reads a child's stderr on a thread; the lines so far.
-fn stderr_lines(child: &mut std::process::Child) -> Arc<std::sync::Mutex<Vec<String>>> {
-    use std::io::BufRead;
-    let lines = Arc::new(std::sync::Mutex::new(Vec::new()));
-    let l = lines.clone();
-    let err = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
-            l.lock().unwrap().push(line);
-        }
-    });
-    lines
-}
-
 #[test]
 fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receiver() {
     let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
@@ -263,7 +249,7 @@ fn demo_without_seconds_loops_until_ctrl_c_names_its_devices_and_says_no_receive
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let lines = stderr_lines(&mut child);
+    let lines = crate::support::lines_of(child.stderr.take().unwrap());
     let is_status = |l: &String| l.contains(" Hz | poses ");
     // Past the recording's end: it starts over, and the capture goes on for three more status lines.
     let past_the_loop = |l: &[String]| {

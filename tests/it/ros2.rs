@@ -540,7 +540,7 @@ fn the_takes_ros2_channels_decode_with_mcap_ros2_support() {
 #[test]
 fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
     let _alone = support::alone(); // a subscriber process while its own pty must hang up
-    use mocap_drivers::exo1::{default_layout, EmulatorConfig, SuitEmulator, VecSource};
+    use mocap_drivers::exo1::{default_layout, EmulatorConfig};
     use mocap_drivers::SerialTransport;
     use mocapd::capture::{self, CaptureOptions};
     use mocapd::formats::bvh::Bvh;
@@ -548,7 +548,6 @@ fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
     use mocapd::ros2::sink::{Ros2Config, Ros2Sink};
     use mocapd::sinks::{Sinks, SINK_QUEUE};
     use std::sync::atomic::{AtomicBool, Ordering};
-    use std::sync::Arc;
 
     let Some(dir) = checkers() else { return };
     let d = tmp("stall");
@@ -592,8 +591,6 @@ fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
     }
     std::thread::sleep(Duration::from_secs(1));
 
-    let (host, suit) = serialport::TTYPort::pair().unwrap();
-    let emu_stop = Arc::new(AtomicBool::new(false));
     // In real time: the suit at 1000 Hz, the sink at 1000 Hz.
     let ecfg = EmulatorConfig {
         descriptor,
@@ -602,19 +599,7 @@ fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
         t0_us: s.options.suit_t0_us,
         status_every_s: 1.0,
     };
-    let stop = emu_stop.clone();
-    let emulator = std::thread::spawn(move || {
-        let mut emu = SuitEmulator::new(
-            SerialTransport::from_tty(suit),
-            VecSource::new(samples, false),
-            ecfg,
-        );
-        let stats = emu.run(&stop).unwrap();
-        while !stop.load(Ordering::Relaxed) {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        stats
-    });
+    let (host, emulator) = support::suit::VirtualSuit::on_pty(samples, false, ecfg);
     let take_path = d.join("stall.mcap");
     let copts = CaptureOptions {
         record: Some(take_path.clone()),
@@ -634,8 +619,7 @@ fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
         }
     })
     .unwrap();
-    emu_stop.store(true, Ordering::Relaxed);
-    emulator.join().unwrap();
+    emulator.finish();
     sinks.finish();
     let (sent, dropped, errors) = (
         stats.sent.load(Ordering::Relaxed),

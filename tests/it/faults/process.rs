@@ -30,20 +30,6 @@ fn mocapd_run(dir: &Path, extra: &[&str], prefix: &[&str]) -> Child {
         .unwrap()
 }
 
-/// Reads the child's stderr on a thread; the lines so far.
-fn collect_stderr(child: &mut Child) -> Arc<Mutex<Vec<String>>> {
-    use std::io::BufRead;
-    let lines = Arc::new(Mutex::new(Vec::new()));
-    let l = lines.clone();
-    let err = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
-            l.lock().unwrap().push(line);
-        }
-    });
-    lines
-}
-
 fn wait_for(lines: &Arc<Mutex<Vec<String>>>, what: impl Fn(&[String]) -> bool) {
     let deadline = Instant::now() + Duration::from_secs(30);
     while !what(&lines.lock().unwrap()) && Instant::now() < deadline {
@@ -127,7 +113,7 @@ fn ctrl_c_during_a_take_leaves_a_clean_indexed_file() {
     let dir = temp_dir("faults", "ctrlc");
     let (p, _) = plug(&dir, "suit0", s.samples.clone(), emulator_cfg(1_000, true));
     let mut child = mocapd_run(&dir, &[], &[]);
-    let lines = collect_stderr(&mut child);
+    let lines = crate::support::lines_of(child.stderr.take().unwrap());
     wait_for(&lines, |l| status_lines(l) >= 3);
     signal(&child, "-INT");
     let status = child.wait().unwrap();
@@ -167,7 +153,7 @@ fn kill_9_during_a_take_recovers_up_to_the_last_chunk() {
     let dir = temp_dir("faults", "kill9");
     let (p, _) = plug(&dir, "suit0", s.samples.clone(), emulator_cfg(1_000, true));
     let mut child = mocapd_run(&dir, &[], &[]);
-    let lines = collect_stderr(&mut child);
+    let lines = crate::support::lines_of(child.stderr.take().unwrap());
     // Calibrated and at least two flushes (500 ms each) into the motion.
     wait_for(&lines, |l| status_lines(l) >= 3);
     child.kill().unwrap(); // SIGKILL
@@ -223,7 +209,7 @@ fn disk_full_during_a_take_capture_goes_on_and_says_so() {
             "--",
         ],
     );
-    let lines = collect_stderr(&mut child);
+    let lines = crate::support::lines_of(child.stderr.take().unwrap());
     let mut datagrams = Vec::new();
     let mut buf = [0u8; 9000];
     let start = Instant::now();

@@ -24,6 +24,21 @@ pub(crate) use mocap_drivers::wall_ns;
 /// The seeded PRNG of the synthesizer (splitmix64), for test data.
 pub(crate) use mocap_solve::rng::Rng;
 
+/// Collects a child's stream (its stdout or stderr), line by line, on a thread; the lines so far.
+pub(crate) fn lines_of(
+    r: impl std::io::Read + Send + 'static,
+) -> std::sync::Arc<Mutex<Vec<String>>> {
+    use std::io::BufRead;
+    let lines = std::sync::Arc::new(Mutex::new(Vec::new()));
+    let l = lines.clone();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(r).lines().map_while(Result::ok) {
+            l.lock().unwrap_or_else(|e| e.into_inner()).push(line);
+        }
+    });
+    lines
+}
+
 /// A fresh, empty folder `mocapd-<group>-<pid>-<test>` under the system's temp folder.
 pub(crate) fn temp_dir(group: &str, test: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("mocapd-{group}-{}-{test}", std::process::id()));
