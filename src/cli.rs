@@ -229,24 +229,6 @@ impl SinkArgs {
         self.vrchat
             .get_or_insert_with(|| crate::sinks::vrchat::DEFAULT_TARGET.into());
     }
-
-    /// Whether any sink is on.
-    pub fn any(&self) -> bool {
-        self.vmc.is_some()
-            || self.web.is_some()
-            || self.rokoko.is_some()
-            || self.vrchat.is_some()
-            || self.ros2
-    }
-
-    /// Turns every sink off (`--no-sinks`).
-    pub fn clear(&mut self) {
-        self.vmc = None;
-        self.web = None;
-        self.rokoko = None;
-        self.vrchat = None;
-        self.ros2 = false;
-    }
 }
 
 /// Live retargeting options of `run` and `demo`.
