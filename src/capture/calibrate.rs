@@ -135,6 +135,7 @@ pub fn calibrate(
             .map(|((s, h), o)| (s, h, o))
             .collect(),
         stop,
+        true,
     )?;
     let any_spread = specs.iter().any(|s| {
         mocap_solve::gloves::quantities(s.model)
@@ -195,7 +196,7 @@ pub fn calibrate(
                             g.held = Some(mean);
                         }
                     }
-                    Ok(GloveMsg::Disconnected { glove, why }) => {
+                    Ok(GloveMsg::Disconnected { glove, why, .. }) => {
                         say(&format!(
                             "  glove-{}: {why}",
                             gloves.get(glove as usize).map_or(Hand::Left, |g| g.hand)

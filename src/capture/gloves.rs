@@ -1,11 +1,18 @@
 //! Live gloves: one I/O thread per glove (open, read, reopen when unplugged) feeding the capture thread through a bounded queue.
 //!
+//! A glove that is away is reopened with the suit's timing ([`Reopening`]): at once when its port's folder shows
+//! it again (inotify, for a path or `auto`) or a USB device arrives (libusb hot-plug: ports under `/dev`, `auto`,
+//! and HID gloves, which have no path to watch), else every [`REOPEN_EVERY`].
+//!
 //! Queue policy: the glove threads never block. A message that does not fit is dropped and counted (the
 //! capture thread drains the queue every poll, so it fills only if capture stalls for seconds); the count shows
 //! on the status line and in the take's `/events`. Messages are fixed-size, so the per-sample path does not
 //! allocate; only the rare ones (device info, connect/disconnect) carry heap data.
 
-use super::{POLL_TIMEOUT, REOPEN_EVERY};
+use super::hotplug::{PortWatcher, Reopening};
+use super::POLL_TIMEOUT;
+#[cfg(doc)]
+use super::REOPEN_EVERY;
 use crate::recording::recorder::RAW_CHUNK;
 use anyhow::{bail, Context};
 use crossbeam_channel::{Receiver, Sender, TrySendError};
@@ -20,7 +27,7 @@ use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Messages in the glove queue: about 4 s of two gloves at 120 Hz with a raw read and a sample each.
 pub const GLOVE_QUEUE: usize = 2048;
@@ -146,6 +153,8 @@ pub(crate) enum GloveMsg {
     Disconnected {
         glove: u8,
         why: String,
+        /// When it is tried again ([`Reopening::when`]).
+        when: String,
     },
 }
 
@@ -158,9 +167,12 @@ pub(crate) struct GloveThreads {
 }
 
 impl GloveThreads {
+    /// One thread per glove; `watch`: reopen on hot-plug ([`PortWatcher::for_glove`]), else only by polling
+    /// (the baseline).
     pub(super) fn spawn(
         gloves: Vec<(GloveSpec, Hand, Opener)>,
         outer_stop: &'static AtomicBool,
+        watch: bool,
     ) -> anyhow::Result<Self> {
         let (tx, rx) = crossbeam_channel::bounded(GLOVE_QUEUE);
         let drops = Arc::new(AtomicU64::new(0));
@@ -170,7 +182,16 @@ impl GloveThreads {
             let (tx, drops, stop) = (tx.clone(), drops.clone(), stop.clone());
             let h = std::thread::Builder::new()
                 .name(format!("mocapd-glove-{hand}"))
-                .spawn(move || glove_main(i as u8, spec, hand, open, tx, drops, stop, outer_stop))
+                .spawn(move || {
+                    let watcher = match watch {
+                        true => PortWatcher::for_glove(&spec),
+                        false => PortWatcher::polling(),
+                    };
+                    let retry = Reopening::new(watcher);
+                    glove_main(
+                        i as u8, spec, hand, open, retry, tx, drops, stop, outer_stop,
+                    )
+                })
                 .context("starting a glove thread")?;
             handles.push(h);
         }
@@ -205,6 +226,7 @@ fn glove_main(
     spec: GloveSpec,
     hand: Hand,
     mut open: Opener,
+    mut retry: Reopening,
     tx: Sender<GloveMsg>,
     drops: Arc<AtomicU64>,
     stop: Arc<AtomicBool>,
@@ -224,11 +246,14 @@ fn glove_main(
                         GloveMsg::Disconnected {
                             glove,
                             why: why.clone(),
+                            when: retry.when(),
                         },
                     );
                     last_error = why;
                 }
-                std::thread::sleep(REOPEN_EVERY);
+                // Until a try is due (hot-plug or the poll), looking at the stop flags every POLL_TIMEOUT.
+                retry.restart();
+                while !stopped() && !retry.due(Instant::now() + POLL_TIMEOUT) {}
                 continue;
             }
         };
@@ -288,8 +313,10 @@ fn glove_main(
                         GloveMsg::Disconnected {
                             glove,
                             why: "unplugged".into(),
+                            when: retry.when(),
                         },
                     );
+                    retry.restart();
                     break;
                 }
                 Err(e) => {
@@ -301,6 +328,7 @@ fn glove_main(
                             GloveMsg::Disconnected {
                                 glove,
                                 why: why.clone(),
+                                when: retry.when(),
                             },
                         );
                         last_error = why;

@@ -1,28 +1,26 @@
-//! Hot-plug: wakes the suit's reopen the moment its port can be there again, instead of at the next poll.
+//! Hot-plug: wakes a port's reopen the moment the port can be there again, instead of at the next poll.
 //!
-//! A [`PortWatcher`] for `--exo` combines what the machine offers, each optional: the port's folder watched with
-//! inotify (the `notify` crate: a new node, a rename into the folder, a symlink, or udev's permission change on a
-//! node is seen as it happens), and libusb's hot-plug callbacks (a USB device's arrival) for ports under `/dev`
-//! and `auto`. Whatever is missing (no USB in CI or containers, no inotify) is said once in a log line and left
-//! out; the reopen loop's 250 ms poll ([`crate::capture::REOPEN_EVERY`]) stays as the last fallback either way, since
-//! it bounds every wait.
+//! A [`PortWatcher`] for a port (the suit's `--exo`, a glove's `--glove` path) combines what the machine offers,
+//! each optional: the port's folder watched with inotify (the `notify` crate: a new node, a rename into the
+//! folder, a symlink, or udev's permission change on a node is seen as it happens; a folder that does not exist
+//! yet, such as `/dev/serial/by-id` before the first device, through its nearest existing ancestor, see
+//! `folder.rs`), and libusb's hot-plug callbacks (a USB device's arrival) for ports under `/dev`, `auto`, and
+//! HID gloves (no path to watch). Whatever is missing (no USB in CI or containers, no inotify) is said once in
+//! a log line and left out. [`Reopening`] is the one reopen timing on top of it, shared by the suit's link, the
+//! glove threads and `run --wait-for-suit`: a try at once on a change, else every
+//! [`REOPEN_EVERY`](crate::capture::REOPEN_EVERY), the last fallback either way, since it bounds every wait.
 //!
 //! [`watch`] is `mocapd devices --watch`: arrivals and departures of USB devices and of serial/HID nodes in `/dev`
 //! (and of any entry of the `--watch-dir` folders), printed as they happen until Ctrl-C.
 //!
-//! libusb's rules, checked against its hot-plug documentation (`libusb_hotplug_register_callback`, the
-//! `libusb_hotplug` page of libusb 1.0.27, the version vendored): callbacks run on the thread that calls
-//! `libusb_handle_events`, here the watcher's own `usb-hotplug` thread, with a timeout so it sees its stop flag;
-//! on ARRIVED only functions that take a `libusb_device` are safe and on LEFT only the device descriptor, so the
-//! callback does nothing but a non-blocking `try_send` of the device (string descriptors, which block, are read
-//! on another thread); the callback is deregistered (the `Registration` dropped) after the event thread is
-//! joined and before the context is released (`libusb_exit` on the last reference). The hot-plug capability is
-//! asked of libusb directly: `rusb::has_hotplug()` first initialises rusb's global context, which panics where
-//! libusb cannot start (seen in CI).
+//! The USB side ([`UsbHotplug`], in `usb.rs`) follows libusb's hot-plug rules, listed there.
 
+mod folder;
+
+pub use crate::capture::usb::{UsbEvent, UsbHotplug};
 use crate::capture::{wildcard_match, REOPEN_EVERY};
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
-use rusb::UsbContext;
+use folder::{is_entry_change, FolderWatch};
 use std::collections::{BTreeMap, BTreeSet};
 use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
@@ -36,8 +34,6 @@ pub const WAKEUPS: usize = 1;
 /// USB events waiting for `devices --watch` to read their strings. When full (a hub of devices at once while a
 /// slow device's strings are being read), further events are dropped and counted; the count is printed.
 pub const USB_EVENTS: usize = 64;
-/// How long `handle_events` waits before the USB thread looks at its stop flag again.
-const USB_EVENT_TIMEOUT: Duration = Duration::from_millis(100);
 
 /// What woke [`PortWatcher::wait_for_change`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -80,12 +76,12 @@ impl Names {
     }
 }
 
-/// Wakes the reopen loop when the suit's port may have appeared; see the module doc.
+/// Wakes the reopen loop when a port (the suit's or a glove's) may have appeared; see the module doc.
 pub struct PortWatcher {
     rx: Receiver<Change>,
     /// Kept so that `rx` never reads as disconnected when no mechanism could be started.
     _tx: Sender<Change>,
-    folder: Option<(PathBuf, notify::RecommendedWatcher)>,
+    folder: Option<FolderWatch>,
     usb: Option<UsbHotplug>,
 }
 
@@ -107,9 +103,10 @@ impl PortWatcher {
         }
     }
 
-    /// The watcher for `--exo SPEC` (a path, a glob over one folder, or `auto`): the folder watched when there is
-    /// one (a bare name such as `pty` has none), USB hot-plug for `auto` and ports under `/dev`. Never fails: what
-    /// cannot be started is said in one log line and left to the poll.
+    /// The watcher for a port given as `spec` (a path, a glob over one folder, or `auto`): the folder watched
+    /// when there is one (a bare name such as `pty` has none; a folder that does not exist yet through its
+    /// nearest existing ancestor), USB hot-plug for `auto` and ports under `/dev`. Never fails: what cannot be
+    /// started is said in one log line and left to the poll.
     pub fn for_port(spec: &str) -> Self {
         let mut w = PortWatcher::polling();
         let (dir, names) = if spec == "auto" {
@@ -130,13 +127,8 @@ impl PortWatcher {
             (dir, names)
         };
         if let Some(dir) = dir {
-            let tx = w._tx.clone();
-            match watch_folder(&dir, move |kind, name| {
-                if is_appearance(kind) && names.matches(name) {
-                    wake(&tx, Change::Folder);
-                }
-            }) {
-                Ok(watcher) => w.folder = Some((dir, watcher)),
+            match FolderWatch::new(&dir, names, w._tx.clone()) {
+                Ok(f) => w.folder = Some(f),
                 Err(e) => tracing::warn!(
                     "{spec}: cannot watch {} ({e}); reopening by polling every {} ms",
                     dir.display(),
@@ -145,30 +137,59 @@ impl PortWatcher {
             }
         }
         if spec == "auto" || spec.starts_with("/dev/") {
-            let tx = w._tx.clone();
-            match UsbHotplug::start(move |ev| {
-                if let UsbEvent::Arrived(_) = ev {
-                    wake(&tx, Change::Usb);
-                }
-            }) {
-                Ok(u) => w.usb = Some(u),
-                Err(e) => tracing::warn!(
-                    "{spec}: no USB hot-plug ({e}); {}",
-                    if w.folder.is_some() {
-                        "the port's folder is watched instead"
-                    } else {
-                        "reopening by polling"
-                    }
-                ),
-            }
+            w.add_usb(spec);
         }
         w
     }
 
+    /// The watcher for a glove's port ([`for_port`](Self::for_port) of its path, or of `auto` for a serial
+    /// glove); a HID glove found by its USB id (`auto`) or replayed has no path to watch: USB arrivals only.
+    pub fn for_glove(spec: &crate::capture::GloveSpec) -> Self {
+        if spec.model.is_hid() && !spec.path.starts_with('/') {
+            PortWatcher::usb_only(&format!("{} {}", spec.model, spec.path))
+        } else {
+            PortWatcher::for_port(&spec.path)
+        }
+    }
+
+    /// Only USB arrivals (and the poll): for a device with no path to watch, such as a HID glove found by its
+    /// USB id.
+    pub fn usb_only(what: &str) -> Self {
+        let mut w = PortWatcher::polling();
+        w.add_usb(what);
+        w
+    }
+
+    fn add_usb(&mut self, what: &str) {
+        let tx = self._tx.clone();
+        match UsbHotplug::start(move |ev| {
+            if let UsbEvent::Arrived(_) = ev {
+                wake(&tx, Change::Usb);
+            }
+        }) {
+            Ok(u) => self.usb = Some(u),
+            Err(e) => tracing::warn!(
+                "{what}: no USB hot-plug ({e}); {}",
+                if self.folder.is_some() {
+                    "the port's folder is watched instead"
+                } else {
+                    "reopening by polling"
+                }
+            ),
+        }
+    }
+
     /// Waits up to `timeout` for a change; [`Change::Timeout`] when none came (at once when nothing watches: the
-    /// caller's poll goes on).
-    pub fn wait_for_change(&self, timeout: Duration) -> Change {
-        self.rx.recv_timeout(timeout).unwrap_or(Change::Timeout)
+    /// caller's poll goes on). A folder watch waiting on an ancestor is moved down here as folders appear (a
+    /// move is a [`Change::Folder`]: the port may be there already).
+    pub fn wait_for_change(&mut self, timeout: Duration) -> Change {
+        let c = self.rx.recv_timeout(timeout).unwrap_or(Change::Timeout);
+        if let Some(f) = &mut self.folder {
+            if f.wants_rearm() && f.rearm(false) {
+                return Change::Folder;
+            }
+        }
+        c
     }
 
     /// True when anything but the poll watches the port.
@@ -176,11 +197,20 @@ impl PortWatcher {
         self.folder.is_some() || self.usb.is_some()
     }
 
-    /// What watches the port, for messages: "inotify on DIR, USB hot-plug" or "polling".
+    /// What watches the port, for messages: "inotify on DIR, USB hot-plug", "inotify on ANCESTOR (until DIR
+    /// appears)" or "polling every 250 ms".
     pub fn describe(&self) -> String {
         let mut parts = Vec::new();
-        if let Some((dir, _)) = &self.folder {
-            parts.push(format!("inotify on {}", dir.display()));
+        if let Some(f) = &self.folder {
+            match f.watched() {
+                Some(d) if d == f.target() => parts.push(format!("inotify on {}", d.display())),
+                Some(d) => parts.push(format!(
+                    "inotify on {} (until {} appears)",
+                    d.display(),
+                    f.target().display()
+                )),
+                None => parts.push(format!("inotify on the way to {}", f.target().display())),
+            }
         }
         if self.usb.is_some() {
             parts.push("USB hot-plug".to_string());
@@ -193,10 +223,69 @@ impl PortWatcher {
     }
 }
 
-/// Waits for the first port `open` opens: tries at once, then after each change or [`REOPEN_EVERY`], until
-/// `stop` is set or `deadline` passes (then `None`). `run --wait-for-suit` starts with this.
+/// When to try a port that is away again: at once when its [`PortWatcher`] says it may be back, else every
+/// [`REOPEN_EVERY`] since the last try. The one reopen timing of the suit's link, each glove's thread and
+/// `run --wait-for-suit`.
+#[derive(Debug)]
+pub struct Reopening {
+    watcher: PortWatcher,
+    last_try: Instant,
+}
+
+impl Reopening {
+    /// Tries counted from now.
+    pub fn new(watcher: PortWatcher) -> Self {
+        Reopening {
+            watcher,
+            last_try: Instant::now(),
+        }
+    }
+
+    /// Waits until a try is due, or until `deadline` (then false): due when the watcher sees a change or
+    /// [`REOPEN_EVERY`] has passed since the last try; the next one is counted from now.
+    pub fn due(&mut self, deadline: Instant) -> bool {
+        let due = self.last_try + REOPEN_EVERY;
+        let now = Instant::now();
+        if now < due {
+            let change = self
+                .watcher
+                .wait_for_change(due.min(deadline).saturating_duration_since(now));
+            if !change.is_arrival() && Instant::now() < due {
+                return false;
+            }
+        }
+        self.last_try = Instant::now();
+        true
+    }
+
+    /// A try just failed or the port just closed: the next poll is [`REOPEN_EVERY`] from now.
+    pub fn restart(&mut self) {
+        self.last_try = Instant::now();
+    }
+
+    /// What watches the port.
+    pub fn watcher(&self) -> &PortWatcher {
+        &self.watcher
+    }
+
+    /// When the next tries come, for messages: "as soon as it appears (inotify on DIR), else every 250 ms", or
+    /// "every 250 ms" with the poll alone.
+    pub fn when(&self) -> String {
+        let every = REOPEN_EVERY.as_millis();
+        match self.watcher.is_watching() {
+            true => format!(
+                "as soon as it appears ({}), else every {every} ms",
+                self.watcher.describe()
+            ),
+            false => format!("every {every} ms"),
+        }
+    }
+}
+
+/// Waits for the first port `open` opens: tries at once, then whenever `retry` says a try is due, until `stop`
+/// is set or `deadline` passes (then `None`). `run --wait-for-suit` starts with this.
 pub fn wait_for<T>(
-    watcher: &PortWatcher,
+    retry: &mut Reopening,
     stop: &AtomicBool,
     deadline: Option<Instant>,
     mut open: impl FnMut() -> Option<T>,
@@ -205,12 +294,16 @@ pub fn wait_for<T>(
         if let Some(t) = open() {
             return Some(t);
         }
-        let now = Instant::now();
-        let left = deadline.map_or(REOPEN_EVERY, |d| d.saturating_duration_since(now));
-        if stop.load(Ordering::Relaxed) || left.is_zero() {
-            return None;
+        loop {
+            let now = Instant::now();
+            if stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| now >= d) {
+                return None;
+            }
+            let until = deadline.map_or(now + REOPEN_EVERY, |d| d.min(now + REOPEN_EVERY));
+            if retry.due(until) {
+                break;
+            }
         }
-        watcher.wait_for_change(REOPEN_EVERY.min(left));
     }
 }
 
@@ -230,16 +323,19 @@ pub fn wait_for_suit(
     let deadline = seconds
         .filter(|s| s.is_finite() && *s >= 0.0)
         .map(|s| Instant::now() + Duration::from_secs_f32(s));
-    let watcher = PortWatcher::for_port(spec);
+    let mut retry = Reopening::new(PortWatcher::for_port(spec));
     if !quiet {
         eprintln!(
             "exo: waiting for the suit on {spec} ({}): {why:#}",
-            watcher.describe()
+            retry.watcher().describe()
         );
     }
-    wait_for(&watcher, crate::capture::interrupt_flag(), deadline, || {
-        ports.open(baud).ok()
-    })
+    wait_for(
+        &mut retry,
+        crate::capture::interrupt_flag(),
+        deadline,
+        || ports.open(baud).ok(),
+    )
     .ok_or_else(|| match seconds {
         Some(s) if !crate::capture::interrupt_flag().load(Ordering::Relaxed) => {
             anyhow::anyhow!("no suit appeared on {spec} within {s} s")
@@ -267,15 +363,6 @@ fn is_appearance(kind: &notify::EventKind) -> bool {
     )
 }
 
-/// A name appearing in or leaving the folder.
-fn is_entry_change(kind: &notify::EventKind) -> bool {
-    use notify::event::{EventKind, ModifyKind};
-    matches!(
-        kind,
-        EventKind::Create(_) | EventKind::Remove(_) | EventKind::Modify(ModifyKind::Name(_))
-    )
-}
-
 /// Watches `dir` (not its subfolders) with the platform's watcher; `on` gets each event's kind and the file name
 /// of each of its paths, on the watcher's own thread.
 fn watch_folder(
@@ -294,85 +381,6 @@ fn watch_folder(
     })?;
     w.watch(dir, notify::RecursiveMode::NonRecursive)?;
     Ok(w)
-}
-
-/// A USB device arriving or leaving, as libusb's hot-plug callback hands it over.
-pub enum UsbEvent {
-    Arrived(rusb::Device<rusb::Context>),
-    Left(rusb::Device<rusb::Context>),
-}
-
-/// libusb hot-plug on its own context and event thread; dropping it stops the thread, then deregisters the
-/// callback, then releases the context.
-pub struct UsbHotplug {
-    stop: Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-    registration: Option<rusb::Registration<rusb::Context>>,
-    context: rusb::Context,
-}
-
-struct Callback<F>(F);
-
-impl<F: Fn(UsbEvent) + Send> rusb::Hotplug<rusb::Context> for Callback<F> {
-    // Called on the event thread, inside libusb_handle_events: nothing here may block or call into libusb
-    // beyond what the device already carries; `on` is a try_send.
-    fn device_arrived(&mut self, device: rusb::Device<rusb::Context>) {
-        (self.0)(UsbEvent::Arrived(device));
-    }
-    fn device_left(&mut self, device: rusb::Device<rusb::Context>) {
-        (self.0)(UsbEvent::Left(device));
-    }
-}
-
-impl UsbHotplug {
-    /// Opens a libusb context of its own and registers `on` for every device's arrival and departure (no
-    /// enumeration of the devices already there). Fails where libusb cannot run (no `/dev/bus/usb`) or has no
-    /// hot-plug on this platform.
-    pub fn start(on: impl Fn(UsbEvent) + Send + 'static) -> Result<Self, String> {
-        let context = crate::capture::usb::context()?;
-        // Not rusb::has_hotplug(): it first initialises rusb's global context, which panics where libusb cannot
-        // start (no /dev/bus/usb, as in CI). Registration itself fails with LIBUSB_ERROR_NOT_SUPPORTED on a
-        // backend without hot-plug (libusb_hotplug_register_callback), which is the same answer, safely.
-        let registration = rusb::HotplugBuilder::new()
-            .enumerate(false)
-            .register(&context, Box::new(Callback(on)))
-            .map_err(|e| match e {
-                rusb::Error::NotSupported => {
-                    "libusb has no hot-plug support on this platform".to_string()
-                }
-                e => format!("libusb hot-plug registration: {e}"),
-            })?;
-        let stop = Arc::new(AtomicBool::new(false));
-        let (ctx, flag) = (context.clone(), stop.clone());
-        let thread = std::thread::Builder::new()
-            .name("usb-hotplug".into())
-            .spawn(move || {
-                while !flag.load(Ordering::Relaxed) {
-                    // Errors (an interrupted poll) are retried; the timeout bounds how long a stop waits.
-                    let _ = ctx.handle_events(Some(USB_EVENT_TIMEOUT));
-                }
-            })
-            .map_err(|e| format!("starting the USB hot-plug thread: {e}"))?;
-        Ok(UsbHotplug {
-            stop,
-            thread: Some(thread),
-            registration: Some(registration),
-            context,
-        })
-    }
-}
-
-impl Drop for UsbHotplug {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        self.context.interrupt_handle_events();
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-        // Deregistered before the context goes (the registration holds a reference to it, so libusb_exit comes
-        // after, with the last one).
-        drop(self.registration.take());
-    }
 }
 
 /// Which names of `/dev` `devices --watch` reports: serial and HID nodes.
@@ -569,7 +577,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("mocapd-hotplug-unit-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let w = PortWatcher::for_port(&format!("{}/suit*", dir.display()));
+        let mut w = PortWatcher::for_port(&format!("{}/suit*", dir.display()));
         assert!(w.is_watching(), "{}", w.describe());
         assert!(w.describe().contains("inotify on"), "{}", w.describe());
         // Another name is no wake-up; the suit's is.
@@ -584,11 +592,36 @@ mod tests {
     }
 
     #[test]
-    fn a_bare_name_or_a_missing_folder_falls_back_to_polling() {
-        assert!(!PortWatcher::for_port("pty").is_watching());
-        let w = PortWatcher::for_port("/nonexistent-mocapd-folder/suit*");
+    fn a_bare_name_falls_back_to_polling() {
+        let mut w = PortWatcher::for_port("pty");
         assert!(!w.is_watching());
         assert_eq!(w.describe(), "polling every 250 ms");
         assert_eq!(w.wait_for_change(Duration::from_millis(1)), Change::Timeout);
+    }
+
+    #[test]
+    fn a_missing_folder_is_watched_through_its_nearest_ancestor() {
+        let dir = std::env::temp_dir().join(format!("mocapd-hotplug-nest-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let by_id = dir.join("serial/by-id");
+        let mut w = PortWatcher::for_port(&format!("{}/usb-suit", by_id.display()));
+        assert_eq!(
+            w.describe(),
+            format!(
+                "inotify on {} (until {} appears)",
+                dir.display(),
+                by_id.display()
+            )
+        );
+        std::fs::create_dir_all(&by_id).unwrap();
+        // The folders appearing move the watch down (a wake-up: the port may be there already).
+        assert_eq!(w.wait_for_change(Duration::from_secs(10)), Change::Folder);
+        assert_eq!(w.describe(), format!("inotify on {}", by_id.display()));
+        // Wake-ups of the folders' own events may still be waiting; then the port's.
+        while w.wait_for_change(Duration::from_millis(100)) != Change::Timeout {}
+        std::os::unix::fs::symlink("/dev/null", by_id.join("usb-suit")).unwrap();
+        assert_eq!(w.wait_for_change(Duration::from_secs(10)), Change::Folder);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -8,12 +8,14 @@
 //! counted when the take's suit answers on a reopened port, not when a port opens, so a foreign suit that sits
 //! on the port and is reopened every [`REOPEN_EVERY`] is no reconnect.
 //!
-//! While the port is away, [`Link::wait_for_port`] is the one place that waits for it: at once when its
-//! [`PortWatcher`] sees the port's folder change or a USB device arrive, else by trying `reopen` every
-//! [`REOPEN_EVERY`].
+//! While the port is away, [`Link::wait_for_port`] is the one place that waits for it, with the reopen timing
+//! the glove threads use too ([`Reopening`]): at once when its [`PortWatcher`] sees the port's folder change or a
+//! USB device arrive, else by trying `reopen` every [`REOPEN_EVERY`].
 
-use super::hotplug::PortWatcher;
-use super::{IDENT_TIMEOUT, POLL_TIMEOUT, REOPEN_EVERY};
+use super::hotplug::{PortWatcher, Reopening};
+#[cfg(doc)]
+use super::REOPEN_EVERY;
+use super::{IDENT_TIMEOUT, POLL_TIMEOUT};
 use mocap_drivers::exo1::Message;
 use mocap_drivers::exo1::{encode, DriverConfig, DriverError, DriverEvent, DriverStats, ExoDriver};
 use mocap_drivers::{Transport, TransportError};
@@ -81,14 +83,13 @@ pub(crate) struct Link<'r, T: Transport> {
     /// The current connection is a reopened port.
     reopened: bool,
     opened_at: Instant,
-    last_try: Instant,
     /// Counters of the connections closed so far (the current one's are in its driver). A foreign suit's are
     /// not the take's and are left out.
     closed: Totals,
     reconnects: u64,
-    /// What wakes [`Link::wait_for_port`] before the next [`REOPEN_EVERY`] try: the port's folder (inotify) or a
-    /// USB arrival (libusb hot-plug); only the timer without a `reopen` or with hot-plug off.
-    watcher: PortWatcher,
+    /// When [`Link::wait_for_port`] tries again: on the port's folder changing (inotify) or a USB arrival (libusb
+    /// hot-plug), else every [`REOPEN_EVERY`]; only the timer without a `reopen` or with hot-plug off.
+    retry: Reopening,
 }
 
 impl<'r, T: Transport> Link<'r, T> {
@@ -107,10 +108,9 @@ impl<'r, T: Transport> Link<'r, T> {
             identified: false,
             reopened: false,
             opened_at: now,
-            last_try: now,
             closed: Totals::default(),
             reconnects: 0,
-            watcher,
+            retry: Reopening::new(watcher),
         }
     }
 
@@ -140,17 +140,9 @@ impl<'r, T: Transport> Link<'r, T> {
         let Some(reopen) = self.reopen.as_mut() else {
             return false;
         };
-        let due = self.last_try + REOPEN_EVERY;
-        let now = Instant::now();
-        if now < due {
-            let change = self
-                .watcher
-                .wait_for_change(due.min(deadline).saturating_duration_since(now));
-            if !change.is_arrival() && Instant::now() < due {
-                return false;
-            }
+        if !self.retry.due(deadline) {
+            return false;
         }
-        self.last_try = Instant::now();
         let Ok(t) = reopen() else { return false };
         self.driver = Some(ExoDriver::new(t, self.cfg));
         self.identified = false;
@@ -246,6 +238,11 @@ impl<'r, T: Transport> Link<'r, T> {
                 self.closed = self.closed.with(Some(d.stats()));
             }
         }
-        self.last_try = Instant::now();
+        self.retry.restart();
+    }
+
+    /// When the port is tried again while it is away, for messages ([`Reopening::when`]).
+    pub(super) fn reopens_when(&self) -> String {
+        self.retry.when()
     }
 }

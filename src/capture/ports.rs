@@ -5,7 +5,8 @@
 //! Which suit it is is decided later, from its IDENT (see the capture loop): a port that answers with another
 //! suit's serial is closed and reported, and the next open starts with the candidate after it.
 //!
-//! Reconnect and identify, as the capture loop does it: `run` reopens the port every 250 ms after a disconnect,
+//! Reconnect and identify, as the capture loop does it: `run` reopens the port after a disconnect (at once on
+//! hot-plug, see `hotplug`, else every 250 ms),
 //! keeping the pipeline and so the calibration. The first IDENT of a take names its suit; after a reopen the
 //! port's raw reads wait (at most 1 MiB) for its descriptor: the take's serial flushes them into the take, another
 //! serial is sent STOP, closed, reported once (stderr, `/events` `{"kind":"other suit"}`,

@@ -9,9 +9,7 @@ use super::gloves::{GloveSpec, GloveThreads, HandHistory, Opener};
 use super::link::{Link, News, Reopen, Seen};
 use super::session::{LiveGlove, Session};
 use super::status::Counters;
-use super::{
-    interrupt_flag, CaptureOptions, CaptureReport, IDENT_TIMEOUT, POLL_TIMEOUT, REOPEN_EVERY,
-};
+use super::{interrupt_flag, CaptureOptions, CaptureReport, IDENT_TIMEOUT, POLL_TIMEOUT};
 use crate::recording::recorder::Recorder;
 use crate::recording::{self, wall_ns, TakeWriter};
 use mocap_drivers::{Hand, Transport};
@@ -70,7 +68,11 @@ impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
         let glove_threads = if glove_openers.is_empty() {
             None
         } else {
-            Some(GloveThreads::spawn(glove_openers, interrupt_flag())?)
+            Some(GloveThreads::spawn(
+                glove_openers,
+                interrupt_flag(),
+                opts.watch_port,
+            )?)
         };
         Ok(Capture {
             link: Link::new(transport, reopen, opts.driver, watcher),
@@ -192,9 +194,9 @@ impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
             }
             if lost {
                 let port = &self.s.opts.port;
+                let when = self.link.reopens_when();
                 self.s.say(format_args!(
-                    "{port} disconnected; reopening every {} ms (calibration kept)",
-                    REOPEN_EVERY.as_millis()
+                    "{port} disconnected; reopening {when} (calibration kept)"
                 ));
             }
             return true;

@@ -8,9 +8,7 @@
 use super::gloves::{GloveMsg, GloveSpec, HandHistory};
 use super::link::{News, Seen, Totals};
 use super::status::{Counters, Status};
-use super::{
-    CaptureOptions, MAX_HANDSHAKE_READS, MAX_UNVERIFIED, RECALIBRATE_HOLD_S, REOPEN_EVERY,
-};
+use super::{CaptureOptions, MAX_HANDSHAKE_READS, MAX_UNVERIFIED, RECALIBRATE_HOLD_S};
 use crate::recording::recorder::Recorder;
 use crate::recording::{self, new_take_in, wall_ns, TakeSummary};
 use crate::sinks::feed::{Control, DeviceStatus, LiveFeed, LiveStatus, SensorFrame, SinkStatus};
@@ -524,16 +522,13 @@ impl Session<'_> {
                     self.say_as(&label, format_args!("{text}"));
                     self.event(&kind);
                 }
-                GloveMsg::Disconnected { glove, why } => {
+                GloveMsg::Disconnected { glove, why, when } => {
                     let Some(g) = self.hands.gloves.get_mut(glove as usize) else {
                         continue;
                     };
                     let was = std::mem::replace(&mut g.connected, false);
                     let (name, label) = (g.name(), g.label());
-                    self.say_as(
-                        &label,
-                        format_args!("{why}; retrying every {} ms", REOPEN_EVERY.as_millis()),
-                    );
+                    self.say_as(&label, format_args!("{why}; retrying {when}"));
                     if was {
                         self.event(&format!("{name} disconnected"));
                     }

@@ -1,13 +1,38 @@
-//! USB devices for `mocapd devices`: bus, address, VID:PID, and the manufacturer, product and serial strings.
+//! USB: the devices `mocapd devices` lists (bus, address, VID:PID, manufacturer, product and serial strings),
+//! and libusb hot-plug ([`UsbHotplug`]).
 //!
 //! Strings are read from the device with a timeout ([`STRING_TIMEOUT`]) on a libusb context of our own. Opening a
 //! device needs write access to its `/dev/bus/usb` node; without it (no udev rule, not root) the strings the kernel
 //! read at enumeration are taken from sysfs instead, and the line says so. A machine without USB (CI, containers:
 //! no `/dev/bus/usb`) gets one line saying why, never an error.
+//!
+//! [`UsbHotplug`] is libusb's hot-plug on a context of its own, checked against the `libusb_hotplug` page and
+//! `libusb_hotplug_register_callback` of libusb 1.0.27 (the version vendored):
+//! - callbacks run on the thread that calls `libusb_handle_events`, here the `usb-hotplug` thread, with a
+//!   timeout ([`USB_EVENT_TIMEOUT`]) and `libusb_interrupt_event_handler` on drop, so it sees its stop flag;
+//! - on ARRIVED only functions that take a `libusb_device` are safe, on LEFT only `libusb_get_device_descriptor`:
+//!   the callback does nothing but a non-blocking `try_send` (or a wake-up); string descriptors, which block,
+//!   are read on another thread ([`describe`]). rusb's trampoline itself refs the device (`libusb_ref_device`,
+//!   an atomic count, no I/O) and our drop of it unrefs; libusb holds its own reference across the callback, so
+//!   the device is never freed inside it, and the context outlives every callback (held by [`UsbHotplug`]);
+//! - `LIBUSB_HOTPLUG_ENUMERATE` is not asked: a wake-up is only "look again", and every reopen loop tries once
+//!   before it waits, so devices already there need no callback (and ENUMERATE may report one twice);
+//! - the callback is deregistered after the event thread is joined (so no callback runs on the freed
+//!   registration) and before the context goes (`libusb_exit` with its last reference), which `libusb_exit`
+//!   would also do;
+//! - `rusb::Context::new()` fails where libusb cannot start (no `/dev/bus/usb`, as in CI): [`context`] says so
+//!   in words and every caller goes on without USB. `rusb::has_hotplug()` is not used: it initialises rusb's
+//!   global context first, which panics there; registration answers `NotSupported` on a backend without
+//!   hot-plug instead.
 
 use rusb::UsbContext;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
+
+/// How long `handle_events` waits before the USB thread looks at its stop flag again.
+pub const USB_EVENT_TIMEOUT: Duration = Duration::from_millis(100);
 
 /// How long reading one string descriptor may take.
 pub const STRING_TIMEOUT: Duration = Duration::from_millis(200);
@@ -187,6 +212,89 @@ pub fn print_list() {
             }
         }
         Err(e) => println!("  cannot list USB devices: {e}"),
+    }
+}
+
+/// A USB device arriving or leaving, as libusb's hot-plug callback hands it over.
+pub enum UsbEvent {
+    Arrived(rusb::Device<rusb::Context>),
+    Left(rusb::Device<rusb::Context>),
+}
+
+/// libusb hot-plug on its own context and event thread; dropping it stops the thread, then deregisters the
+/// callback, then releases the context.
+pub struct UsbHotplug {
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    registration: Option<rusb::Registration<rusb::Context>>,
+    context: rusb::Context,
+}
+
+struct Callback<F>(F);
+
+impl<F: Fn(UsbEvent) + Send> rusb::Hotplug<rusb::Context> for Callback<F> {
+    // Called on the event thread, inside libusb_handle_events: nothing here may block or call into libusb
+    // beyond what the device already carries; `on` is a try_send.
+    fn device_arrived(&mut self, device: rusb::Device<rusb::Context>) {
+        (self.0)(UsbEvent::Arrived(device));
+    }
+    fn device_left(&mut self, device: rusb::Device<rusb::Context>) {
+        (self.0)(UsbEvent::Left(device));
+    }
+}
+
+impl UsbHotplug {
+    /// Opens a libusb context of its own and registers `on` for every device's arrival and departure (no
+    /// enumeration of the devices already there). Fails where libusb cannot run (no `/dev/bus/usb`) or has no
+    /// hot-plug on this platform.
+    pub fn start(on: impl Fn(UsbEvent) + Send + 'static) -> Result<Self, String> {
+        let context = context()?;
+        // Not rusb::has_hotplug(): it first initialises rusb's global context, which panics where libusb cannot
+        // start (no /dev/bus/usb, as in CI). Registration itself fails with LIBUSB_ERROR_NOT_SUPPORTED on a
+        // backend without hot-plug (libusb_hotplug_register_callback), which is the same answer, safely.
+        let registration = rusb::HotplugBuilder::new()
+            .enumerate(false)
+            .register(&context, Box::new(Callback(on)))
+            .map_err(|e| match e {
+                rusb::Error::NotSupported => {
+                    "libusb has no hot-plug support on this platform".to_string()
+                }
+                e => format!("libusb hot-plug registration: {e}"),
+            })?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let (ctx, flag) = (context.clone(), stop.clone());
+        let thread = std::thread::Builder::new()
+            .name("usb-hotplug".into())
+            .spawn(move || {
+                while !flag.load(Ordering::Relaxed) {
+                    // The timeout bounds how long a stop waits. An interrupted poll is retried at once; another
+                    // error (libusb's poll failing) after a pause, so a lasting one does not spin a core.
+                    match ctx.handle_events(Some(USB_EVENT_TIMEOUT)) {
+                        Ok(()) | Err(rusb::Error::Interrupted) => {}
+                        Err(_) => std::thread::sleep(USB_EVENT_TIMEOUT),
+                    }
+                }
+            })
+            .map_err(|e| format!("starting the USB hot-plug thread: {e}"))?;
+        Ok(UsbHotplug {
+            stop,
+            thread: Some(thread),
+            registration: Some(registration),
+            context,
+        })
+    }
+}
+
+impl Drop for UsbHotplug {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        self.context.interrupt_handle_events();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        // Deregistered before the context goes (the registration holds a reference to it, so libusb_exit comes
+        // after, with the last one).
+        drop(self.registration.take());
     }
 }
 

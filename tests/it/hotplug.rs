@@ -1,6 +1,9 @@
-//! Hot-plug without hardware: `mocapd run --wait-for-suit` on a glob over an empty folder connects to a virtual
-//! EXO-1 suit the moment its pty is symlinked in, and `mocapd devices --watch-dir` prints a node's arrival and
-//! departure. The USB path needs real hardware and is `#[ignore]`d.
+//! Hot-plug without hardware: `mocapd run --wait-for-suit` on a glob over an empty folder, or on a path whose
+//! folder does not exist yet, connects to a virtual EXO-1 suit the moment its pty is symlinked in; a glove whose
+//! link is removed and made again reconnects and its hand poses go on (`hotplug/gloves.rs`); `mocapd devices
+//! --watch-dir` prints a node's arrival and departure. The USB path needs real hardware and is `#[ignore]`d.
+
+mod gloves;
 
 use crate::support::suit::VirtualSuit;
 use mocap_drivers::exo1::{default_layout, EmulatorConfig};
@@ -68,21 +71,54 @@ fn poses_of(line: &str) -> Option<u64> {
 
 #[test]
 fn run_connects_to_a_suit_symlinked_into_the_watched_folder() {
-    let _alone = crate::support::alone(); // a mocapd process on a pty of ours
     let dir = temp_dir("run");
+    let ports = dir.join("ports");
+    std::fs::create_dir_all(&ports).unwrap();
+    let spec = format!("{}/suit*", ports.display());
+    let watching = format!("inotify on {}", ports.display());
+    waits_for_the_suit_and_records_it(&dir, &spec, &watching, |pts| {
+        std::os::unix::fs::symlink(pts, ports.join("suit0")).unwrap();
+    });
+}
+
+/// `/dev/serial/by-id/NAME` before udev made `by-id/`: the daemon watches the nearest folder that exists and
+/// follows the path down as udev (here the test) creates the folder and then the link.
+#[test]
+fn run_waits_for_a_port_whose_folder_does_not_exist_yet() {
+    let dir = temp_dir("nested");
+    let by_id = dir.join("serial/by-id");
+    let spec = format!("{}/usb-Exo_EXO-1_0001-if00", by_id.display());
+    let watching = format!(
+        "inotify on {} (until {} appears)",
+        dir.display(),
+        by_id.display()
+    );
+    waits_for_the_suit_and_records_it(&dir, &spec, &watching, |pts| {
+        std::fs::create_dir_all(&by_id).unwrap();
+        std::os::unix::fs::symlink(pts, &spec).unwrap();
+    });
+}
+
+/// `mocapd run --exo SPEC --wait-for-suit --record` with no port yet: it says it waits (and `watching`, how),
+/// then `plug(pts)` links a virtual suit's pty in; the take must hold that suit's poses, the same as a replay
+/// of the synthesized session.
+fn waits_for_the_suit_and_records_it(
+    dir: &Path,
+    spec: &str,
+    watching: &str,
+    plug: impl FnOnce(&str),
+) {
+    let _alone = crate::support::alone(); // a mocapd process on a pty of ours
     let s = synthesize(3.0);
     let (descriptor, samples) =
         capture::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
     let n = samples.len() as u64;
-    let ports = dir.join("ports");
-    std::fs::create_dir_all(&ports).unwrap();
-    let spec = format!("{}/suit*", ports.display());
     let take_path = dir.join("take.mcap");
     let mut child = Command::new(env!("CARGO_BIN_EXE_mocapd"))
-        .args(["run", "--exo", &spec, "--wait-for-suit", "--seconds", "300"])
+        .args(["run", "--exo", spec, "--wait-for-suit", "--seconds", "300"])
         .arg("--record")
         .arg(&take_path)
-        .current_dir(&dir)
+        .current_dir(dir)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -99,12 +135,8 @@ fn run_connects_to_a_suit_symlinked_into_the_watched_folder() {
         lines.lock().unwrap().join("\n")
     );
     assert!(
-        lines
-            .lock()
-            .unwrap()
-            .iter()
-            .any(|x| x.contains(&format!("inotify on {}", ports.display()))),
-        "{:?}",
+        lines.lock().unwrap().iter().any(|x| x.contains(watching)),
+        "no {watching:?}: {:?}",
         lines.lock().unwrap()
     );
 
@@ -123,7 +155,7 @@ fn run_connects_to_a_suit_symlinked_into_the_watched_folder() {
     };
     // The port stays plugged after the samples until the daemon has read everything (`finish` below).
     let suit = VirtualSuit::spawn(SerialTransport::from_tty(master), samples, false, cfg);
-    std::os::unix::fs::symlink(&pts, ports.join("suit0")).unwrap();
+    plug(&pts);
     let all_in = wait_until(&lines, 120, |l| {
         l.iter().filter_map(|x| poses_of(x)).any(|p| p >= n)
     });
@@ -165,7 +197,7 @@ fn run_connects_to_a_suit_symlinked_into_the_watched_folder() {
     }
     let dev = take.devices.iter().find(|d| d.name == "exo").unwrap();
     assert_eq!(dev.port, spec);
-    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
