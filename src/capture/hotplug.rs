@@ -105,10 +105,9 @@ impl PortWatcher {
 
     /// The watcher for a port given as `spec` (a path, a glob over one folder, or `auto`): the folder watched
     /// when there is one (a bare name such as `pty` has none; a folder that does not exist yet through its
-    /// nearest existing ancestor), USB hot-plug for `auto` and ports under `/dev`. Never fails: what cannot be
-    /// started is said in one log line and left to the poll.
+    /// nearest existing ancestor), USB hot-plug for `auto` and ports under `/dev` (not `/dev/pts`). Never fails:
+    /// what cannot be started is said in one log line and left to the poll.
     pub fn for_port(spec: &str) -> Self {
-        let mut w = PortWatcher::polling();
         let (dir, names) = if spec == "auto" {
             (Some(PathBuf::from("/dev")), Names::UsbSerial)
         } else {
@@ -118,7 +117,7 @@ impl PortWatcher {
                     Names::Glob(n.to_string_lossy().into_owned())
                 }
                 Some(n) => Names::Exact(n.to_owned()),
-                None => return w,
+                None => return PortWatcher::polling(),
             };
             let dir = path
                 .parent()
@@ -126,27 +125,43 @@ impl PortWatcher {
                 .map(Path::to_path_buf);
             (dir, names)
         };
+        // A pseudo-terminal (a virtual device) never comes over USB.
+        let usb = spec == "auto" || (spec.starts_with("/dev/") && !spec.starts_with("/dev/pts/"));
+        PortWatcher::watching(spec, dir.as_deref(), names, usb)
+    }
+
+    /// `names` appearing in `dir` (when there is one) and, with `usb`, USB arrivals; `what` names the port in
+    /// log lines.
+    fn watching(what: &str, dir: Option<&Path>, names: Names, usb: bool) -> Self {
+        let mut w = PortWatcher::polling();
         if let Some(dir) = dir {
-            match FolderWatch::new(&dir, names, w._tx.clone()) {
+            match FolderWatch::new(dir, names, w._tx.clone()) {
                 Ok(f) => w.folder = Some(f),
                 Err(e) => tracing::warn!(
-                    "{spec}: cannot watch {} ({e}); reopening by polling every {} ms",
+                    "{what}: cannot watch {} ({e}); reopening by polling every {} ms",
                     dir.display(),
                     REOPEN_EVERY.as_millis()
                 ),
             }
         }
-        if spec == "auto" || spec.starts_with("/dev/") {
-            w.add_usb(spec);
+        if usb {
+            w.add_usb(what);
         }
         w
     }
 
     /// The watcher for a glove's port ([`for_port`](Self::for_port) of its path, or of `auto` for a serial
-    /// glove); a HID glove found by its USB id (`auto`) or replayed has no path to watch: USB arrivals only.
+    /// glove). A HID glove found by its USB id (`auto`) has no path to watch: USB arrivals, and `hidraw*` nodes
+    /// appearing in `/dev` (the node comes a little after the USB arrival, once the HID driver has bound, and
+    /// udev's permission change after that; a try on the arrival alone would often be too early). A replayed
+    /// one has USB arrivals only.
     pub fn for_glove(spec: &crate::capture::GloveSpec) -> Self {
-        if spec.model.is_hid() && !spec.path.starts_with('/') {
-            PortWatcher::usb_only(&format!("{} {}", spec.model, spec.path))
+        let what = format!("{} {}", spec.model, spec.path);
+        if spec.model.is_hid() && spec.path == "auto" {
+            let names = Names::Glob("hidraw*".into());
+            PortWatcher::watching(&what, Some(Path::new("/dev")), names, true)
+        } else if spec.model.is_hid() && !spec.path.starts_with('/') {
+            PortWatcher::usb_only(&what)
         } else {
             PortWatcher::for_port(&spec.path)
         }
@@ -589,6 +604,22 @@ mod tests {
         std::os::unix::fs::symlink("/dev/null", dir.join("suit0")).unwrap();
         assert_eq!(w.wait_for_change(Duration::from_secs(10)), Change::Folder);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_glove_is_watched_where_its_port_appears() {
+        let glove = |s: &str| PortWatcher::for_glove(&s.parse().unwrap()).describe();
+        let dir = std::env::temp_dir();
+        let serial = glove(&format!("cyberglove22:{}/glove0", dir.display()));
+        assert!(
+            serial.starts_with(&format!("inotify on {}", dir.display())),
+            "{serial}"
+        );
+        // A HID glove by USB id: its hidraw node in /dev (and USB arrivals where there is USB).
+        assert!(glove("5dt14:auto").starts_with("inotify on /dev"));
+        // Replayed: nothing to watch but USB (here in CI, most likely, only the poll).
+        let replay = glove("5dt14:hid-replay");
+        assert!(!replay.contains("inotify"), "{replay}");
     }
 
     #[test]
