@@ -266,10 +266,14 @@ pub(crate) fn interrupt_flag() -> &'static AtomicBool {
 
 /// `mocapd devices`: serial ports and HID devices with VID:PID and the driver that would claim each.
 pub fn devices(watch: bool, watch_dirs: &[PathBuf]) -> anyhow::Result<()> {
-    devices::list()?;
-    usb::print_list();
+    let list = || {
+        devices::list()?;
+        usb::print_list();
+        Ok(())
+    };
     if watch || !watch_dirs.is_empty() {
-        hotplug::watch(watch_dirs, interrupt_flag())?;
+        hotplug::watch(watch_dirs, interrupt_flag(), list)
+    } else {
+        list()
     }
-    Ok(())
 }

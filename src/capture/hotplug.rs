@@ -452,8 +452,13 @@ impl Folder {
 
 /// `mocapd devices --watch`: prints arrivals and departures of USB devices (libusb hot-plug, where there is USB)
 /// and of serial/HID nodes in `/dev` and of every entry in `dirs` (inotify; folders that cannot be watched are
-/// looked at every 250 ms), until `stop` is set (Ctrl-C).
-pub fn watch(dirs: &[PathBuf], stop: &AtomicBool) -> anyhow::Result<()> {
+/// looked at every 250 ms), until `stop` is set (Ctrl-C). `list` (the listing of `mocapd devices`) runs once
+/// everything watches, so that nothing arriving between the listing and the watch is missed.
+pub fn watch(
+    dirs: &[PathBuf],
+    stop: &AtomicBool,
+    list: impl FnOnce() -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     // Folder wake-ups (one waiting is enough: every wake-up rescans every folder) and USB events share one loop.
     let (wake_tx, wake_rx) = bounded::<()>(WAKEUPS);
     let (usb_tx, usb_rx) = bounded::<UsbEvent>(USB_EVENTS);
@@ -520,6 +525,8 @@ pub fn watch(dirs: &[PathBuf], stop: &AtomicBool) -> anyhow::Result<()> {
     } else {
         crossbeam_channel::never()
     };
+    // Listed once everything watches: what arrives meanwhile is reported (perhaps listed too), never missed.
+    list()?;
     eprintln!("watching ({}); Ctrl-C ends", watching.join(", "));
     let poll = folders.iter().any(|f| !f.watched);
     // USB devices seen arrive, by bus and address, so that a departure names what left (its strings cannot be
