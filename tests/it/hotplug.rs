@@ -255,9 +255,9 @@ fn devices_watch_prints_a_node_arriving_and_leaving() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// FIXME(needs real USB hardware): plug a USB device in while this runs (`cargo test --test hotplug -- --ignored
-/// --nocapture`, within 60 s); checks that libusb's hot-plug callback fires and the device's strings read. The
-/// code was reviewed against libusb's hot-plug documentation instead (see `mocapd::hotplug`'s module doc).
+/// FIXME(needs real USB hardware): plug a USB device in while this runs (`cargo test --release --test it
+/// hotplug::a_usb -- --ignored --nocapture`, within 60 s); checks that libusb's hot-plug callback fires and the device's strings read. The
+/// code was reviewed against libusb's hot-plug documentation instead (see `mocapd::capture::usb`'s module doc).
 #[test]
 #[ignore = "needs real USB hardware: plug a device in while it runs"]
 fn a_usb_arrival_fires_the_hotplug_callback() {
