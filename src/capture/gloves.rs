@@ -1,8 +1,9 @@
 //! Live gloves: one I/O thread per glove (open, read, reopen when unplugged) feeding the capture thread through a bounded queue.
 //!
-//! A glove that is away is reopened with the suit's timing ([`Reopening`]): at once when its port's folder shows
-//! it again (inotify, for a path or `auto`) or a USB device arrives (libusb hot-plug: ports under `/dev`, `auto`,
-//! and HID gloves, which have no path to watch), else every [`REOPEN_EVERY`].
+//! A glove that is away is reopened with the suit's timing ([`Reopening`], watching what
+//! [`PortWatcher::for_glove`] says): at once when its port's folder shows it again (inotify; for a HID glove
+//! found by USB id, its `hidraw*` node in `/dev`) or a USB device arrives (libusb hot-plug), else every
+//! [`REOPEN_EVERY`].
 //!
 //! Queue policy: the glove threads never block. A message that does not fit is dropped and counted (the
 //! capture thread drains the queue every poll, so it fills only if capture stalls for seconds); the count shows
