@@ -1,7 +1,9 @@
 //! BVH written as the frames come: the header with the frame count known up front (from the [`Plan`]), then
-//! one line per frame through one buffered writer on a thread of its own (fed through a bounded queue), each value formatted by a fixed-precision formatter that
-//! prints exactly what `format!("{v:.6}")` prints (integer arithmetic on the float's bits, correctly rounded,
-//! ties to even), so the text is byte for byte [`Bvh::write`]'s at a fraction of the cost.
+//! one line per frame. The caller's thread turns each frame into its channel values (Euler angles); a thread
+//! of its own formats them, each value by a fixed-precision formatter that prints exactly what
+//! `format!("{v:.6}")` prints (integer arithmetic on the float's bits, correctly rounded, ties to even), and
+//! writes the text through one buffered writer, so the text is byte for byte [`Bvh::write`]'s at a fraction
+//! of the cost.
 //!
 //! [`Plan`]: super::export::Plan
 //! [`Bvh::write`]: crate::formats::bvh::Bvh::write
@@ -15,17 +17,22 @@ use std::path::Path;
 const BUFFER_BYTES: usize = 1 << 20;
 /// Frames handed to the writing thread at a time.
 const BATCH: usize = 256;
-/// Batches waiting for the writing thread at most: the producer blocks while the queue is full (about 3.8 MB
-/// of frames in flight), so memory stays bounded and no frame is dropped.
-const QUEUE: usize = 16;
+/// Batches of channel values waiting for the writing thread at most: the producer blocks while the queue is
+/// full, so memory stays bounded (`QUEUE + 2` batches of `BATCH` rows exist at most, about 0.2 MB each for
+/// the humanoid) and no frame is dropped. Written batches go back to the producer for reuse.
+const QUEUE: usize = 4;
 
-/// A BVH file being written frame by frame: the frames go through a bounded queue to a thread of its own that
-/// turns them into text (Euler angles, formatting) and writes it, while the caller reads and solves the next
-/// ones.
+/// A BVH file being written frame by frame: each frame's channel values are computed on the caller's thread,
+/// then go in batches through a bounded queue to a thread of its own that formats and writes them.
 pub struct BvhStream {
-    tx: Option<crossbeam_channel::Sender<Vec<TimedPose>>>,
+    tx: Option<crossbeam_channel::Sender<Vec<f32>>>,
+    free: crossbeam_channel::Receiver<Vec<f32>>,
     worker: Option<std::thread::JoinHandle<anyhow::Result<usize>>>,
-    batch: Vec<TimedPose>,
+    layout: BvhLayout,
+    /// Rows of the batch being filled (`channels` values each).
+    batch: Vec<f32>,
+    prev: Vec<f32>,
+    channels: usize,
     frames: usize,
     queued: usize,
 }
@@ -40,34 +47,31 @@ impl BvhStream {
             .rsplit_once("MOTION\nFrames: 0\n")
             .context("BVH header without a MOTION section")?;
         let header = format!("{hierarchy}MOTION\nFrames: {frames}\n{rest}");
-        let layout = layout.clone();
-        let (tx, rx) = crossbeam_channel::bounded::<Vec<TimedPose>>(QUEUE);
+        let ch = layout.channels();
+        let (tx, rx) = crossbeam_channel::bounded::<Vec<f32>>(QUEUE);
+        // Room for every batch there can be, so returning one never blocks.
+        let (give_back, free) = crossbeam_channel::bounded::<Vec<f32>>(QUEUE + 2);
         let worker = std::thread::Builder::new()
             .name("bvh-writer".into())
             .spawn(move || -> anyhow::Result<usize> {
                 let mut out = std::io::BufWriter::with_capacity(BUFFER_BYTES, f);
                 out.write_all(header.as_bytes())?;
-                let ch = layout.channels();
-                let mut row = vec![0f32; ch];
-                let mut prev = vec![0f32; ch];
-                let mut line = Vec::with_capacity(ch * 12);
+                let mut text = Vec::with_capacity(BATCH * ch * 12);
                 let mut written = 0usize;
                 for batch in rx {
-                    for f in &batch {
-                        let p = (written > 0).then_some(prev.as_slice());
-                        layout.row(f, p, &mut row);
-                        line.clear();
+                    text.clear();
+                    for row in batch.chunks_exact(ch.max(1)) {
                         for (i, &v) in row.iter().enumerate() {
                             if i > 0 {
-                                line.push(b' ');
+                                text.push(b' ');
                             }
-                            push_fixed6(&mut line, v);
+                            push_fixed6(&mut text, v);
                         }
-                        line.push(b'\n');
-                        out.write_all(&line)?;
-                        std::mem::swap(&mut row, &mut prev);
+                        text.push(b'\n');
                         written += 1;
                     }
+                    out.write_all(&text)?;
+                    let _ = give_back.try_send(batch);
                 }
                 out.flush()?;
                 Ok(written)
@@ -75,30 +79,42 @@ impl BvhStream {
             .context("starting the BVH writer")?;
         Ok(BvhStream {
             tx: Some(tx),
+            free,
             worker: Some(worker),
-            batch: Vec::with_capacity(BATCH),
+            layout: layout.clone(),
+            batch: Vec::with_capacity(BATCH * ch),
+            prev: vec![0f32; ch],
+            channels: ch,
             frames,
             queued: 0,
         })
     }
 
-    /// Queues the next frame.
+    /// Adds the next frame (its channel values computed here, continuous with the previous frame's).
     pub fn frame(&mut self, f: &TimedPose) -> anyhow::Result<()> {
         anyhow::ensure!(
             self.queued < self.frames,
             "more frames than the header says ({})",
             self.frames
         );
-        self.batch.push(*f);
+        let ch = self.channels;
+        let start = self.batch.len();
+        self.batch.resize(start + ch, 0.0);
+        let p = (self.queued > 0).then_some(self.prev.as_slice());
+        self.layout.row(f, p, &mut self.batch[start..]);
+        self.prev.copy_from_slice(&self.batch[start..]);
         self.queued += 1;
-        if self.batch.len() == BATCH {
+        if self.batch.len() >= BATCH * ch {
             self.send()?;
         }
         Ok(())
     }
 
     fn send(&mut self) -> anyhow::Result<()> {
-        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(BATCH));
+        let mut next = self.free.try_recv().unwrap_or_default();
+        next.clear();
+        next.reserve(BATCH * self.channels);
+        let batch = std::mem::replace(&mut self.batch, next);
         let sent = self.tx.as_ref().is_some_and(|tx| tx.send(batch).is_ok());
         if !sent {
             // The writer stopped: its error says why.
@@ -130,6 +146,13 @@ impl BvhStream {
     }
 }
 
+/// Two decimal digits of each number below 100.
+const PAIRS: &[u8; 200] = b"0001020304050607080910111213141516171819\
+2021222324252627282930313233343536373839\
+4041424344454647484950515253545556575859\
+6061626364656667686970717273747576777879\
+8081828384858687888990919293949596979899";
+
 /// Appends `v` as `format!("{v:.6}")` would, with a non-finite value as 0 and `-0.000000` as `0.000000`
 /// (what BVH text holds).
 pub fn push_fixed6(out: &mut Vec<u8>, v: f32) {
@@ -137,30 +160,30 @@ pub fn push_fixed6(out: &mut Vec<u8>, v: f32) {
     let bits = v.to_bits();
     let negative = bits >> 31 != 0;
     let exp = ((bits >> 23) & 0xff) as i32;
-    let frac = (bits & 0x7f_ffff) as u128;
-    // v = m · 2^e exactly.
+    let frac = (bits & 0x7f_ffff) as u64;
+    // v = m · 2^e exactly; m < 2^24, so m · 10^6 < 2^44.
     let (m, e) = if exp == 0 {
         (frac, -149)
     } else {
         (frac | 0x80_0000, exp - 150)
     };
     let n = m * 1_000_000;
+    // v · 10^6 correctly rounded (ties to even), in u64 while it fits (|v| < 2^43 or so).
     let scaled = if e >= 0 {
-        if e > 60 {
-            // Beyond 2^84: rare enough for the general formatter.
-            let s = format!("{v:.6}");
-            out.extend_from_slice(s.as_bytes());
+        if e > 19 {
+            push_fixed6_wide(out, v);
             return;
         }
         n << e
     } else {
         let sh = (-e) as u32;
-        if sh >= 100 {
+        if sh >= 46 {
+            // n < 2^44 ≤ half of 2^sh: below one half of the last digit.
             0
         } else {
             let q = n >> sh;
-            let r = n & ((1u128 << sh) - 1);
-            let half = 1u128 << (sh - 1);
+            let r = n & ((1u64 << sh) - 1);
+            let half = 1u64 << (sh - 1);
             if r > half || (r == half && q & 1 == 1) {
                 q + 1
             } else {
@@ -172,31 +195,45 @@ pub fn push_fixed6(out: &mut Vec<u8>, v: f32) {
         out.extend_from_slice(b"0.000000");
         return;
     }
-    if negative {
-        out.push(b'-');
+    // Sign, at most 14 integer digits, the point and 6 decimals.
+    let mut buf = [0u8; 24];
+    let mut i = buf.len();
+    let mut fraction = (scaled % 1_000_000) as u32;
+    for _ in 0..3 {
+        let d = (fraction % 100) as usize * 2;
+        fraction /= 100;
+        i -= 2;
+        buf[i..i + 2].copy_from_slice(&PAIRS[d..d + 2]);
     }
-    let int = scaled / 1_000_000;
-    let fraction = (scaled % 1_000_000) as u32;
-    let mut digits = [0u8; 40];
-    let mut i = digits.len();
-    let mut x = int;
-    loop {
+    i -= 1;
+    buf[i] = b'.';
+    let mut int = scaled / 1_000_000;
+    while int >= 100 {
+        let d = (int % 100) as usize * 2;
+        int /= 100;
+        i -= 2;
+        buf[i..i + 2].copy_from_slice(&PAIRS[d..d + 2]);
+    }
+    if int >= 10 {
+        let d = int as usize * 2;
+        i -= 2;
+        buf[i..i + 2].copy_from_slice(&PAIRS[d..d + 2]);
+    } else {
         i -= 1;
-        digits[i] = b'0' + (x % 10) as u8;
-        x /= 10;
-        if x == 0 {
-            break;
-        }
+        buf[i] = b'0' + int as u8;
     }
-    out.extend_from_slice(&digits[i..]);
-    out.push(b'.');
-    let mut f = [b'0'; 6];
-    let mut x = fraction;
-    for d in f.iter_mut().rev() {
-        *d = b'0' + (x % 10) as u8;
-        x /= 10;
+    if negative {
+        i -= 1;
+        buf[i] = b'-';
     }
-    out.extend_from_slice(&f);
+    out.extend_from_slice(&buf[i..]);
+}
+
+/// [`push_fixed6`] of a value too large for its integer arithmetic (|v| beyond about 2^43).
+#[cold]
+fn push_fixed6_wide(out: &mut Vec<u8>, v: f32) {
+    use std::io::Write as _;
+    let _ = write!(out, "{v:.6}");
 }
 
 #[cfg(test)]
@@ -238,6 +275,18 @@ mod tests {
             2.0e20,
             3.0e25,
         ];
+        // Where the integer arithmetic changes width (2^43 and 2^44) and where the shift rounds to zero.
+        for b in [43u32, 44, 45] {
+            let x = (1u64 << b) as f32;
+            for d in [-2i32, -1, 0, 1, 2] {
+                let y = f32::from_bits((x.to_bits() as i32 + d) as u32);
+                cases.extend([y, -y]);
+            }
+        }
+        for sh in 20..50 {
+            let x = 2f32.powi(-sh);
+            cases.extend([x, x * 1.5, -x, 5e-7 + x, 5e-7 - x]);
+        }
         // A deterministic walk over bit patterns of every exponent, and values near the angles BVH holds.
         let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
         for i in 0..400_000u32 {

@@ -104,8 +104,8 @@ pub fn quat_to_euler(q: Quat, order: [Channel; 3], prev: Option<[f32; 3]>) -> [f
         [a.to_degrees(), b.to_degrees(), c.to_degrees()]
     };
 
-    let mut best: Option<([f64; 3], f64)> = None;
-    for &c in &candidates[..n_candidates] {
+    // Each candidate's angles (wrapped: towards `prev`, or into the principal ranges) and its cost.
+    let eval = |c: f64| -> ([f64; 3], f64) {
         let mut e = solve(c);
         let cost = match prev {
             Some(p) => {
@@ -126,10 +126,32 @@ pub fn quat_to_euler(q: Quat, order: [Channel; 3], prev: Option<[f32; 3]>) -> [f
                 }
             }
         };
-        if best.as_ref().is_none_or(|(_, bc)| cost < *bc) {
-            best = Some((e, cost));
+        (e, cost)
+    };
+
+    let first = eval(candidates[0]);
+    if let (Some(p), 2) = (prev, n_candidates) {
+        // The other branch, c + 180°, is (a + 180°, 180° − b, c + 180°): its cost, from the first branch's
+        // angles, is within far less than `MARGIN` of what solving it gives. Where it clearly costs more, the
+        // first branch is the answer without solving the other (two atan2 and a sincos fewer per joint);
+        // otherwise both are solved and compared exactly, so the result is the same either way.
+        const MARGIN: f64 = 1e-3;
+        let e = first.0;
+        let other = [e[0] + 180.0, 180.0 - e[1], e[2] + 180.0];
+        let cost = (0..3)
+            .map(|n| (nearest_wrap(other[n], p[n]) - p[n]).powi(2))
+            .sum::<f64>();
+        if cost > first.1 + MARGIN {
+            return [e[0] as f32, e[1] as f32, e[2] as f32];
         }
     }
-    let e = best.map(|(e, _)| e).unwrap_or([0.0; 3]);
+    let mut best = first;
+    for &c in &candidates[1..n_candidates] {
+        let (e, cost) = eval(c);
+        if cost < best.1 {
+            best = (e, cost);
+        }
+    }
+    let e = best.0;
     [e[0] as f32, e[1] as f32, e[2] as f32]
 }

@@ -242,3 +242,128 @@ fn set_local_rotation_round_trips_and_stays_continuous() {
         b.frame(0)[3]
     );
 }
+
+/// The decomposition as it was before `quat_to_euler` skipped solving a branch that clearly loses: both
+/// branches solved, the one nearest to `prev` kept. The output must stay bit for bit the same.
+fn quat_to_euler_both_branches(q: Quat, order: [Channel; 3], prev: Option<[f32; 3]>) -> [f32; 3] {
+    use glam::{DMat3, DQuat};
+    let axes = order.map(|c| c.axis());
+    let [i, j, k] = axes;
+    let s = if (j + 3 - i) % 3 == 1 { 1.0 } else { -1.0 };
+    let dq = q.as_dquat();
+    let l = dq.length();
+    let dq = if l.is_finite() && l > 1e-12 {
+        dq / l
+    } else {
+        DQuat::IDENTITY
+    };
+    let m = DMat3::from_quat(dq);
+    let el = |m: &DMat3, r: usize, c: usize| m.col(c)[r];
+    let axis_mat = |a: usize, rad: f64| match a {
+        0 => DMat3::from_rotation_x(rad),
+        1 => DMat3::from_rotation_y(rad),
+        _ => DMat3::from_rotation_z(rad),
+    };
+    let prev = prev.map(|p| p.map(|v| v as f64));
+    let (rii, rij) = (el(&m, i, i), el(&m, i, j));
+    let cb = rii.hypot(rij);
+    let candidates: Vec<f64> = if cb < 1e-6 {
+        vec![prev.map_or(0.0, |p| p[2]).to_radians()]
+    } else {
+        let c = (-s * rij).atan2(rii);
+        vec![c, c + std::f64::consts::PI]
+    };
+    let mut best: Option<([f64; 3], f64)> = None;
+    for c in candidates {
+        let n = m * axis_mat(k, c).transpose();
+        let a = (s * el(&n, k, j)).atan2(el(&n, j, j));
+        let b = (s * el(&n, i, k)).atan2(el(&n, i, i));
+        let mut e = [a.to_degrees(), b.to_degrees(), c.to_degrees()];
+        let cost = match prev {
+            Some(p) => {
+                for n in 0..3 {
+                    e[n] += ((p[n] - e[n]) / 360.0).round() * 360.0;
+                }
+                (0..3).map(|n| (e[n] - p[n]).powi(2)).sum::<f64>()
+            }
+            None => {
+                for v in &mut e {
+                    let mut a = *v % 360.0;
+                    if a > 180.0 {
+                        a -= 360.0;
+                    } else if a <= -180.0 {
+                        a += 360.0;
+                    }
+                    *v = a;
+                }
+                if e[1].abs() <= 90.0 + 1e-9 {
+                    0.0
+                } else {
+                    1.0
+                }
+            }
+        };
+        if best.as_ref().is_none_or(|(_, bc)| cost < *bc) {
+            best = Some((e, cost));
+        }
+    }
+    let e = best.map(|(e, _)| e).unwrap_or([0.0; 3]);
+    [e[0] as f32, e[1] as f32, e[2] as f32]
+}
+
+#[test]
+fn quat_to_euler_is_bit_for_bit_the_two_branch_decomposition() {
+    use Channel::*;
+    let orders = [
+        [Zrotation, Xrotation, Yrotation],
+        [Xrotation, Yrotation, Zrotation],
+        [Yrotation, Zrotation, Xrotation],
+        [Zrotation, Yrotation, Xrotation],
+        [Xrotation, Zrotation, Yrotation],
+        [Yrotation, Xrotation, Zrotation],
+    ];
+    let mut rng = Rng::new(13);
+    let mut checked = 0;
+    for order in orders {
+        let mut prev: Option<[f32; 3]> = None;
+        for n in 0..40_000 {
+            // A random walk (continuous, as a take's frames are), jumps, gimbal lock, and a `prev` from the
+            // other branch or half a turn away, where the two branches cost about the same.
+            let angles = [
+                rng.range(-200.0, 200.0) as f32,
+                match n % 7 {
+                    0 => 90.0,
+                    1 => -90.0 + rng.range(-1e-4, 1e-4) as f32,
+                    _ => rng.range(-120.0, 120.0) as f32,
+                },
+                rng.range(-200.0, 200.0) as f32,
+            ];
+            let q = euler_to_quat(angles, order);
+            let p = match n % 5 {
+                0 => None,
+                1 => Some([
+                    angles[0] + 180.0,
+                    180.0 - angles[1] + rng.range(-1.0, 1.0) as f32,
+                    angles[2] + 180.0,
+                ]),
+                2 => Some([
+                    rng.range(-720.0, 720.0) as f32,
+                    rng.range(-720.0, 720.0) as f32,
+                    rng.range(-720.0, 720.0) as f32,
+                ]),
+                3 => Some([angles[0] + 90.0, 90.0 - angles[1], angles[2] + 90.0]),
+                _ => prev,
+            };
+            let want = quat_to_euler_both_branches(q, order, p);
+            let got = quat_to_euler(q, order, p);
+            assert_eq!(
+                want.map(f32::to_bits),
+                got.map(f32::to_bits),
+                "{order:?} {angles:?} prev {p:?}: {want:?} vs {got:?}"
+            );
+            prev = Some(got);
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 6 * 40_000);
+}
