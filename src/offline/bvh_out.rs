@@ -1,15 +1,18 @@
 //! BVH written as the frames come: the header with the frame count known up front (from the [`Plan`]), then
-//! one line per frame. The caller's thread turns each frame into its channel values (Euler angles); a thread
-//! of its own formats them, each value by a fixed-precision formatter that prints exactly what
-//! `format!("{v:.6}")` prints (integer arithmetic on the float's bits, correctly rounded, ties to even), and
-//! writes the text through one buffered writer, so the text is byte for byte [`Bvh::write`]'s at a fraction
-//! of the cost.
+//! one line per frame. Each frame's channel values (Euler angles) are computed part on the caller's thread,
+//! part on a thread of its own, which then formats each value by a fixed-precision formatter that prints
+//! exactly what `format!("{v:.6}")` prints (integer arithmetic on the float's bits, correctly rounded, ties
+//! to even) and writes the text through one buffered writer: byte for byte [`Bvh::write`]'s text at a
+//! fraction of the cost.
 //!
 //! [`Plan`]: super::export::Plan
 //! [`Bvh::write`]: crate::formats::bvh::Bvh::write
 
 use super::export::{BvhLayout, TimedPose};
+use crate::formats::bvh::{quat_to_euler, Channel};
 use anyhow::Context;
+use glam::Quat;
+use mocap_solve::solver::BONES;
 use std::io::Write;
 use std::path::Path;
 
@@ -17,20 +20,48 @@ use std::path::Path;
 const BUFFER_BYTES: usize = 1 << 20;
 /// Frames handed to the writing thread at a time.
 const BATCH: usize = 256;
-/// Batches of channel values waiting for the writing thread at most: the producer blocks while the queue is
-/// full, so memory stays bounded (`QUEUE + 2` batches of `BATCH` rows exist at most, about 0.2 MB each for
-/// the humanoid) and no frame is dropped. Written batches go back to the producer for reuse.
+/// Batches waiting for the writing thread at most: the producer blocks while the queue is full, so memory
+/// stays bounded (`QUEUE + 2` batches exist at most, about 0.3 MB each for the humanoid) and no frame is
+/// dropped. Written batches go back to the producer for reuse.
 const QUEUE: usize = 4;
+/// Of the joints' Euler angles, the share (in fifths) the caller's thread computes; the writing thread
+/// computes the others, then formats: the two threads then take about as long in an export's writing pass.
+const CALLER_FIFTHS: usize = 3;
+/// The rotation order of every joint in the file.
+const ORDER: [Channel; 3] = [Channel::Zrotation, Channel::Xrotation, Channel::Yrotation];
 
-/// A BVH file being written frame by frame: each frame's channel values are computed on the caller's thread,
-/// then go in batches through a bounded queue to a thread of its own that formats and writes them.
+/// Frames on their way to the writing thread: each frame's row of channel values, the caller's joints filled
+/// in, and the rotations of the writer's joints.
+#[derive(Default)]
+struct Batch {
+    rows: Vec<f32>,
+    rotations: Vec<Quat>,
+}
+
+/// Each joint's Euler angles into `row` at its channel (continuous with `prev`, the previous frame's row).
+fn euler_into(
+    joints: &[(usize, usize)],
+    rotation: impl Fn(usize, usize) -> Quat,
+    prev: Option<&[f32]>,
+    row: &mut [f32],
+) {
+    for (n, &(ji, o)) in joints.iter().enumerate() {
+        let p3 = prev.map(|p| [p[o], p[o + 1], p[o + 2]]);
+        row[o..o + 3].copy_from_slice(&quat_to_euler(rotation(n, ji), ORDER, p3));
+    }
+}
+
+/// A BVH file being written frame by frame: each frame's channel values are computed (part on the caller's
+/// thread), then go in batches through a bounded queue to a thread of its own that computes the rest,
+/// formats and writes them.
 pub struct BvhStream {
-    tx: Option<crossbeam_channel::Sender<Vec<f32>>>,
-    free: crossbeam_channel::Receiver<Vec<f32>>,
+    tx: Option<crossbeam_channel::Sender<Batch>>,
+    free: crossbeam_channel::Receiver<Batch>,
     worker: Option<std::thread::JoinHandle<anyhow::Result<usize>>>,
-    layout: BvhLayout,
-    /// Rows of the batch being filled (`channels` values each).
-    batch: Vec<f32>,
+    /// The caller's joints and the writer's: (bone, first channel).
+    mine: Vec<(usize, usize)>,
+    theirs: Vec<(usize, usize)>,
+    batch: Batch,
     prev: Vec<f32>,
     channels: usize,
     frames: usize,
@@ -48,19 +79,29 @@ impl BvhStream {
             .context("BVH header without a MOTION section")?;
         let header = format!("{hierarchy}MOTION\nFrames: {frames}\n{rest}");
         let ch = layout.channels();
-        let (tx, rx) = crossbeam_channel::bounded::<Vec<f32>>(QUEUE);
+        let mut mine = layout.rotations();
+        mine.retain(|&(ji, _)| ji < BONES);
+        let theirs = mine.split_off((mine.len() * CALLER_FIFTHS).div_ceil(5));
+        let joints = theirs.clone();
+        let (tx, rx) = crossbeam_channel::bounded::<Batch>(QUEUE);
         // Room for every batch there can be, so returning one never blocks.
-        let (give_back, free) = crossbeam_channel::bounded::<Vec<f32>>(QUEUE + 2);
+        let (give_back, free) = crossbeam_channel::bounded::<Batch>(QUEUE + 2);
         let worker = std::thread::Builder::new()
             .name("bvh-writer".into())
             .spawn(move || -> anyhow::Result<usize> {
                 let mut out = std::io::BufWriter::with_capacity(BUFFER_BYTES, f);
                 out.write_all(header.as_bytes())?;
                 let mut text = Vec::with_capacity(BATCH * ch * 12);
+                let mut prev = vec![0f32; ch];
                 let mut written = 0usize;
-                for batch in rx {
+                let nj = joints.len();
+                for mut batch in rx {
                     text.clear();
-                    for row in batch.chunks_exact(ch.max(1)) {
+                    let Batch { rows, rotations } = &mut batch;
+                    for (r, row) in rows.chunks_exact_mut(ch.max(1)).enumerate() {
+                        let p = (written > 0).then_some(prev.as_slice());
+                        euler_into(&joints, |n, _| rotations[r * nj + n], p, row);
+                        prev.copy_from_slice(row);
                         for (i, &v) in row.iter().enumerate() {
                             if i > 0 {
                                 text.push(b' ');
@@ -81,8 +122,12 @@ impl BvhStream {
             tx: Some(tx),
             free,
             worker: Some(worker),
-            layout: layout.clone(),
-            batch: Vec::with_capacity(BATCH * ch),
+            batch: Batch {
+                rows: Vec::with_capacity(BATCH * ch),
+                rotations: Vec::with_capacity(BATCH * theirs.len()),
+            },
+            mine,
+            theirs,
             prev: vec![0f32; ch],
             channels: ch,
             frames,
@@ -90,7 +135,7 @@ impl BvhStream {
         })
     }
 
-    /// Adds the next frame (its channel values computed here, continuous with the previous frame's).
+    /// Adds the next frame (its channel values continuous with the previous frame's).
     pub fn frame(&mut self, f: &TimedPose) -> anyhow::Result<()> {
         anyhow::ensure!(
             self.queued < self.frames,
@@ -98,13 +143,21 @@ impl BvhStream {
             self.frames
         );
         let ch = self.channels;
-        let start = self.batch.len();
-        self.batch.resize(start + ch, 0.0);
+        let rows = &mut self.batch.rows;
+        let start = rows.len();
+        rows.resize(start + ch, 0.0);
+        let row = &mut rows[start..];
+        row[0] = f.root.x;
+        row[1] = f.root.y;
+        row[2] = f.root.z;
         let p = (self.queued > 0).then_some(self.prev.as_slice());
-        self.layout.row(f, p, &mut self.batch[start..]);
-        self.prev.copy_from_slice(&self.batch[start..]);
+        euler_into(&self.mine, |_, ji| f.local[ji], p, row);
+        self.prev.copy_from_slice(row);
+        self.batch
+            .rotations
+            .extend(self.theirs.iter().map(|&(ji, _)| f.local[ji]));
         self.queued += 1;
-        if self.batch.len() >= BATCH * ch {
+        if self.batch.rows.len() >= BATCH * ch {
             self.send()?;
         }
         Ok(())
@@ -112,8 +165,10 @@ impl BvhStream {
 
     fn send(&mut self) -> anyhow::Result<()> {
         let mut next = self.free.try_recv().unwrap_or_default();
-        next.clear();
-        next.reserve(BATCH * self.channels);
+        next.rows.clear();
+        next.rows.reserve(BATCH * self.channels);
+        next.rotations.clear();
+        next.rotations.reserve(BATCH * self.theirs.len());
         let batch = std::mem::replace(&mut self.batch, next);
         let sent = self.tx.as_ref().is_some_and(|tx| tx.send(batch).is_ok());
         if !sent {
@@ -135,7 +190,7 @@ impl BvhStream {
             self.queued,
             self.frames
         );
-        if !self.batch.is_empty() {
+        if !self.batch.rows.is_empty() {
             self.send()?;
         }
         self.tx = None;

@@ -446,6 +446,17 @@ impl BvhLayout {
         self.header.num_channels
     }
 
+    /// Each joint's rotation channels: (the pose's bone index, where its three ZXY angles start in a row), in
+    /// the skeleton's order, as [`Self::row`] fills them.
+    pub fn rotations(&self) -> Vec<(usize, usize)> {
+        (0..self.position.len())
+            .map(|ji| {
+                let j = &self.header.joints[self.position[ji]];
+                (ji, j.channel_offset + j.channels.len() - 3)
+            })
+            .collect()
+    }
+
     /// One frame's channel values into `row` (`prev`: the previous frame's, so angles stay continuous).
     pub fn row(&self, f: &TimedPose, prev: Option<&[f32]>, row: &mut [f32]) {
         let order = [Channel::Zrotation, Channel::Xrotation, Channel::Yrotation];

@@ -45,7 +45,39 @@ pub(super) fn wrap180(a: f64) -> f64 {
 
 /// `a` plus a multiple of 360 nearest to `target`.
 pub(super) fn nearest_wrap(a: f64, target: f64) -> f64 {
-    a + ((target - a) / 360.0).round() * 360.0
+    a + round((target - a) / 360.0) * 360.0
+}
+
+/// `x.round()` (half away from zero, the sign of zero kept) without the libm call for the values angles
+/// give: for |x| < 2^52 the truncation through i64 and `x - t` are exact.
+#[inline]
+fn round(x: f64) -> f64 {
+    if !(x.abs() < 4_503_599_627_370_496.0) {
+        return x.round();
+    }
+    let t = x as i64 as f64;
+    let d = x - t;
+    let r = if d >= 0.5 {
+        t + 1.0
+    } else if d <= -0.5 {
+        t - 1.0
+    } else {
+        t
+    };
+    r.copysign(x)
+}
+
+/// `x.hypot(y) < 1e-6` (the middle angle at ±90°), with the sum of squares deciding where it is clear.
+#[inline]
+fn gimbal_locked(x: f64, y: f64) -> bool {
+    let s = x * x + y * y;
+    if s > 1.000_001e-12 {
+        false
+    } else if s < 0.999_999e-12 {
+        true
+    } else {
+        x.hypot(y) < 1e-6
+    }
 }
 
 fn order_axes(order: [Channel; 3]) -> [usize; 3] {
@@ -85,9 +117,8 @@ pub fn quat_to_euler(q: Quat, order: [Channel; 3], prev: Option<[f32; 3]>) -> [f
     // Row i of R = row i of Rj(b)·Rk(c) = [cb·cc, -s·cb·sc, s·sb] at columns (i, j, k).
     let rii = el(&m, i, i);
     let rij = el(&m, i, j);
-    let cb = rii.hypot(rij);
     // One candidate for c in gimbal lock, else two (no allocation: this runs for every joint of every frame).
-    let (candidates, n_candidates) = if cb < 1e-6 {
+    let (candidates, n_candidates) = if gimbal_locked(rii, rij) {
         ([prev.map_or(0.0, |p| p[2]).to_radians(), 0.0], 1)
     } else {
         let c = (-s * rij).atan2(rii);
@@ -95,12 +126,18 @@ pub fn quat_to_euler(q: Quat, order: [Channel; 3], prev: Option<[f32; 3]>) -> [f
     };
 
     let solve = |c: f64| -> [f64; 3] {
-        // N = R · Rk(c)^T = Ri(a) · Rj(b).
-        let n = m * axis_mat(k, c).transpose();
+        // N = R · Rk(c)^T = Ri(a) · Rj(b); only the four elements used, each computed as the whole product
+        // computes it (the same operations in the same order, so the same bits).
+        let rk = axis_mat(k, c);
+        let n = |r: usize, col: usize| {
+            el(&m, r, 0) * el(&rk, col, 0)
+                + el(&m, r, 1) * el(&rk, col, 1)
+                + el(&m, r, 2) * el(&rk, col, 2)
+        };
         // Column j of N = Ri(a)·e_j = cos a·e_j + s·sin a·e_k.
-        let a = (s * el(&n, k, j)).atan2(el(&n, j, j));
+        let a = (s * n(k, j)).atan2(n(j, j));
         // Row i of N = row i of Rj(b) = [cos b at i, s·sin b at k].
-        let b = (s * el(&n, i, k)).atan2(el(&n, i, i));
+        let b = (s * n(i, k)).atan2(n(i, i));
         [a.to_degrees(), b.to_degrees(), c.to_degrees()]
     };
 
