@@ -52,7 +52,7 @@ pub(super) fn nearest_wrap(a: f64, target: f64) -> f64 {
 /// give: for |x| < 2^52 the truncation through i64 and `x - t` are exact.
 #[inline]
 fn round(x: f64) -> f64 {
-    if !(x.abs() < 4_503_599_627_370_496.0) {
+    if x.is_nan() || x.abs() >= 4_503_599_627_370_496.0 {
         return x.round();
     }
     let t = x as i64 as f64;
