@@ -54,11 +54,11 @@ struct ChannelKey {
     metadata: BTreeMap<String, String>,
 }
 
-/// A record from inside a chunk, owned, applied only once the whole chunk checked out.
-enum Inner {
+/// A record from inside a chunk, as the chunk is decompressed (borrowed from the decompressor).
+enum Inner<'a> {
     Schema(u16),
     Channel(u16, ChannelKey),
-    Message(u16, u64, Vec<u8>),
+    Message(u16, u64, &'a [u8]),
     Skipped,
 }
 
@@ -130,18 +130,23 @@ impl<V: TakeVisitor> Builder<V> {
             }
             op::CHUNK => {
                 ensure!(!self.data_end_seen, "chunk record in the summary section");
-                for inner in chunk(body, whole)? {
+                // The chunk is read twice: once to check its CRC and every record in it, then again to apply
+                // its records as they are decompressed, so a damaged chunk applies nothing and memory never
+                // holds a decompressed chunk (whatever the take's length, one record at a time).
+                chunk(body, whole, &mut |_| Ok(()))?;
+                chunk(body, whole, &mut |inner| {
                     match inner {
                         Inner::Schema(id) => {
                             self.schemas.insert(id);
                         }
                         Inner::Channel(id, key) => self.add_channel(id, key)?,
                         Inner::Message(channel, log_time, data) => {
-                            self.message(channel, log_time, &data)?
+                            self.message(channel, log_time, data)?
                         }
                         Inner::Skipped => {}
                     }
-                }
+                    Ok(())
+                })?;
             }
             op::METADATA => {
                 let mut f = Fields::new(body, "metadata");
@@ -350,9 +355,10 @@ fn message(body: &[u8]) -> Result<(u16, u64, &[u8])> {
     Ok((channel, log_time, f.rest()))
 }
 
-/// Decompresses one chunk record (`record` is the whole record, `body` its body) and returns
-/// its records, after the chunk's CRC checked out.
-fn chunk(body: &[u8], record: &[u8]) -> Result<Vec<Inner>> {
+/// Decompresses one chunk record (`record` is the whole record, `body` its body), handing each of its
+/// records to `each` as it comes; the chunk's CRC is checked once it is all decompressed (an error then,
+/// after its records were handed on).
+fn chunk(body: &[u8], record: &[u8], each: &mut dyn FnMut(Inner<'_>) -> Result<()>) -> Result<()> {
     let mut f = Fields::new(body, "chunk header");
     f.u64()?; // message start time
     f.u64()?; // message end time
@@ -375,7 +381,6 @@ fn chunk(body: &[u8], record: &[u8]) -> Result<Vec<Inner>> {
             .with_record_length_limit(MAX_RECORD_BYTES),
     );
     let mut input = record;
-    let mut out = Vec::new();
     while let Some(event) = reader.next_event() {
         match event.context("chunk")? {
             LinearReadEvent::ReadRequest(want) => {
@@ -384,7 +389,7 @@ fn chunk(body: &[u8], record: &[u8]) -> Result<Vec<Inner>> {
                 reader.notify_read(n);
                 input = &input[n..];
             }
-            LinearReadEvent::Record { opcode, data } => out.push(match opcode {
+            LinearReadEvent::Record { opcode, data } => each(match opcode {
                 op::SCHEMA => Inner::Schema(schema(data)?),
                 op::CHANNEL => {
                     let (id, key) = channel(data)?;
@@ -392,14 +397,14 @@ fn chunk(body: &[u8], record: &[u8]) -> Result<Vec<Inner>> {
                 }
                 op::MESSAGE => {
                     let (channel, log_time, data) = message(data)?;
-                    Inner::Message(channel, log_time, data.to_vec())
+                    Inner::Message(channel, log_time, data)
                 }
                 0x00 => bail!("invalid opcode 0x00 in chunk"),
                 _ => Inner::Skipped,
-            }),
+            })?,
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Little-endian fields of one record body; every read is checked against what is left.
