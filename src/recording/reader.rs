@@ -136,6 +136,7 @@ fn parse(file: &[u8]) -> Result<(Take, Option<anyhow::Error>)> {
         file
     };
     let mut b = Builder::new(Take::default());
+    b.check_chunks_first = !complete;
     let mut pos = MAGIC.len();
     let mut stop = None;
     while pos < records.len() && !b.footer_seen {
@@ -210,6 +211,7 @@ fn visit_file(path: &Path, visitor: &mut impl TakeVisitor) -> Result<Option<Stri
         len
     };
     let mut b = Builder::new(visitor);
+    b.check_chunks_first = !complete;
     let mut pos = MAGIC.len() as u64;
     let mut stop = None;
     let mut record = Vec::new();

@@ -74,6 +74,10 @@ pub(super) struct Builder<V> {
     pub(super) messages: u64,
     decoded_bytes: u64,
     pub(super) summary_message_count: Option<u64>,
+    /// Check each chunk whole (CRC and records) before applying any of its records: for a take without a
+    /// footer, read up to its first damaged chunk, so a damaged chunk applies nothing. In a take with a
+    /// footer any damage fails the whole read, so its chunks are applied in one pass.
+    pub(super) check_chunks_first: bool,
 }
 
 impl<V: TakeVisitor> Builder<V> {
@@ -89,6 +93,7 @@ impl<V: TakeVisitor> Builder<V> {
             messages: 0,
             decoded_bytes: 0,
             summary_message_count: None,
+            check_chunks_first: true,
         }
     }
 
@@ -130,10 +135,12 @@ impl<V: TakeVisitor> Builder<V> {
             }
             op::CHUNK => {
                 ensure!(!self.data_end_seen, "chunk record in the summary section");
-                // The chunk is read twice: once to check its CRC and every record in it, then again to apply
-                // its records as they are decompressed, so a damaged chunk applies nothing and memory never
-                // holds a decompressed chunk (whatever the take's length, one record at a time).
-                chunk(body, whole, &mut |_| Ok(()))?;
+                // Records are applied as the chunk is decompressed, so memory never holds a decompressed
+                // chunk (whatever the take's length, one record at a time); where a damaged chunk must apply
+                // nothing, it is read twice, first to check its CRC and every record in it.
+                if self.check_chunks_first {
+                    chunk(body, whole, &mut |_| Ok(()))?;
+                }
                 chunk(body, whole, &mut |inner| {
                     match inner {
                         Inner::Schema(id) => {
