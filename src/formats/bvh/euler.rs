@@ -175,8 +175,13 @@ pub fn quat_to_euler(q: Quat, order: [Channel; 3], prev: Option<[f32; 3]>) -> [f
         const MARGIN: f64 = 1e-3;
         let e = first.0;
         let other = [e[0] + 180.0, 180.0 - e[1], e[2] + 180.0];
+        // An estimate only (multiplying by 1/360 rather than dividing): the margin absorbs the difference.
         let cost = (0..3)
-            .map(|n| (nearest_wrap(other[n], p[n]) - p[n]).powi(2))
+            .map(|n| {
+                let d = other[n] - p[n];
+                let d = d - round(d * (1.0 / 360.0)) * 360.0;
+                d * d
+            })
             .sum::<f64>();
         if cost > first.1 + MARGIN {
             return [e[0] as f32, e[1] as f32, e[2] as f32];
