@@ -54,11 +54,11 @@ struct ChannelKey {
     metadata: BTreeMap<String, String>,
 }
 
-/// A record from inside a chunk, owned, applied only once the whole chunk checked out.
-enum Inner {
+/// A record from inside a chunk, as the chunk is decompressed (borrowed from the decompressor).
+enum Inner<'a> {
     Schema(u16),
     Channel(u16, ChannelKey),
-    Message(u16, u64, Vec<u8>),
+    Message(u16, u64, &'a [u8]),
     Skipped,
 }
 
@@ -74,6 +74,10 @@ pub(super) struct Builder<V> {
     pub(super) messages: u64,
     decoded_bytes: u64,
     pub(super) summary_message_count: Option<u64>,
+    /// Check each chunk whole (CRC and records) before applying any of its records: for a take without a
+    /// footer, read up to its first damaged chunk, so a damaged chunk applies nothing. In a take with a
+    /// footer any damage fails the whole read, so its chunks are applied in one pass.
+    pub(super) check_chunks_first: bool,
 }
 
 impl<V: TakeVisitor> Builder<V> {
@@ -89,6 +93,7 @@ impl<V: TakeVisitor> Builder<V> {
             messages: 0,
             decoded_bytes: 0,
             summary_message_count: None,
+            check_chunks_first: true,
         }
     }
 
@@ -130,18 +135,25 @@ impl<V: TakeVisitor> Builder<V> {
             }
             op::CHUNK => {
                 ensure!(!self.data_end_seen, "chunk record in the summary section");
-                for inner in chunk(body, whole)? {
+                // Records are applied as the chunk is decompressed, so memory never holds a decompressed
+                // chunk (whatever the take's length, one record at a time); where a damaged chunk must apply
+                // nothing, it is read twice, first to check its CRC and every record in it.
+                if self.check_chunks_first {
+                    chunk(body, whole, &mut |_| Ok(()))?;
+                }
+                chunk(body, whole, &mut |inner| {
                     match inner {
                         Inner::Schema(id) => {
                             self.schemas.insert(id);
                         }
                         Inner::Channel(id, key) => self.add_channel(id, key)?,
                         Inner::Message(channel, log_time, data) => {
-                            self.message(channel, log_time, &data)?
+                            self.message(channel, log_time, data)?
                         }
                         Inner::Skipped => {}
                     }
-                }
+                    Ok(())
+                })?;
             }
             op::METADATA => {
                 let mut f = Fields::new(body, "metadata");
@@ -350,9 +362,10 @@ fn message(body: &[u8]) -> Result<(u16, u64, &[u8])> {
     Ok((channel, log_time, f.rest()))
 }
 
-/// Decompresses one chunk record (`record` is the whole record, `body` its body) and returns
-/// its records, after the chunk's CRC checked out.
-fn chunk(body: &[u8], record: &[u8]) -> Result<Vec<Inner>> {
+/// Decompresses one chunk record (`record` is the whole record, `body` its body), handing each of its
+/// records to `each` as it comes; the chunk's CRC is checked once it is all decompressed (an error then,
+/// after its records were handed on).
+fn chunk(body: &[u8], record: &[u8], each: &mut dyn FnMut(Inner<'_>) -> Result<()>) -> Result<()> {
     let mut f = Fields::new(body, "chunk header");
     f.u64()?; // message start time
     f.u64()?; // message end time
@@ -375,7 +388,6 @@ fn chunk(body: &[u8], record: &[u8]) -> Result<Vec<Inner>> {
             .with_record_length_limit(MAX_RECORD_BYTES),
     );
     let mut input = record;
-    let mut out = Vec::new();
     while let Some(event) = reader.next_event() {
         match event.context("chunk")? {
             LinearReadEvent::ReadRequest(want) => {
@@ -384,7 +396,7 @@ fn chunk(body: &[u8], record: &[u8]) -> Result<Vec<Inner>> {
                 reader.notify_read(n);
                 input = &input[n..];
             }
-            LinearReadEvent::Record { opcode, data } => out.push(match opcode {
+            LinearReadEvent::Record { opcode, data } => each(match opcode {
                 op::SCHEMA => Inner::Schema(schema(data)?),
                 op::CHANNEL => {
                     let (id, key) = channel(data)?;
@@ -392,14 +404,14 @@ fn chunk(body: &[u8], record: &[u8]) -> Result<Vec<Inner>> {
                 }
                 op::MESSAGE => {
                     let (channel, log_time, data) = message(data)?;
-                    Inner::Message(channel, log_time, data.to_vec())
+                    Inner::Message(channel, log_time, data)
                 }
                 0x00 => bail!("invalid opcode 0x00 in chunk"),
                 _ => Inner::Skipped,
-            }),
+            })?,
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Little-endian fields of one record body; every read is checked against what is left.
