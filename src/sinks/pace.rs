@@ -1,15 +1,25 @@
 //! Send-on-arrival pacing, the one mechanism every rate-limited sink uses (VMC, the web `/tf` feed, Rokoko,
-//! VRChat): a pose goes out the moment it arrives if the sink's rate allows it; otherwise the newest waiting pose
-//! goes out the moment the rate allows. There is no ticker, so no tick phase to wait for.
+//! VRChat, ROS 2): a pose goes out the moment it arrives if the sink's rate allows it; otherwise the newest waiting
+//! pose goes out when the rate allows. There is no ticker, so no tick phase to wait for.
 //!
-//! **Rule:** sends keep to a fixed grid, one period apart from the first send: at most one send in each grid
-//! interval. A pose goes at once if its interval has had no send yet (so a pose after a quiet time leaves at once);
-//! otherwise the newest waiting pose goes at the start of the next interval. Never more than k + 1 sends in any k
-//! periods, so the long-run rate never exceeds the configured one. A pose late within its own interval (a
-//! scheduling hiccup) does not shift the grid, so the poses after it do not wait; with poses at 240 Hz and a 60 Hz
-//! sink, a sent pose waits less than one source period (a fixed offset, set by the grid's phase), not one sink
-//! period. Known limit: with the sink rate equal to the source's, a pose late into the next interval makes the
-//! following poses wait until an interval goes unused (two poses superseded into one send).
+//! **Rate:** a credit bucket. Credit accrues at the sink's rate and the bucket holds at most [`BURST`] = 2 sends;
+//! each send takes one. So any n sends span at least n − 2 periods (at most k + 2 sends in any k periods) and the
+//! long-run rate never exceeds the configured one. The spare credit is what lets a late pose (a scheduling
+//! hiccup, two poses arriving together) go at once: with the source at the sink's rate, every pose goes on
+//! arrival as long as its lateness stays under a period, and the ones after it do not wait.
+//!
+//! **Which pose, when the rate allows again:** a pose that arrives while there is credit goes at once. Poses
+//! arriving while there is none are held (each newer one replaces the held one, counted as superseded); the sink
+//! sleeps until the credit is there without waking on each arrival, then takes the newest. That pose may be up to
+//! one source interval old. When the source is faster than the sink (its measured interval, an average over the
+//! last few looks at the queue, under 4/5 of the sink's period), a fresher pose is due within one source interval,
+//! so the held one does not go: the sink waits for the next arrival and sends it at once (the credit waits too,
+//! and the next credit still comes one period after the last, so the rate is unchanged), or, if none comes within
+//! 1.5 source intervals (at most one period), sends the held one. At 240 Hz into 60 Hz a sent pose so waits
+//! (about) nothing instead of a fixed grid offset of up to 4.2 ms, the receiver's view is fresher by that offset
+//! on average, and the sink wakes about three times per send, not on each of the source's poses. When the source
+//! is not faster, the held pose goes the moment the credit is there. After a quiet time the bucket is full: the
+//! first two poses go on arrival, then the rule above.
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, TryRecvError};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -18,12 +28,25 @@ use std::time::{Duration, Instant};
 /// The longest a sink blocks without looking at its stop flag.
 pub const STOP_POLL: Duration = Duration::from_millis(50);
 
-/// When a rate-limited sink may send next. Pure: it reads no clock, the caller passes `now`.
+/// Sends the credit bucket holds: the burst allowed after a quiet time, and the lateness a pose may have at a
+/// sink rate equal to the source's without making the poses after it wait.
+pub const BURST: u32 = 2;
+
+/// Weight each look at the queue keeps of the source-interval average (about the last 8 looks count).
+const DECAY: f64 = 7.0 / 8.0;
+
+/// When a rate-limited sink may send next, and how fast its source sends. Pure: it reads no clock, the caller
+/// passes `now`.
 #[derive(Debug, Clone)]
 pub struct Pacer {
     period: Duration,
-    /// None until the first send: the first pose always goes at once.
-    next: Option<Instant>,
+    /// The credit bucket as a virtual time: it is full at `full_at` (None: full); a send is allowed while
+    /// `now >= full_at - (BURST - 1) periods`, and takes one period.
+    full_at: Option<Instant>,
+    /// The source interval's running average: decayed seconds looked over and poses seen in them.
+    span_s: f64,
+    poses: f64,
+    last_look: Option<Instant>,
 }
 
 impl Pacer {
@@ -34,30 +57,62 @@ impl Pacer {
         } else {
             Duration::ZERO
         };
-        Pacer { period, next: None }
+        Pacer {
+            period,
+            full_at: None,
+            span_s: 0.0,
+            poses: 0.0,
+            last_look: None,
+        }
     }
 
     pub fn period(&self) -> Duration {
         self.period
     }
 
+    /// How long until a send is allowed (None: now).
+    pub fn credit_in(&self, now: Instant) -> Option<Duration> {
+        let full = self.full_at?;
+        let allowed = full.checked_sub(self.period * (BURST - 1)).unwrap_or(full);
+        allowed.checked_duration_since(now).filter(|d| !d.is_zero())
+    }
+
+    /// Records a send at `now` (call it only when [`credit_in`](Self::credit_in) says a send is allowed).
+    pub fn sent(&mut self, now: Instant) {
+        let from = self.full_at.map_or(now, |f| f.max(now));
+        self.full_at = Some(from + self.period);
+    }
+
     /// With a pose in hand at `now`: `None` when it may go now (the send is recorded: call this only when you
-    /// then send), else how long to wait before asking again.
+    /// then send), else how long until it may.
     pub fn admit(&mut self, now: Instant) -> Option<Duration> {
-        match self.next {
-            Some(next) if now < next => Some(next - now),
-            next => {
-                // The start of the grid interval after the one `now` is in.
-                self.next = Some(match next {
-                    Some(n) if !self.period.is_zero() => {
-                        let p = self.period.as_nanos();
-                        let k = (now - n).as_nanos() / p + 1;
-                        n + Duration::from_nanos(u64::try_from(k * p).unwrap_or(u64::MAX))
-                    }
-                    _ => now + self.period,
-                });
-                None
-            }
+        let wait = self.credit_in(now);
+        if wait.is_none() {
+            self.sent(now);
+        }
+        wait
+    }
+
+    /// Records a look at the queue at `now` that found `poses` new ones (for the source interval).
+    pub fn looked(&mut self, now: Instant, poses: u32) {
+        if let Some(last) = self.last_look {
+            self.span_s = self.span_s * DECAY + now.saturating_duration_since(last).as_secs_f64();
+            self.poses = self.poses * DECAY + f64::from(poses);
+        }
+        self.last_look = Some(now);
+    }
+
+    /// The source's interval between poses, as measured (None before two looks found poses).
+    pub fn source_interval(&self) -> Option<Duration> {
+        (self.poses >= 1.0).then(|| Duration::from_secs_f64(self.span_s / self.poses))
+    }
+
+    /// How long a held pose waits for a fresher one once the rate allows: 1.5 source intervals, at most one
+    /// period; zero when the source is not faster than the sink (under 4/5 of its period).
+    pub fn fresher_wait(&self) -> Duration {
+        match self.source_interval() {
+            Some(i) if i * 5 < self.period * 4 => (i * 3 / 2).min(self.period),
+            _ => Duration::ZERO,
         }
     }
 }
@@ -65,8 +120,11 @@ impl Pacer {
 /// What a paced sink's queue gives, with the clock it is read by (a real queue, or a simulated one in tests).
 pub trait Inbox<T> {
     fn now(&self) -> Instant;
+    /// Blocks until a pose arrives or `wait` passes.
     fn recv_timeout(&mut self, wait: Duration) -> Result<T, RecvTimeoutError>;
     fn try_recv(&mut self) -> Result<T, TryRecvError>;
+    /// Sleeps for `wait` whatever arrives.
+    fn sleep(&mut self, wait: Duration);
 }
 
 impl<T> Inbox<T> for &Receiver<T> {
@@ -78,6 +136,9 @@ impl<T> Inbox<T> for &Receiver<T> {
     }
     fn try_recv(&mut self) -> Result<T, TryRecvError> {
         Receiver::try_recv(self)
+    }
+    fn sleep(&mut self, wait: Duration) {
+        std::thread::sleep(wait);
     }
 }
 
@@ -92,10 +153,12 @@ pub enum Paced<T> {
     Closed,
 }
 
-/// Blocks until a pose may be sent: the first one to arrive goes at once if `pacer` allows it, otherwise the
-/// newest one to have arrived goes when it does. With nothing in hand, returns [`Paced::Idle`] after `idle` (at
-/// most [`STOP_POLL`]), so the caller sees `stop` and can do other periodic work; a pose held when `stop` is set
-/// is dropped (the sink is closing), one held when the queue closes is sent.
+/// Blocks until a pose may be sent, by the module's rule: one arriving while the rate allows goes at once; one
+/// arriving while it does not is held (replaced by newer ones) while the sink sleeps until it does, then goes,
+/// or, from a faster source, the next arrival goes instead (waiting at most [`Pacer::fresher_wait`]). With nothing
+/// in hand, returns [`Paced::Idle`] after `idle` (at most [`STOP_POLL`]), so the caller sees `stop` and can do
+/// other periodic work; a pose held when `stop` is set is dropped (the sink is closing), one held when the queue
+/// closes is sent.
 pub fn recv_paced<T>(
     inbox: &mut impl Inbox<T>,
     pacer: &mut Pacer,
@@ -103,34 +166,77 @@ pub fn recv_paced<T>(
     idle: Duration,
 ) -> Paced<T> {
     let mut held: Option<T> = None;
+    // The held pose came while the rate allowed a send (so it is as fresh as any).
+    let mut fresh = false;
+    // Waiting for a fresher pose than the held one until then.
+    let mut deadline: Option<Instant> = None;
     let mut superseded = 0;
     loop {
         if stop.load(Ordering::Relaxed) {
             return Paced::Idle;
         }
-        let wait = match held {
-            None => idle.min(STOP_POLL),
-            Some(_) => match pacer.admit(inbox.now()) {
-                None => {
+        let now = inbox.now();
+        let mut wait = idle.min(STOP_POLL);
+        if held.is_some() {
+            if let Some(w) = pacer.credit_in(now) {
+                // Nothing can go before then: sleep, then take the newest that came meanwhile.
+                inbox.sleep(w.min(STOP_POLL));
+                fresh = false;
+                let (mut n, mut closed) = (0, false);
+                loop {
+                    match inbox.try_recv() {
+                        Ok(p) => {
+                            n += 1;
+                            superseded += 1;
+                            held = Some(p);
+                        }
+                        Err(TryRecvError::Empty) => break,
+                        Err(TryRecvError::Disconnected) => {
+                            closed = true;
+                            break;
+                        }
+                    }
+                }
+                pacer.looked(inbox.now(), n);
+                if closed {
                     let item = held.take().expect("held");
                     return Paced::Send { item, superseded };
                 }
-                Some(w) => w.min(STOP_POLL),
-            },
-        };
+                continue;
+            }
+            let until = match deadline {
+                _ if fresh => now,
+                Some(d) => d,
+                None => *deadline.insert(now + pacer.fresher_wait()),
+            };
+            if now >= until {
+                pacer.sent(now);
+                let item = held.take().expect("held");
+                return Paced::Send { item, superseded };
+            }
+            wait = (until - now).min(STOP_POLL);
+        }
         match inbox.recv_timeout(wait) {
             Ok(mut p) => {
                 // Whatever queued behind it is newer still.
+                let mut n = 1;
                 while let Ok(q) = inbox.try_recv() {
+                    n += 1;
                     superseded += 1;
                     p = q;
                 }
                 if held.replace(p).is_some() {
                     superseded += 1;
                 }
+                fresh = true;
+                pacer.looked(inbox.now(), n);
             }
-            Err(RecvTimeoutError::Timeout) if held.is_none() => return Paced::Idle,
-            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Timeout) => {
+                pacer.looked(inbox.now(), 0);
+                if held.is_none() {
+                    return Paced::Idle;
+                }
+            }
             Err(RecvTimeoutError::Disconnected) => {
                 return match held.take() {
                     Some(item) => Paced::Send { item, superseded },
@@ -167,217 +273,4 @@ pub fn run_paced<T>(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A queue on a simulated clock: poses (their index) arrive at set offsets; waiting advances the clock.
-    struct Sim {
-        t0: Instant,
-        now: Duration,
-        arrivals: Vec<Duration>,
-        next: usize,
-    }
-
-    impl Inbox<usize> for Sim {
-        fn now(&self) -> Instant {
-            self.t0 + self.now
-        }
-        fn recv_timeout(&mut self, wait: Duration) -> Result<usize, RecvTimeoutError> {
-            match self.arrivals.get(self.next) {
-                Some(&a) if a <= self.now + wait => {
-                    self.now = self.now.max(a);
-                    self.next += 1;
-                    Ok(self.next - 1)
-                }
-                _ => {
-                    self.now += wait;
-                    Err(RecvTimeoutError::Timeout)
-                }
-            }
-        }
-        fn try_recv(&mut self) -> Result<usize, TryRecvError> {
-            match self.arrivals.get(self.next) {
-                Some(&a) if a <= self.now => {
-                    self.next += 1;
-                    Ok(self.next - 1)
-                }
-                _ => Err(TryRecvError::Empty),
-            }
-        }
-    }
-
-    /// (time sent, index of the pose sent, poses superseded) for poses arriving at `arrivals` into a sink at `rate_hz`.
-    fn simulate(rate_hz: f32, arrivals: &[Duration]) -> Vec<(Duration, usize, u64)> {
-        let mut sim = Sim {
-            t0: Instant::now(),
-            now: Duration::ZERO,
-            arrivals: arrivals.to_vec(),
-            next: 0,
-        };
-        let end = arrivals.last().copied().unwrap_or_default() + Duration::from_secs(1);
-        let (mut pacer, stop) = (Pacer::new(rate_hz), AtomicBool::new(false));
-        let mut sent = Vec::new();
-        while sim.now < end {
-            if let Paced::Send { item, superseded } =
-                recv_paced(&mut sim, &mut pacer, &stop, STOP_POLL)
-            {
-                sent.push((sim.now, item, superseded));
-            }
-        }
-        sent
-    }
-
-    fn ms(v: f64) -> Duration {
-        Duration::from_secs_f64(v / 1000.0)
-    }
-
-    /// (sink Hz, arrivals in ms, expected sends as (ms, pose index)).
-    type Case = (f32, &'static [f64], &'static [(f64, usize)]);
-
-    #[test]
-    fn poses_go_on_arrival_when_the_rate_allows_else_the_newest_when_it_does() {
-        let cases: &[Case] = &[
-            // Each pose after a quiet time goes at once.
-            (
-                60.0,
-                &[0.0, 100.0, 250.5],
-                &[(0.0, 0), (100.0, 1), (250.5, 2)],
-            ),
-            // A burst: the first at once, then only the newest, at the next grid time.
-            (100.0, &[0.0, 1.0, 2.0, 3.0], &[(0.0, 0), (10.0, 3)]),
-            (
-                100.0,
-                &[0.0, 1.0, 2.0, 3.0, 10.5, 11.0, 12.0],
-                &[(0.0, 0), (10.0, 3), (20.0, 6)],
-            ),
-            // Slower than the rate: every pose at its arrival.
-            (
-                1000.0,
-                &[0.0, 4.0, 8.5, 12.0],
-                &[(0.0, 0), (4.0, 1), (8.5, 2), (12.0, 3)],
-            ),
-            // A late pose (two come at once after a hiccup): the second waits for the next grid time, the ones
-            // after it do not wait.
-            (
-                1000.0,
-                &[0.0, 1.0, 2.0, 3.3, 3.31, 5.0, 6.0, 7.0],
-                &[
-                    (0.0, 0),
-                    (1.0, 1),
-                    (2.0, 2),
-                    (3.3, 3),
-                    (4.0, 4),
-                    (5.0, 5),
-                    (6.0, 6),
-                    (7.0, 7),
-                ],
-            ),
-            // Poses faster than the rate: the newest goes at each grid time, not at a tick's.
-            (
-                50.0,
-                &[0.0, 5.0, 10.0, 30.0, 45.0],
-                &[(0.0, 0), (20.0, 2), (40.0, 3), (60.0, 4)],
-            ),
-        ];
-        for (rate, arrivals, want) in cases {
-            let arr: Vec<Duration> = arrivals.iter().map(|&a| ms(a)).collect();
-            let got: Vec<(f64, usize)> = simulate(*rate, &arr)
-                .iter()
-                .map(|&(t, i, _)| ((t.as_secs_f64() * 1e6).round() / 1e3, i))
-                .collect();
-            assert_eq!(&got, want, "{rate} Hz, arrivals {arrivals:?}");
-        }
-    }
-
-    #[test]
-    fn superseded_poses_are_counted() {
-        let sent = simulate(100.0, &[0.0, 1.0, 2.0, 3.0, 4.0].map(ms));
-        assert_eq!(sent.iter().map(|s| s.2).sum::<u64>(), 3);
-    }
-
-    /// Poses at `src_hz` with a deterministic jitter of up to ±`jitter_ms`, for `seconds`.
-    fn stream(src_hz: f64, jitter_ms: f64, seconds: f64) -> Vec<Duration> {
-        let n = (src_hz * seconds) as usize;
-        let mut x = 0x2545_f491_u32;
-        (0..n)
-            .map(|i| {
-                x ^= x << 13;
-                x ^= x >> 17;
-                x ^= x << 5;
-                let j = (f64::from(x) / f64::from(u32::MAX) * 2.0 - 1.0) * jitter_ms;
-                ms(1000.0 * i as f64 / src_hz + jitter_ms + j)
-            })
-            .collect()
-    }
-
-    #[test]
-    fn the_rate_is_never_exceeded_and_a_sent_pose_waits_about_one_source_period() {
-        // (source Hz, jitter ms, sink Hz).
-        for &(src, jitter, rate) in &[
-            (240.0, 0.0, 60.0),
-            (240.0, 0.5, 60.0),
-            (1000.0, 0.3, 60.0),
-            (1000.0, 0.3, 120.0),
-            (1000.0, 0.2, 1000.0),
-            (240.0, 1.0, 1000.0),
-            (90.0, 2.0, 60.0),
-        ] {
-            let arr = stream(src, jitter, 10.0);
-            let sent = simulate(rate as f32, &arr);
-            let period = 1.0 / rate;
-            let times: Vec<f64> = sent.iter().map(|s| s.0.as_secs_f64()).collect();
-            // Never more than k + 1 sends in any k periods (k = 1, 10, the whole run).
-            for k in [1usize, 10] {
-                for w in times.windows(k + 2) {
-                    assert!(
-                        w[k + 1] - w[0] >= k as f64 * period - 1e-6,
-                        "{src} Hz → {rate} Hz: {} sends within {k} periods",
-                        k + 2
-                    );
-                }
-            }
-            let span = arr.last().unwrap().as_secs_f64();
-            assert!(
-                sent.len() as f64 <= span / period + 2.0,
-                "{src} → {rate} Hz: {} sends",
-                sent.len()
-            );
-            // Not much fewer either: a source faster than the sink fills (nearly) every period.
-            let expect = (span * rate.min(src)) as usize;
-            assert!(
-                sent.len() + expect / 20 + 2 >= expect,
-                "{src} → {rate} Hz: {} sends of {expect}",
-                sent.len()
-            );
-            // The wait a sent pose adds: on average within one source period, never beyond one sink period.
-            let waits: Vec<f64> = sent
-                .iter()
-                .map(|&(t, i, _)| (t - arr[i]).as_secs_f64())
-                .collect();
-            let mean = waits.iter().sum::<f64>() / waits.len() as f64;
-            let max = waits.iter().copied().fold(0.0, f64::max);
-            assert!(
-                mean <= 1.0 / src,
-                "{src} → {rate} Hz: mean wait {:.3} ms",
-                mean * 1e3
-            );
-            assert!(
-                max <= period + 1e-6,
-                "{src} → {rate} Hz: max wait {:.3} ms",
-                max * 1e3
-            );
-        }
-    }
-
-    #[test]
-    fn the_newest_pose_is_the_one_sent() {
-        let arr = stream(1000.0, 0.3, 2.0);
-        for (t, i, _) in simulate(60.0, &arr) {
-            // No pose newer than the one sent had arrived by the send.
-            assert!(
-                arr.get(i + 1).is_none_or(|&a| a > t),
-                "pose {i} sent at {t:?}"
-            );
-        }
-    }
-}
+mod tests;

@@ -122,3 +122,31 @@ fn unity_frame_mirrors_x() {
     let q = Quat::from_rotation_x(0.3);
     assert_eq!(to_unity_rotation(q), [q.x, 0.0, 0.0, q.w]);
 }
+
+#[test]
+fn the_template_encoding_is_the_rosc_encoding_byte_for_byte() {
+    // A few poses: rest, turned bones, a moved root, unnormalized rotations, time going on (the first frame's
+    // time is the origin of /VMC/Ext/T).
+    let mut poses = Vec::new();
+    for k in 0..5u64 {
+        let mut p = SolvedPose {
+            root: Vec3::new(0.1 * k as f32, 0.9 + 0.01 * k as f32, -0.2),
+            t_us: 7_000_000 + k * 1_234_567,
+            ..SolvedPose::default()
+        };
+        for (i, q) in p.local.iter_mut().enumerate() {
+            let a = 0.1 * (i as f32 + k as f32);
+            *q = Quat::from_euler(glam::EulerRot::YXZ, a, -0.5 * a, 0.25 * a)
+                * (1.0 + 0.1 * k as f32);
+        }
+        poses.push(p);
+    }
+    for max in [8192, 1024, 300] {
+        let (mut fast, mut reference) = (FrameEncoder::new(max), FrameEncoder::new(max));
+        for (k, p) in poses.iter().enumerate() {
+            let want = reference.datagrams(p).unwrap();
+            let got = fast.encode(p).unwrap();
+            assert_eq!(got, want.as_slice(), "max {max}, pose {k}");
+        }
+    }
+}
