@@ -184,10 +184,14 @@ fn baseline(sample: mocap_drivers::exo1::Sample) -> Stats {
         let mut done = Vec::with_capacity(BASELINE_FRAMES);
         let mut buf = [0u8; 4096];
         let mut have = 0usize;
+        // A stall of the writer on a loaded machine is not a lost frame: give up only after 5 s without bytes.
+        let mut last = Instant::now();
         while done.len() < BASELINE_FRAMES {
             match rx.read(&mut buf, Duration::from_millis(200)) {
+                Ok(0) if last.elapsed() < Duration::from_secs(5) => {}
                 Ok(0) => break,
                 Ok(n) => {
+                    last = Instant::now();
                     have += n;
                     while have >= len {
                         have -= len;
