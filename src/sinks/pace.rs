@@ -8,18 +8,21 @@
 //! hiccup, two poses arriving together) go at once: with the source at the sink's rate, every pose goes on
 //! arrival as long as its lateness stays under a period, and the ones after it do not wait.
 //!
-//! **Which pose, when the rate allows again:** a pose that arrives while there is credit goes at once. Poses
-//! arriving while there is none are held (each newer one replaces the held one, counted as superseded); the sink
-//! sleeps until the credit is there without waking on each arrival, then takes the newest. That pose may be up to
-//! one source interval old. When the source is faster than the sink (its measured interval, an average over the
-//! last few looks at the queue, under 4/5 of the sink's period), a fresher pose is due within one source interval,
-//! so the held one does not go: the sink waits for the next arrival and sends it at once (the credit waits too,
-//! and the next credit still comes one period after the last, so the rate is unchanged), or, if none comes within
-//! 1.5 source intervals (at most one period), sends the held one. At 240 Hz into 60 Hz a sent pose so waits
-//! (about) nothing instead of a fixed grid offset of up to 4.2 ms, the receiver's view is fresher by that offset
-//! on average, and the sink wakes about three times per send, not on each of the source's poses. When the source
-//! is not faster, the held pose goes the moment the credit is there. After a quiet time the bucket is full: the
-//! first two poses go on arrival, then the rule above.
+//! **Which pose, when the rate allows again:** a pose that arrives while there is credit goes at once. While
+//! there is none the sink sleeps until there is, without waking on each arrival (a sink at 60 Hz wakes a few
+//! times per send, not on each of a 1 kHz source's poses), and then takes the newest pose that came meanwhile
+//! (the others are counted as superseded). That pose may be up to one source interval old. When the source is
+//! faster than the sink (its measured interval, an average over the last few looks at the queue, under 4/5 of
+//! the sink's period), a fresher pose is due within one source interval, so the held one does not go: the sink
+//! waits for the next arrival and sends it (the credit waits too, and the next credit still comes one period
+//! after the last, so the rate is unchanged), or, if none comes within 1.5 source intervals (at most one
+//! period), sends the held one. The pose so waited for goes [`SETTLE`] (at most a quarter of the source
+//! interval) after its arrival, not on it, so the work of the slower sinks, which all wait for the same
+//! arrival, starts after the capture has handed that pose to the faster ones and they have sent it. At 240 Hz
+//! into 60 Hz a sent pose so waits 0.2 ms instead of a fixed grid offset of up to 4.2 ms, and the receiver's view
+//! is fresher by that offset on average. When the source is not faster, the held pose goes the moment the
+//! credit is there. After a quiet time the bucket is full: the first two poses go on arrival, then the rule
+//! above.
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, TryRecvError};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -31,6 +34,9 @@ pub const STOP_POLL: Duration = Duration::from_millis(50);
 /// Sends the credit bucket holds: the burst allowed after a quiet time, and the lateness a pose may have at a
 /// sink rate equal to the source's without making the poses after it wait.
 pub const BURST: u32 = 2;
+
+/// The most a slow sink's send waits after the arrival it was waiting for (see the module doc).
+pub const SETTLE: Duration = Duration::from_micros(200);
 
 /// Weight each look at the queue keeps of the source-interval average (about the last 8 looks count).
 const DECAY: f64 = 7.0 / 8.0;
@@ -115,6 +121,13 @@ impl Pacer {
             _ => Duration::ZERO,
         }
     }
+
+    /// How long after its arrival a pose taken in the wait for a fresher one goes: a quarter of the source
+    /// interval, at most [`SETTLE`].
+    pub fn settle(&self) -> Duration {
+        self.source_interval()
+            .map_or(Duration::ZERO, |i| (i / 4).min(SETTLE))
+    }
 }
 
 /// What a paced sink's queue gives, with the clock it is read by (a real queue, or a simulated one in tests).
@@ -155,16 +168,17 @@ pub enum Paced<T> {
 
 /// Blocks until a pose may be sent, by the module's rule: one arriving while the rate allows goes at once; one
 /// arriving while it does not is held (replaced by newer ones) while the sink sleeps until it does, then goes,
-/// or, from a faster source, the next arrival goes instead (waiting at most [`Pacer::fresher_wait`]). With nothing
-/// in hand, returns [`Paced::Idle`] after `idle` (at most [`STOP_POLL`]), so the caller sees `stop` and can do
-/// other periodic work; a pose held when `stop` is set is dropped (the sink is closing), one held when the queue
-/// closes is sent.
+/// or, from a faster source, the next arrival goes instead (waiting at most [`Pacer::fresher_wait`], and going
+/// [`Pacer::settle`] after its arrival). With nothing in hand, returns [`Paced::Idle`] after `idle` (at most
+/// [`STOP_POLL`]), so the caller sees `stop` and can do other periodic work; a pose held when `stop` is set is
+/// dropped (the sink is closing), one held when the queue closes is sent.
 pub fn recv_paced<T>(
     inbox: &mut impl Inbox<T>,
     pacer: &mut Pacer,
     stop: &AtomicBool,
     idle: Duration,
 ) -> Paced<T> {
+    let idle_until = inbox.now() + idle.min(STOP_POLL);
     let mut held: Option<T> = None;
     // The held pose came while the rate allowed a send (so it is as fresh as any).
     let mut fresh = false;
@@ -176,34 +190,30 @@ pub fn recv_paced<T>(
             return Paced::Idle;
         }
         let now = inbox.now();
-        let mut wait = idle.min(STOP_POLL);
-        if held.is_some() {
-            if let Some(w) = pacer.credit_in(now) {
-                // Nothing can go before then: sleep, then take the newest that came meanwhile.
-                inbox.sleep(w.min(STOP_POLL));
-                fresh = false;
-                let (mut n, mut closed) = (0, false);
-                loop {
-                    match inbox.try_recv() {
-                        Ok(p) => {
-                            n += 1;
-                            superseded += 1;
-                            held = Some(p);
-                        }
-                        Err(TryRecvError::Empty) => break,
-                        Err(TryRecvError::Disconnected) => {
-                            closed = true;
-                            break;
-                        }
+        if let Some(w) = pacer.credit_in(now) {
+            // Nothing can go before then: sleep without waking on arrivals, then take the newest that came.
+            let w = match held {
+                Some(_) => w,
+                None => w.min(idle_until.saturating_duration_since(now)),
+            };
+            inbox.sleep(w.min(STOP_POLL));
+            fresh = false;
+            match drain(inbox, &mut held, &mut superseded) {
+                Ok(n) => pacer.looked(inbox.now(), n),
+                Err(()) => {
+                    return match held.take() {
+                        Some(item) => Paced::Send { item, superseded },
+                        None => Paced::Closed,
                     }
                 }
-                pacer.looked(inbox.now(), n);
-                if closed {
-                    let item = held.take().expect("held");
-                    return Paced::Send { item, superseded };
-                }
-                continue;
             }
+            if held.is_none() && inbox.now() >= idle_until {
+                return Paced::Idle;
+            }
+            continue;
+        }
+        let mut wait = idle_until.saturating_duration_since(now);
+        if held.is_some() {
             let until = match deadline {
                 _ if fresh => now,
                 Some(d) => d,
@@ -217,19 +227,19 @@ pub fn recv_paced<T>(
             wait = (until - now).min(STOP_POLL);
         }
         match inbox.recv_timeout(wait) {
-            Ok(mut p) => {
-                // Whatever queued behind it is newer still.
-                let mut n = 1;
-                while let Ok(q) = inbox.try_recv() {
-                    n += 1;
-                    superseded += 1;
-                    p = q;
-                }
+            Ok(p) => {
                 if held.replace(p).is_some() {
                     superseded += 1;
                 }
+                if deadline.is_some() {
+                    // The fresher pose a slow sink waited for: let the capture's hand-over to the other sinks
+                    // finish before this sink's work starts.
+                    inbox.sleep(pacer.settle());
+                }
+                // Whatever queued behind it is newer still.
+                let n = drain(inbox, &mut held, &mut superseded).unwrap_or(0);
                 fresh = true;
-                pacer.looked(inbox.now(), n);
+                pacer.looked(inbox.now(), n + 1);
             }
             Err(RecvTimeoutError::Timeout) => {
                 pacer.looked(inbox.now(), 0);
@@ -243,6 +253,28 @@ pub fn recv_paced<T>(
                     None => Paced::Closed,
                 }
             }
+        }
+    }
+}
+
+/// Takes every queued pose, keeping the newest in `held` (each one replaced counted in `superseded`): how many
+/// came, or `Err` when the queue is closed and empty.
+fn drain<T>(
+    inbox: &mut impl Inbox<T>,
+    held: &mut Option<T>,
+    superseded: &mut u64,
+) -> Result<u32, ()> {
+    let mut n = 0;
+    loop {
+        match inbox.try_recv() {
+            Ok(p) => {
+                n += 1;
+                if held.replace(p).is_some() {
+                    *superseded += 1;
+                }
+            }
+            Err(TryRecvError::Empty) => return Ok(n),
+            Err(TryRecvError::Disconnected) => return Err(()),
         }
     }
 }

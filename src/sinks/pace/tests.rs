@@ -93,20 +93,20 @@ fn poses_go_on_arrival_when_the_rate_allows_else_the_newest_when_it_does() {
             &[(0.0, 0), (100.0, 1), (250.5, 2)],
         ),
         // A burst after a quiet time: two go on arrival (the bucket's two credits), the rest wait for the next
-        // credit (one period after the first send, at 10 ms). The source is faster than the sink, so when the
-        // credit comes the held pose 3 (taken after the sleep) waits for a fresher one up to 1.5 source
-        // intervals. The measured interval, from the looks at 1, 2 and 10 ms that found 1, 1 and 1 poses:
-        // (1·(7/8)² + 1·7/8 + 8) / ((7/8)² + 7/8 + 1) ms = 3.651 ms; none comes, so pose 3 goes 5.476 ms later.
+        // credit (one period after the first send, at 10 ms), the sink asleep meanwhile. The source is faster
+        // than the sink, so when the credit comes the held pose 3 (taken after the sleep) waits for a fresher one
+        // up to 1.5 source intervals. The measured interval, from the looks at 1 and 10 ms that found 1 and 2
+        // poses: (1·7/8 + 9) / (7/8 + 2) ms = 3.435 ms; none comes, so pose 3 goes 5.152 ms later.
         (
             100.0,
             &[0.0, 1.0, 2.0, 3.0],
-            &[(0.0, 0), (1.0, 1), (15.476, 3)],
+            &[(0.0, 0), (1.0, 1), (15.152, 3)],
         ),
         // Not faster than the sink: the held pose goes the moment the credit is there. Poses 1 and 2 take the
         // two credits; pose 3 waits for the credit at 30 ms (one period after pose 1's send at 20, the bucket
-        // full then). The measured interval, from the looks at 20, 21, 22 and 30 ms that found 1, 1, 1 and 0
-        // poses: (20·(7/8)³ + 1·(7/8)² + 1·7/8 + 8) / ((7/8)³ + (7/8)² + 7/8) ms = 9.97 ms, over 4/5 of the
-        // period. Poses 4 and 5 then go on arrival.
+        // full then), the sink asleep from 21 ms. The measured interval, from the looks at 20, 21 and 30 ms
+        // that found 1, 1 and 1 poses: (20·(7/8)² + 1·7/8 + 9) / ((7/8)² + 7/8 + 1) ms = 9.54 ms, over 4/5 of
+        // the period. Poses 4 and 5 then go on arrival.
         (
             100.0,
             &[0.0, 20.0, 21.0, 22.0, 40.0, 60.0],
@@ -142,11 +142,12 @@ fn poses_go_on_arrival_when_the_rate_allows_else_the_newest_when_it_does() {
             ],
         ),
         // A faster source (every 7 ms into 50 Hz): after the burst (0 and 7), each credit (at 20, 40, 60 ms)
-        // finds a held pose up to 7 ms old and a fresher one due: the next arrival goes at once instead.
+        // finds a held pose up to 7 ms old and a fresher one due: the next arrival goes instead, SETTLE
+        // (0.2 ms, under a quarter of the source interval) after it.
         (
             50.0,
             &[0.0, 7.0, 14.0, 21.0, 28.0, 35.0, 42.0, 49.0, 56.0, 63.0],
-            &[(0.0, 0), (7.0, 1), (21.0, 3), (42.0, 6), (63.0, 9)],
+            &[(0.0, 0), (7.0, 1), (21.2, 3), (42.2, 6), (63.2, 9)],
         ),
     ];
     for (rate, arrivals, want) in cases {
@@ -222,16 +223,17 @@ fn the_rate_is_never_exceeded_and_a_sent_pose_barely_waits() {
             "{src} → {rate} Hz: {} sends of {expect}",
             sent.len()
         );
-        // The wait a sent pose adds: on average a small part of a source period (the sends go on arrivals),
-        // never beyond a sink period plus the wait for a fresher pose.
+        // The wait a sent pose adds: on average a small part of a source period (the sends go on arrivals, or a
+        // settling time after them), never beyond a sink period plus the wait for a fresher pose.
         let waits: Vec<f64> = sent
             .iter()
             .map(|&(t, i, _)| (t - arr[i]).as_secs_f64())
             .collect();
         let mean = waits.iter().sum::<f64>() / waits.len() as f64;
         let max = waits.iter().copied().fold(0.0, f64::max);
+        let settle = (0.25 / src).min(SETTLE.as_secs_f64());
         assert!(
-            mean <= 0.1 / src,
+            mean <= 0.1 / src + settle,
             "{src} → {rate} Hz: mean wait {:.3} ms",
             mean * 1e3
         );
