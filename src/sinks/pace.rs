@@ -11,18 +11,20 @@
 //! **Which pose, when the rate allows again:** a pose that arrives while there is credit goes at once. While
 //! there is none the sink sleeps until there is, without waking on each arrival (a sink at 60 Hz wakes a few
 //! times per send, not on each of a 1 kHz source's poses), and then takes the newest pose that came meanwhile
-//! (the others are counted as superseded). That pose may be up to one source interval old. When the source is
-//! faster than the sink (its measured interval, an average over the last few looks at the queue, under 4/5 of
-//! the sink's period), a fresher pose is due within one source interval, so the held one does not go: the sink
-//! waits for the next arrival and sends it (the credit waits too, and the next credit still comes one period
-//! after the last, so the rate is unchanged), or, if none comes within 1.5 source intervals (at most one
-//! period), sends the held one. The pose so waited for goes [`SETTLE`] (at most a quarter of the source
-//! interval) after its arrival, not on it, so the work of the slower sinks, which all wait for the same
-//! arrival, starts after the capture has handed that pose to the faster ones and they have sent it. At 240 Hz
-//! into 60 Hz a sent pose so waits 0.2 ms instead of a fixed grid offset of up to 4.2 ms, and the receiver's view
-//! is fresher by that offset on average. When the source is not faster, the held pose goes the moment the
-//! credit is there. After a quiet time the bucket is full: the first two poses go on arrival, then the rule
-//! above.
+//! (the others are counted as superseded). That pose may be up to one source interval old, and a fresher one is
+//! due within one source interval when the source is not slower than the sink (its measured interval, an
+//! average over the last few looks at the queue, under 5/4 of the sink's period): then the held one does not
+//! go; the sink waits for the next arrival and sends it (the credit waits too, and the next credit still comes
+//! one period after the last, so the rate is unchanged), or, if none comes within 1.5 source intervals, sends
+//! the held one. At the source's own rate this is what undoes a lag: after two late poses went back to back on
+//! the burst credit, every later pose would otherwise wait for its credit by the same offset, forever; skipping
+//! one held pose gives the bucket its period back. From a faster source (interval under 4/5 of the period) the
+//! pose so waited for goes [`SETTLE`] (at most a quarter of the source interval) after its arrival, not on it, so
+//! the work of the slower sinks, which all wait for the same arrival, starts after the capture has handed that
+//! pose to the faster ones and they have sent it. At 240 Hz into 60 Hz a sent pose so waits 0.2 ms instead of
+//! a fixed grid offset of up to 4.2 ms, and the receiver's view is fresher by that offset on average. From a
+//! slower source the held pose goes the moment the credit is there. After a quiet time the bucket is full: the
+//! first two poses go on arrival, then the rule above.
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, TryRecvError};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -113,20 +115,23 @@ impl Pacer {
         (self.poses >= 1.0).then(|| Duration::from_secs_f64(self.span_s / self.poses))
     }
 
-    /// How long a held pose waits for a fresher one once the rate allows: 1.5 source intervals, at most one
-    /// period; zero when the source is not faster than the sink (under 4/5 of its period).
+    /// How long a held pose waits for a fresher one once the rate allows: 1.5 source intervals when the source
+    /// is not slower than the sink (its interval under 5/4 of the period), else zero.
     pub fn fresher_wait(&self) -> Duration {
         match self.source_interval() {
-            Some(i) if i * 5 < self.period * 4 => (i * 3 / 2).min(self.period),
+            Some(i) if i * 4 < self.period * 5 => i * 3 / 2,
             _ => Duration::ZERO,
         }
     }
 
-    /// How long after its arrival a pose taken in the wait for a fresher one goes: a quarter of the source
-    /// interval, at most [`SETTLE`].
+    /// How long after its arrival a pose taken in the wait for a fresher one goes: when the source is faster
+    /// than the sink (its interval under 4/5 of the period), a quarter of the source interval, at most
+    /// [`SETTLE`]; else zero.
     pub fn settle(&self) -> Duration {
-        self.source_interval()
-            .map_or(Duration::ZERO, |i| (i / 4).min(SETTLE))
+        match self.source_interval() {
+            Some(i) if i * 5 < self.period * 4 => (i / 4).min(SETTLE),
+            _ => Duration::ZERO,
+        }
     }
 }
 
@@ -168,7 +173,7 @@ pub enum Paced<T> {
 
 /// Blocks until a pose may be sent, by the module's rule: one arriving while the rate allows goes at once; one
 /// arriving while it does not is held (replaced by newer ones) while the sink sleeps until it does, then goes,
-/// or, from a faster source, the next arrival goes instead (waiting at most [`Pacer::fresher_wait`], and going
+/// or, from a source not slower than the sink, the next arrival goes instead (waiting at most [`Pacer::fresher_wait`], and going
 /// [`Pacer::settle`] after its arrival). With nothing in hand, returns [`Paced::Idle`] after `idle` (at most
 /// [`STOP_POLL`]), so the caller sees `stop` and can do other periodic work; a pose held when `stop` is set is
 /// dropped (the sink is closing), one held when the queue closes is sent.

@@ -102,21 +102,21 @@ fn poses_go_on_arrival_when_the_rate_allows_else_the_newest_when_it_does() {
             &[0.0, 1.0, 2.0, 3.0],
             &[(0.0, 0), (1.0, 1), (15.152, 3)],
         ),
-        // Not faster than the sink: the held pose goes the moment the credit is there. Poses 1 and 2 take the
-        // two credits; pose 3 waits for the credit at 30 ms (one period after pose 1's send at 20, the bucket
-        // full then), the sink asleep from 21 ms. The measured interval, from the looks at 20, 21 and 30 ms
-        // that found 1, 1 and 1 poses: (20·(7/8)² + 1·7/8 + 9) / ((7/8)² + 7/8 + 1) ms = 9.54 ms, over 4/5 of
-        // the period. Poses 4 and 5 then go on arrival.
+        // A source slower than the sink: the held pose goes the moment the credit is there. Poses 1 and 2 take
+        // the two credits; pose 3 waits for the credit at 50 ms (one period after pose 1's send at 40, the
+        // bucket full then), the sink asleep from 41 ms. The measured interval, from the looks at 40, 41 and
+        // 50 ms that found 1, 1 and 1 poses: (40·(7/8)² + 1·7/8 + 9) / ((7/8)² + 7/8 + 1) ms = 15.3 ms, over
+        // 5/4 of the period. Poses 4 and 5 then go on arrival.
         (
             100.0,
-            &[0.0, 20.0, 21.0, 22.0, 40.0, 60.0],
+            &[0.0, 40.0, 41.0, 42.0, 80.0, 120.0],
             &[
                 (0.0, 0),
-                (20.0, 1),
-                (21.0, 2),
-                (30.0, 3),
-                (40.0, 4),
-                (60.0, 5),
+                (40.0, 1),
+                (41.0, 2),
+                (50.0, 3),
+                (80.0, 4),
+                (120.0, 5),
             ],
         ),
         // Slower than the rate: every pose at its arrival.
@@ -139,6 +139,24 @@ fn poses_go_on_arrival_when_the_rate_allows_else_the_newest_when_it_does() {
                 (5.0, 5),
                 (6.0, 6),
                 (7.0, 7),
+            ],
+        ),
+        // At the source's rate, two late poses sent back to back on the burst credit (3 at 4.5 ms, 4 just
+        // after): pose 5 has no credit before 5.5 ms, and waiting for it would make every later pose wait
+        // 0.5 ms too. Held through the sleep, pose 5 gives way to pose 6, which goes on arrival, and the lag is
+        // gone.
+        (
+            1000.0,
+            &[0.0, 1.0, 2.0, 4.5, 4.501, 5.0, 6.0, 7.0, 8.0],
+            &[
+                (0.0, 0),
+                (1.0, 1),
+                (2.0, 2),
+                (4.5, 3),
+                (4.501, 4),
+                (6.0, 6),
+                (7.0, 7),
+                (8.0, 8),
             ],
         ),
         // A faster source (every 7 ms into 50 Hz): after the burst (0 and 7), each credit (at 20, 40, 60 ms)
@@ -299,4 +317,26 @@ fn the_newest_pose_is_the_one_sent() {
             "pose {i} sent at {t:?}"
         );
     }
+}
+
+#[test]
+fn at_the_source_rate_a_lag_after_a_late_pair_does_not_last() {
+    // Every 200th pose is a period late and goes just before the next one (a stall of the capture), so both go
+    // back to back on the burst credit.
+    let mut arr = stream(1000.0, 0.1, 10.0);
+    for k in (100..arr.len() - 1).step_by(200) {
+        arr[k] = arr[k + 1] - Duration::from_micros(1);
+    }
+    let sent = simulate(1000.0, &arr).sent;
+    let waited = sent
+        .iter()
+        .filter(|&&(t, i, _)| t - arr[i] > Duration::from_micros(1))
+        .count();
+    // The poses that wait are the few right after each late pair, not every pose after the first one.
+    assert!(
+        waited * 50 <= sent.len(),
+        "{waited} of {} sent poses waited",
+        sent.len()
+    );
+    assert!(sent.len() + 2 * arr.len() / 200 >= arr.len());
 }
