@@ -397,30 +397,48 @@ pub fn retarget_clip(
     mut out: impl FnMut(CharacterPose),
 ) {
     for (root, local, feet) in frames {
-        let mut pose = CharacterPose {
-            local: Vec::new(),
-            translated_joint: 0,
-            translation: Vec3::ZERO,
+        let stage = match ik.as_mut() {
+            Some(s) => Some(&mut **s),
+            None => None,
         };
-        let input = RetargetInput {
-            root,
-            local: &local,
-            feet,
-            dt,
+        let m = match meter.as_mut() {
+            Some(m) => Some(&mut **m),
+            None => None,
         };
-        r.step(
-            &input,
-            &mut pose,
-            match ik.as_mut() {
-                Some(s) => Some(&mut **s),
-                None => None,
-            },
-        );
-        if let Some(m) = meter.as_mut() {
-            m.push(r, &input, &pose);
-        }
-        out(pose);
+        out(retarget_frame(r, root, &local, feet, dt, stage, m));
     }
+}
+
+/// One frame of [`retarget_clip`] (for a clip whose frames come one at a time, e.g. streamed from a take).
+pub fn retarget_frame<'s>(
+    r: &mut Retargeter,
+    root: Vec3,
+    local: &[Quat; 55],
+    feet: Option<u8>,
+    dt: f32,
+    ik: Option<&mut (dyn IkStage + 's)>,
+    meter: Option<&mut QualityMeter>,
+) -> CharacterPose {
+    let mut pose = CharacterPose {
+        local: Vec::new(),
+        translated_joint: 0,
+        translation: Vec3::ZERO,
+    };
+    let input = RetargetInput {
+        root,
+        local,
+        feet,
+        dt,
+    };
+    let stage: Option<&mut dyn IkStage> = match ik {
+        Some(s) => Some(s),
+        None => None,
+    };
+    r.step(&input, &mut pose, stage);
+    if let Some(m) = meter {
+        m.push(r, &input, &pose);
+    }
+    pose
 }
 
 /// Checks that `out` names a character take format (.glb, .gltf, .bvh or .fbx); returns the extension.

@@ -1,8 +1,10 @@
 //! Retargeted poses as BVH on the character's own skeleton (`replay --character OUT.bvh`, `retarget`), in
-//! memory: one frame per pose.
+//! memory ([`character_bvh`]) or streamed ([`CharacterBvhStream`]): one frame per pose.
 
 use crate::formats::bvh::{Bvh, BvhJoint, Channel};
+use anyhow::Context;
 use glam::{Quat, Vec3};
+use std::io::Write;
 
 /// What a character BVH export left out.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -21,103 +23,272 @@ pub fn character_bvh(
     frame_time: f64,
 ) -> anyhow::Result<(Bvh, CharacterBvhInfo)> {
     anyhow::ensure!(!poses.is_empty(), "no poses to export");
-    anyhow::ensure!(
-        frame_time > 0.0 && frame_time.is_finite(),
-        "bad frame time {frame_time}"
-    );
-    let root = poses[0].translated_joint;
-    let n = c.len();
-    // The root's subtree in depth-first order.
-    let mut order = Vec::with_capacity(n);
-    let mut stack = vec![root];
-    while let Some(j) = stack.pop() {
-        order.push(j);
-        let kids: Vec<usize> = c.children(j).collect();
-        stack.extend(kids.into_iter().rev());
-    }
-    let mut pos_of = vec![usize::MAX; n];
-    for (k, &j) in order.iter().enumerate() {
-        pos_of[j] = k;
-    }
-    let dropped = (0..n)
-        .filter(|&j| pos_of[j] == usize::MAX)
-        .map(|j| c.joints[j].name.clone())
-        .collect();
-    // Scales of the rest pose's world matrices, multiplied into the offsets.
-    let rest: Vec<Quat> = c.joints.iter().map(|j| j.rest.rotation).collect();
-    let mut fk = Vec::new();
-    c.forward(&rest, None, &mut fk);
-    let scale_of = |m: &glam::Mat4| {
-        let (s, _, _) = m.to_scale_rotation_translation();
-        (s.x + s.y + s.z) / 3.0
-    };
-    let rot = [Channel::Zrotation, Channel::Xrotation, Channel::Yrotation];
-    let mut joints = Vec::with_capacity(order.len());
-    let mut ch = 0;
-    for (k, &j) in order.iter().enumerate() {
-        let cj = &c.joints[j];
-        let channels: Vec<Channel> = if k == 0 {
-            vec![
-                Channel::Xposition,
-                Channel::Yposition,
-                Channel::Zposition,
-                rot[0],
-                rot[1],
-                rot[2],
-            ]
-        } else {
-            rot.to_vec()
-        };
-        let parent_scale = cj.parent.map(|p| scale_of(&fk[p])).unwrap_or(1.0);
-        let offset = if k == 0 {
-            Vec3::ZERO
-        } else {
-            cj.rest.translation * parent_scale
-        };
-        let own_scale = scale_of(&fk[j]);
-        let leaf = c.children(j).next().is_none();
-        let end_site = leaf.then(|| {
-            cj.tail.map(|t| t * own_scale).unwrap_or_else(|| {
-                let d = offset * 0.25;
-                if d.length() > 1e-6 {
-                    d
-                } else {
-                    Vec3::Y * 0.01 * own_scale.max(1e-3)
-                }
-            })
-        });
-        let n_ch = channels.len();
-        joints.push(BvhJoint {
-            name: cj.name.clone(),
-            parent: (k > 0).then(|| pos_of[cj.parent.expect("non-root")]),
-            offset,
-            channels,
-            end_site,
-            channel_offset: ch,
-        });
-        ch += n_ch;
-    }
-    let mut bvh = Bvh {
-        joints,
-        frame_time,
-        frames: vec![0.0; poses.len() * ch],
-        num_channels: ch,
-    };
-    let mut prev_row: Vec<f32> = vec![0.0; ch];
+    let mut rows = CharacterRows::new(c, poses[0].translated_joint, frame_time)?;
+    let ch = rows.header.num_channels;
+    let mut bvh = rows.header.clone();
+    bvh.frames = vec![0.0; poses.len() * ch];
     for (f, p) in poses.iter().enumerate() {
-        anyhow::ensure!(p.local.len() == n, "pose has the wrong joint count");
-        c.forward(&p.local, Some((p.translated_joint, p.translation)), &mut fk);
+        rows.row(c, p, &mut bvh, f)?;
+    }
+    let info = CharacterBvhInfo {
+        dropped: std::mem::take(&mut rows.dropped),
+    };
+    Ok((bvh, info))
+}
+
+/// The character's BVH skeleton (see [`character_bvh`]) and the rows of its frames, one pose at a time.
+struct CharacterRows {
+    /// The joints as written (no frames).
+    header: Bvh,
+    root: usize,
+    /// `order[k]`: the character joint written k-th.
+    order: Vec<usize>,
+    dropped: Vec<String>,
+    fk: Vec<glam::Mat4>,
+    /// The previous frame's row (Euler angles stay continuous).
+    prev_row: Option<Vec<f32>>,
+}
+
+impl CharacterRows {
+    fn new(
+        c: &crate::formats::character::Character,
+        root: usize,
+        frame_time: f64,
+    ) -> anyhow::Result<CharacterRows> {
+        anyhow::ensure!(
+            frame_time > 0.0 && frame_time.is_finite(),
+            "bad frame time {frame_time}"
+        );
+        let n = c.len();
+        anyhow::ensure!(root < n, "the translated joint is not a joint");
+        // The root's subtree in depth-first order.
+        let mut order = Vec::with_capacity(n);
+        let mut stack = vec![root];
+        while let Some(j) = stack.pop() {
+            order.push(j);
+            let kids: Vec<usize> = c.children(j).collect();
+            stack.extend(kids.into_iter().rev());
+        }
+        let mut pos_of = vec![usize::MAX; n];
+        for (k, &j) in order.iter().enumerate() {
+            pos_of[j] = k;
+        }
+        let dropped = (0..n)
+            .filter(|&j| pos_of[j] == usize::MAX)
+            .map(|j| c.joints[j].name.clone())
+            .collect();
+        // Scales of the rest pose's world matrices, multiplied into the offsets.
+        let rest: Vec<Quat> = c.joints.iter().map(|j| j.rest.rotation).collect();
+        let mut fk = Vec::new();
+        c.forward(&rest, None, &mut fk);
+        let scale_of = |m: &glam::Mat4| {
+            let (s, _, _) = m.to_scale_rotation_translation();
+            (s.x + s.y + s.z) / 3.0
+        };
+        let rot = [Channel::Zrotation, Channel::Xrotation, Channel::Yrotation];
+        let mut joints = Vec::with_capacity(order.len());
+        let mut ch = 0;
+        for (k, &j) in order.iter().enumerate() {
+            let cj = &c.joints[j];
+            let channels: Vec<Channel> = if k == 0 {
+                vec![
+                    Channel::Xposition,
+                    Channel::Yposition,
+                    Channel::Zposition,
+                    rot[0],
+                    rot[1],
+                    rot[2],
+                ]
+            } else {
+                rot.to_vec()
+            };
+            let parent_scale = cj.parent.map(|p| scale_of(&fk[p])).unwrap_or(1.0);
+            let offset = if k == 0 {
+                Vec3::ZERO
+            } else {
+                cj.rest.translation * parent_scale
+            };
+            let own_scale = scale_of(&fk[j]);
+            let leaf = c.children(j).next().is_none();
+            let end_site = leaf.then(|| {
+                cj.tail.map(|t| t * own_scale).unwrap_or_else(|| {
+                    let d = offset * 0.25;
+                    if d.length() > 1e-6 {
+                        d
+                    } else {
+                        Vec3::Y * 0.01 * own_scale.max(1e-3)
+                    }
+                })
+            });
+            let n_ch = channels.len();
+            joints.push(BvhJoint {
+                name: cj.name.clone(),
+                parent: (k > 0).then(|| pos_of[cj.parent.expect("non-root")]),
+                offset,
+                channels,
+                end_site,
+                channel_offset: ch,
+            });
+            ch += n_ch;
+        }
+        Ok(CharacterRows {
+            header: Bvh {
+                joints,
+                frame_time,
+                frames: Vec::new(),
+                num_channels: ch,
+            },
+            root,
+            order,
+            dropped,
+            fk,
+            prev_row: None,
+        })
+    }
+
+    /// Pose `p` as frame `f` of `bvh` (a frame buffer on the header's joints).
+    fn row(
+        &mut self,
+        c: &crate::formats::character::Character,
+        p: &crate::formats::character::CharacterPose,
+        bvh: &mut Bvh,
+        f: usize,
+    ) -> anyhow::Result<()> {
+        anyhow::ensure!(p.local.len() == c.len(), "pose has the wrong joint count");
+        let root = self.root;
+        let fk = &mut self.fk;
+        c.forward(&p.local, Some((p.translated_joint, p.translation)), fk);
         let (_, r0, t0) = fk[root].to_scale_rotation_translation();
+        let ch = bvh.num_channels;
         let base = f * ch;
         bvh.frames[base] = t0.x;
         bvh.frames[base + 1] = t0.y;
         bvh.frames[base + 2] = t0.z;
-        for (k, &j) in order.iter().enumerate() {
+        for (k, &j) in self.order.iter().enumerate() {
             let q = if k == 0 { r0.normalize() } else { p.local[j] };
-            let prev = (f > 0).then_some(prev_row.as_slice());
-            bvh.set_local_rotation(f, k, q, prev);
+            bvh.set_local_rotation(f, k, q, self.prev_row.as_deref());
         }
-        prev_row.copy_from_slice(&bvh.frames[base..base + ch]);
+        self.prev_row
+            .get_or_insert_with(|| vec![0.0; ch])
+            .copy_from_slice(&bvh.frames[base..base + ch]);
+        Ok(())
     }
-    Ok((bvh, CharacterBvhInfo { dropped }))
+}
+
+/// Frames a [`CharacterBvhStream`] holds before it writes them.
+const CHUNK_FRAMES: usize = 1024;
+
+/// Retargeted poses written as BVH on the character's skeleton as they come ([`character_bvh`]'s bytes): the
+/// header with the frame count known up front, then the frames a chunk at a time, each chunk's text made by
+/// [`Bvh::write`] (so every value is formatted as the whole-take writer formats it).
+pub struct CharacterBvhStream {
+    rows: Option<CharacterRows>,
+    chunk: Bvh,
+    in_chunk: usize,
+    frames: usize,
+    pushed: usize,
+    frame_time: f64,
+    out: std::io::BufWriter<std::fs::File>,
+}
+
+impl CharacterBvhStream {
+    /// Creates `path` for `frames` poses `frame_time` apart (the header is written at the first pose, which
+    /// names the root).
+    pub fn create(
+        path: &std::path::Path,
+        frames: usize,
+        frame_time: f64,
+    ) -> anyhow::Result<CharacterBvhStream> {
+        anyhow::ensure!(frames > 0, "no poses to export");
+        anyhow::ensure!(
+            frame_time > 0.0 && frame_time.is_finite(),
+            "bad frame time {frame_time}"
+        );
+        let f =
+            std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))?;
+        Ok(CharacterBvhStream {
+            rows: None,
+            chunk: Bvh {
+                joints: Vec::new(),
+                frame_time,
+                frames: Vec::new(),
+                num_channels: 0,
+            },
+            in_chunk: 0,
+            frames,
+            pushed: 0,
+            frame_time,
+            out: std::io::BufWriter::with_capacity(1 << 20, f),
+        })
+    }
+
+    /// The next pose.
+    pub fn push(
+        &mut self,
+        c: &crate::formats::character::Character,
+        p: &crate::formats::character::CharacterPose,
+    ) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.pushed < self.frames,
+            "more frames than the header says ({})",
+            self.frames
+        );
+        if self.rows.is_none() {
+            let rows = CharacterRows::new(c, p.translated_joint, self.frame_time)?;
+            let head = rows.header.write();
+            let (hierarchy, rest) = head
+                .rsplit_once("MOTION\nFrames: 0\n")
+                .context("BVH header without a MOTION section")?;
+            write!(
+                self.out,
+                "{hierarchy}MOTION\nFrames: {}\n{rest}",
+                self.frames
+            )?;
+            self.chunk = rows.header.clone();
+            self.chunk.frames = vec![0.0; CHUNK_FRAMES * rows.header.num_channels];
+            self.rows = Some(rows);
+        }
+        let rows = self.rows.as_mut().expect("rows");
+        rows.row(c, p, &mut self.chunk, self.in_chunk)?;
+        self.in_chunk += 1;
+        self.pushed += 1;
+        if self.in_chunk == CHUNK_FRAMES {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// The chunk's frames as text (what follows the `Frame Time` line of [`Bvh::write`]).
+    fn flush(&mut self) -> anyhow::Result<()> {
+        if self.in_chunk == 0 {
+            return Ok(());
+        }
+        let ch = self.chunk.num_channels;
+        self.chunk.frames.truncate(self.in_chunk * ch);
+        let text = self.chunk.write();
+        let at = text
+            .find("\nFrame Time: ")
+            .context("BVH text without a frame time")?;
+        let frames_at = at + 1 + text[at + 1..].find('\n').context("BVH frame time line")? + 1;
+        self.out.write_all(&text.as_bytes()[frames_at..])?;
+        self.chunk.frames.resize(CHUNK_FRAMES * ch, 0.0);
+        self.in_chunk = 0;
+        Ok(())
+    }
+
+    /// Writes what is held and ends the file; the poses must be as many as the header says. Returns what
+    /// was left out (as [`character_bvh`]).
+    pub fn finish(mut self) -> anyhow::Result<CharacterBvhInfo> {
+        anyhow::ensure!(
+            self.pushed == self.frames,
+            "{} frames written, the header says {}",
+            self.pushed,
+            self.frames
+        );
+        self.flush()?;
+        self.out.flush()?;
+        Ok(CharacterBvhInfo {
+            dropped: self.rows.map(|r| r.dropped).unwrap_or_default(),
+        })
+    }
 }

@@ -99,6 +99,128 @@ pub fn retarget_and_write(
     Ok(())
 }
 
+/// Where streamed character frames go: a glTF/GLB or BVH written as they come, or, for FBX (written from a
+/// whole take), the poses in memory; none for `eval --character`.
+enum CharacterOut<'a> {
+    Gltf(crate::formats::gltf_export::GltfStream),
+    Bvh(crate::formats::character_bvh::CharacterBvhStream),
+    Fbx(Vec<CharacterPose>, &'a Path, &'a str),
+    None,
+}
+
+/// What [`retarget_streamed`] is handed: `frames` frames on the take's uniform timeline, `frame_time` apart,
+/// each passed in order to the function `each` is given; `feet`: whether any frame holds a foot switch.
+pub struct StreamedFrames<'a> {
+    pub frames: usize,
+    pub frame_time: f64,
+    pub feet: bool,
+    pub each:
+        &'a mut dyn FnMut(&mut dyn FnMut(&TimedPose) -> anyhow::Result<()>) -> anyhow::Result<()>,
+}
+
+/// As [`retarget_and_write`], the frames streamed: each is retargeted and written (glTF/GLB, BVH) as it
+/// comes, so memory does not grow with the take (FBX is still written from the poses in memory); without
+/// `out`, as `eval --character` does, only measured. Prints the mapping report (unless `json`, then to
+/// stderr) and returns the quality.
+pub fn retarget_streamed(
+    source: &Skeleton,
+    input: StreamedFrames<'_>,
+    (c, bm): &LoadedCharacter,
+    out: Option<(&Path, &str)>,
+    json: bool,
+) -> anyhow::Result<QualityReport> {
+    let report = bm.report(c).to_text();
+    if json {
+        eprint!("{report}");
+    } else {
+        print!("{report}");
+    }
+    let StreamedFrames {
+        frames,
+        frame_time,
+        feet,
+        each,
+    } = input;
+    anyhow::ensure!(frames > 0, "no poses to export");
+    let mut r = Retargeter::new(source, c, bm)
+        .with_context(|| format!("preparing the retarget onto {}", c.name))?;
+    let mut ik = CharacterIk::new(&r);
+    let mut meter = QualityMeter::new(&r, frames);
+    let mut sink = match out {
+        None => CharacterOut::None,
+        Some((o, name)) => match crate::retarget::check_output(o)?.as_str() {
+            "fbx" => CharacterOut::Fbx(Vec::with_capacity(frames), o, name),
+            "bvh" => CharacterOut::Bvh(crate::formats::character_bvh::CharacterBvhStream::create(
+                o, frames, frame_time,
+            )?),
+            _ => CharacterOut::Gltf(crate::formats::gltf_export::GltfStream::create(
+                c, frames, frame_time, name, o,
+            )?),
+        },
+    };
+    let bar = progress_bar(frames as u64, "retargeting");
+    let mut done = 0usize;
+    each(&mut |f| {
+        if done % PROGRESS_EVERY == 0 {
+            bar.set_position(done as u64);
+        }
+        done += 1;
+        let p = crate::retarget::retarget_frame(
+            &mut r,
+            f.root,
+            &f.local,
+            feet.then_some(f.feet),
+            frame_time as f32,
+            Some(&mut ik as &mut dyn crate::retarget::IkStage),
+            Some(&mut meter),
+        );
+        match &mut sink {
+            CharacterOut::Gltf(g) => g.push(&p),
+            CharacterOut::Bvh(b) => b.push(c, &p),
+            CharacterOut::Fbx(v, _, _) => {
+                v.push(p);
+                Ok(())
+            }
+            CharacterOut::None => Ok(()),
+        }
+    })?;
+    bar.finish_and_clear();
+    let quality = meter.report(Some(ik.stats()));
+    match sink {
+        CharacterOut::Gltf(g) => {
+            g.finish()?;
+        }
+        CharacterOut::Bvh(b) => {
+            let info = b.finish()?;
+            if let Some((o, _)) = out {
+                if !info.dropped.is_empty() {
+                    eprintln!(
+                        "{}: joints above the hips left out of the BVH: {}",
+                        o.display(),
+                        info.dropped.join(", ")
+                    );
+                }
+            }
+        }
+        CharacterOut::Fbx(poses, o, name) => {
+            crate::retarget::write_character_take(c, &poses, frame_time, name, o)?
+        }
+        CharacterOut::None => {}
+    }
+    if let Some((o, _)) = out {
+        print!("{}", quality.to_text());
+        eprintln!(
+            "{}: {done} frames at {:.1} Hz on {} ({} joints, {:.3} character units per metre)",
+            o.display(),
+            1.0 / frame_time,
+            c.name,
+            c.len(),
+            r.scale()
+        );
+    }
+    Ok(quality)
+}
+
 /// `mocapd retarget MOTION --character C --out OUT`: a BVH clip onto a character.
 pub fn retarget_motion(
     motion: &Path,
@@ -143,7 +265,11 @@ pub fn eval_character(
     partial: bool,
     json: bool,
 ) -> anyhow::Result<()> {
-    let (c, bm) = load_character(character, map, partial)?;
+    let loaded = load_character(character, map, partial)?;
+    if super::commands::eval_character_streamed(path, &loaded, json)?.is_some() {
+        return Ok(());
+    }
+    let (c, bm) = loaded;
     let take = Take::open(path)?;
     let r = resolve(&take, None).with_context(|| format!("{}", path.display()))?;
     if r.poses.is_empty() {

@@ -10,7 +10,9 @@
 //! [`Bvh`]: crate::formats::bvh::Bvh
 
 use super::bvh_out::BvhStream;
-use super::character::{load_character, retarget_and_write};
+use super::character::{
+    load_character, retarget_and_write, retarget_streamed, LoadedCharacter, StreamedFrames,
+};
 use super::export::{self, BvhLayout, PlanBuilder, Resampler, TimedPose};
 use super::replay::{
     load_calibration, rate_of, recorded_rate, resolve, resolve_with, solver_config, stream_suit,
@@ -60,12 +62,11 @@ pub fn replay(path: &Path, req: ReplayRequest<'_>) -> anyhow::Result<()> {
     };
     let head = TakeHead::read(path)?;
     let streams = req.out.is_none()
-        && loaded.is_none()
-        && format.is_none_or(|f| f == "bvh")
+        && (loaded.is_some() || format.is_none_or(|f| f == "bvh"))
         && pipeline::glove_devices(&head.take).is_empty();
     if streams {
         head.warn(path);
-        return replay_streamed(path, &head, calibration, req.export);
+        return replay_streamed(path, &head, calibration, req.export, loaded.as_ref());
     }
     let take = Take::open(path)?;
     let r = resolve_with(&take, calibration).with_context(|| format!("{}", path.display()))?;
@@ -121,12 +122,14 @@ fn print_replayed(
     Ok(())
 }
 
-/// `replay` of a suit-only take, streamed (see the module docs).
+/// `replay` of a suit-only take, streamed (see the module docs): with `character`, `export` is written on
+/// it.
 fn replay_streamed(
     path: &Path,
     head: &TakeHead,
     calibration: StoredCalibration,
     export: Option<&Path>,
+    character: Option<&LoadedCharacter>,
 ) -> anyhow::Result<()> {
     let (summary, solved) = solve_streamed(path, head, calibration, export.is_some())?;
     print_replayed(
@@ -138,9 +141,91 @@ fn replay_streamed(
     if let (Some(e), Some((plan, mut spill))) = (export, solved) {
         let skel = summary.skeleton.as_ref().context("no skeleton")?;
         let rate = rate_of(summary.descriptor.as_ref());
+        if let Some(loaded) = character {
+            let name = path
+                .file_stem()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            retarget_spilled(
+                skel,
+                &plan,
+                &mut spill,
+                rate,
+                loaded,
+                Some((e, &name)),
+                false,
+            )?;
+            return Ok(());
+        }
         write_bvh_streamed(skel, &plan, rate, e, &mut |each| spill.read(each))?;
     }
     Ok(())
+}
+
+/// The frames of a planned re-solve set aside in `spill`, in order, to `each`.
+fn spilled_frames(
+    plan: &export::Plan,
+    spill: &mut Spill,
+    each: &mut dyn FnMut(&TimedPose) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let mut resampler = Resampler::new(plan);
+    let mut out = |f: &TimedPose, _| each(f);
+    spill.read(&mut |p| resampler.push(p, &mut out))?;
+    resampler.finish(&mut out)?;
+    Ok(())
+}
+
+/// A re-solve set aside in `spill` retargeted onto a character frame by frame ([`retarget_streamed`]):
+/// a first pass over the frames says whether the suit reported foot switches, the second retargets them.
+fn retarget_spilled(
+    skel: &Skeleton,
+    plan: &PlanBuilder,
+    spill: &mut Spill,
+    rate: f64,
+    loaded: &LoadedCharacter,
+    out: Option<(&Path, &str)>,
+    json: bool,
+) -> anyhow::Result<crate::retarget::QualityReport> {
+    let plan = plan.finish(rate)?;
+    let mut feet = false;
+    spilled_frames(&plan, spill, &mut |f| {
+        feet |= f.feet != 0;
+        Ok(())
+    })?;
+    let input = StreamedFrames {
+        frames: plan.frames(),
+        frame_time: 1.0 / rate,
+        feet,
+        each: &mut |each| spilled_frames(&plan, spill, each),
+    };
+    retarget_streamed(skel, input, loaded, out, json)
+}
+
+/// `eval --character` of a suit-only take, streamed: the re-solve set aside, then retargeted frame by frame;
+/// `None` for a take with gloves (joined to the body whole: see [`super::character::eval_character`]).
+pub fn eval_character_streamed(
+    path: &Path,
+    loaded: &LoadedCharacter,
+    json: bool,
+) -> anyhow::Result<Option<()>> {
+    let head = TakeHead::read(path)?;
+    if !pipeline::glove_devices(&head.take).is_empty() {
+        return Ok(None);
+    }
+    head.warn(path);
+    let (summary, kept) = solve_streamed(path, &head, StoredCalibration::default(), true)?;
+    let Some((plan, mut spill)) = kept.filter(|(_, s)| !s.is_empty()) else {
+        bail!("{}: no poses to retarget", path.display());
+    };
+    let skel = summary.skeleton.as_ref().context("no skeleton")?;
+    let rate = rate_of(summary.descriptor.as_ref());
+    let quality = retarget_spilled(skel, &plan, &mut spill, rate, loaded, None, json)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&quality)?);
+    } else {
+        print!("{}", quality.to_text());
+    }
+    Ok(Some(()))
 }
 
 /// A streamed re-solve's poses, set aside, and their timeline being planned.

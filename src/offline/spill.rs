@@ -1,6 +1,7 @@
 //! Poses set aside on disk between the two passes of a streamed export: re-solved poses are written here as
 //! they are solved (the timeline is planned meanwhile), then read back in order to write the frames, so
-//! neither pass holds more than one pose. A temporary file of fixed-size records, removed when dropped.
+//! neither pass holds more than one pose (a pass that needs the whole take first, such as the retarget's
+//! foot-switch check, reads it again). A temporary file of fixed-size records, removed when dropped.
 
 use super::export::TimedPose;
 use anyhow::Context;
@@ -17,6 +18,8 @@ const RECORD: usize = 8 + 8 + 8 + 4 + 1 + 12 + BONES * 16;
 pub(super) struct Spill {
     path: PathBuf,
     out: Option<BufWriter<File>>,
+    /// The file once written (it can be read again and again).
+    file: Option<File>,
     len: u64,
     buf: Vec<u8>,
 }
@@ -38,6 +41,7 @@ impl Spill {
         Ok(Spill {
             path,
             out: Some(BufWriter::with_capacity(1 << 20, f)),
+            file: None,
             len: 0,
             buf: Vec::with_capacity(RECORD),
         })
@@ -72,15 +76,17 @@ impl Spill {
         Ok(())
     }
 
-    /// Every pose written, in order, to `each`.
+    /// Every pose written, in order, to `each` (no more can be pushed after; it can be read again).
     pub(super) fn read(
         &mut self,
         each: &mut dyn FnMut(TimedPose) -> anyhow::Result<()>,
     ) -> anyhow::Result<()> {
-        let out = self.out.take().context("spill already read")?;
-        let mut f = out.into_inner().map_err(|e| e.into_error())?;
+        if let Some(out) = self.out.take() {
+            self.file = Some(out.into_inner().map_err(|e| e.into_error())?);
+        }
+        let f = self.file.as_mut().context("spill not written")?;
         f.seek(SeekFrom::Start(0))?;
-        let mut r = BufReader::with_capacity(1 << 20, f);
+        let mut r = BufReader::with_capacity(1 << 20, &*f);
         let mut rec = [0u8; RECORD];
         let u64_at = |r: &[u8], i: usize| u64::from_le_bytes(r[i..i + 8].try_into().expect("8"));
         let f32_at = |r: &[u8], i: usize| f32::from_le_bytes(r[i..i + 4].try_into().expect("4"));
@@ -114,6 +120,7 @@ impl Spill {
 impl Drop for Spill {
     fn drop(&mut self) {
         self.out = None;
+        self.file = None;
         let _ = std::fs::remove_file(&self.path);
     }
 }
