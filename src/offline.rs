@@ -12,6 +12,7 @@ pub mod commands;
 pub mod eval;
 pub mod export;
 pub mod replay;
+mod sorted_spill;
 mod spill;
 pub mod synth;
 

@@ -233,7 +233,7 @@ type Kept = (PlanBuilder, Spill);
 
 /// Re-solves the suit of a take streamed; with `keep`, its poses go to a spill file and its timeline is
 /// planned.
-fn solve_streamed(
+pub(super) fn solve_streamed(
     path: &Path,
     head: &TakeHead,
     calibration: StoredCalibration,
@@ -362,7 +362,7 @@ fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::R
 }
 
 /// The recorded poses of a take, streamed from the file to `each` in order.
-fn recorded_poses(
+pub(super) fn recorded_poses(
     path: &Path,
     each: &mut dyn FnMut(TimedPose) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
@@ -477,8 +477,12 @@ pub fn export_take(path: &Path, out: &Path) -> anyhow::Result<()> {
     write_poses(&skel, &poses, rate, out)
 }
 
-/// `mocapd eval TAKE`: the solved poses (recorded, or re-solved) against the take's ground truth.
+/// `mocapd eval TAKE`: the solved poses (recorded, or re-solved) against the take's ground truth; streamed
+/// for a suit-only take ([`super::eval::take`]).
 pub fn eval_take(path: &Path, json: bool) -> anyhow::Result<()> {
+    if let Some(report) = super::eval::take::eval_streamed(path)? {
+        return print_eval(&report, json);
+    }
     let take = Take::open(path)?;
     if take.truth.is_empty() {
         bail!(
@@ -503,8 +507,12 @@ pub fn eval_take(path: &Path, json: bool) -> anyhow::Result<()> {
         poses.iter().map(|p| (p.seq, p.root, p.local)).collect();
     let mut report = super::eval::evaluate(&solved, &take.truth, &layout, from);
     report.hands = super::eval::evaluate_hands(&take.hand_truth, &r.gloves);
+    print_eval(&report, json)
+}
+
+fn print_eval(report: &super::eval::EvalReport, json: bool) -> anyhow::Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        println!("{}", serde_json::to_string_pretty(report)?);
     } else {
         print!("{}", report.to_text());
     }

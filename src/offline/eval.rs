@@ -16,6 +16,7 @@ use mocap_solve::stages;
 use serde::Serialize;
 
 mod hands;
+pub mod take;
 pub use hands::{evaluate_hands, hand_text, FingerReport, HandReport, QuantityReport};
 
 pub use mocap_solve::stats::Stats;
@@ -59,59 +60,137 @@ pub fn evaluate(
     layout: &SuitLayout,
     from_seq: u64,
 ) -> EvalReport {
-    let skel = humanoid::skeleton(&Proportions::for_height(1.75));
-    let dirs: Vec<Vec3> = (0..BONES)
-        .map(|b| humanoid::rest_direction(&skel, b))
-        .collect();
     let by_seq: std::collections::HashMap<u64, usize> =
         solved.iter().enumerate().map(|(i, s)| (s.0, i)).collect();
-    let mut errs: Vec<Vec<f32>> = vec![Vec::new(); BONES];
-    let mut floors: Vec<Vec<f32>> = vec![Vec::new(); BONES];
-    let mut tw = [Quat::IDENTITY; BONES];
-    let mut sw = [Quat::IDENTITY; BONES];
-    let mut fw = [Quat::IDENTITY; BONES];
-    let mut prev: Vec<Vec<f32>> = layout
-        .bones
-        .iter()
-        .map(|b| vec![0.0; b.axes.len()])
-        .collect();
-    let mut roots: Vec<(Vec3, Vec3)> = Vec::new();
-    let mut count = 0;
+    let mut e = Evaluator::new(layout, from_seq, InMemory(vec![Vec::new(); 2 * BONES]));
     for t in truth {
-        let local = to_array(&t.rotations);
-        skel.world_rotations(&local, &mut tw);
-        floor_chain(&skel, layout, &tw, &dirs, &mut prev, &mut fw);
-        if t.seq < from_seq {
-            continue;
-        }
-        let Some(&i) = by_seq.get(&t.seq) else {
-            continue;
-        };
-        count += 1;
-        let s = &solved[i];
-        skel.world_rotations(&s.2, &mut sw);
-        for b in 0..BONES {
-            let d = dirs[b];
-            errs[b].push(angle_between(sw[b] * d, tw[b] * d).to_degrees());
-            floors[b].push(angle_between(fw[b] * d, tw[b] * d).to_degrees());
-        }
-        roots.push((s.1, t.root));
+        let s = by_seq.get(&t.seq).map(|&i| (solved[i].1, &solved[i].2));
+        e.push(t, s).expect("in memory");
     }
-    let bones = (0..BONES)
-        .map(|b| BoneReport {
-            bone: humanoid::BONES[b].to_string(),
-            stages: layout.stage_count[b],
-            error_deg: Stats::of(std::mem::take(&mut errs[b])),
-            floor_deg: (layout.stage_count[b] < 3 && b != 0)
-                .then(|| Stats::of(std::mem::take(&mut floors[b]))),
+    e.finish().expect("in memory")
+}
+
+/// Where the per-sample errors of an evaluation are kept until their statistics are taken (series `b`: bone
+/// `b`'s error, `BONES + b`: its floor): in memory, or set aside on disk for a take of any length.
+pub trait ErrorSeries {
+    fn push(&mut self, series: usize, v: f32) -> anyhow::Result<()>;
+    /// [`Stats::of`] the series' values (exactly: the same mean, p95 and max).
+    fn stats(&mut self, series: usize) -> anyhow::Result<Stats>;
+}
+
+/// Every series in memory.
+struct InMemory(Vec<Vec<f32>>);
+
+impl ErrorSeries for InMemory {
+    fn push(&mut self, series: usize, v: f32) -> anyhow::Result<()> {
+        self.0[series].push(v);
+        Ok(())
+    }
+    fn stats(&mut self, series: usize) -> anyhow::Result<Stats> {
+        Ok(Stats::of(std::mem::take(&mut self.0[series])))
+    }
+}
+
+/// [`evaluate`] one truth sample at a time (each with its solved pose, if there is one), so a take can be
+/// evaluated as it is read.
+pub struct Evaluator<'l, S> {
+    layout: &'l SuitLayout,
+    from_seq: u64,
+    skel: Skeleton,
+    dirs: Vec<Vec3>,
+    series: S,
+    tw: [Quat; BONES],
+    sw: [Quat; BONES],
+    fw: [Quat; BONES],
+    prev: Vec<Vec<f32>>,
+    roots: RootAcc,
+    count: usize,
+}
+
+impl<'l, S: ErrorSeries> Evaluator<'l, S> {
+    pub fn new(layout: &'l SuitLayout, from_seq: u64, series: S) -> Self {
+        let skel = humanoid::skeleton(&Proportions::for_height(1.75));
+        let dirs: Vec<Vec3> = (0..BONES)
+            .map(|b| humanoid::rest_direction(&skel, b))
+            .collect();
+        let prev = layout
+            .bones
+            .iter()
+            .map(|b| vec![0.0; b.axes.len()])
+            .collect();
+        Evaluator {
+            layout,
+            from_seq,
+            skel,
+            dirs,
+            series,
+            tw: [Quat::IDENTITY; BONES],
+            sw: [Quat::IDENTITY; BONES],
+            fw: [Quat::IDENTITY; BONES],
+            prev,
+            roots: RootAcc::default(),
+            count: 0,
+        }
+    }
+
+    /// The next truth sample (in the take's order) and the solved pose of its sequence number (root, local
+    /// rotations), if any.
+    pub fn push(
+        &mut self,
+        t: &PoseRecord,
+        solved: Option<(Vec3, &[Quat; BONES])>,
+    ) -> anyhow::Result<()> {
+        let local = to_array(&t.rotations);
+        self.skel.world_rotations(&local, &mut self.tw);
+        floor_chain(
+            &self.skel,
+            self.layout,
+            &self.tw,
+            &self.dirs,
+            &mut self.prev,
+            &mut self.fw,
+        );
+        if t.seq < self.from_seq {
+            return Ok(());
+        }
+        let Some((root, s)) = solved else {
+            return Ok(());
+        };
+        self.count += 1;
+        self.skel.world_rotations(s, &mut self.sw);
+        for b in 0..BONES {
+            let d = self.dirs[b];
+            let (sw, tw, fw) = (self.sw[b], self.tw[b], self.fw[b]);
+            self.series
+                .push(b, angle_between(sw * d, tw * d).to_degrees())?;
+            self.series
+                .push(BONES + b, angle_between(fw * d, tw * d).to_degrees())?;
+        }
+        self.roots.push(root, t.root);
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> anyhow::Result<EvalReport> {
+        let mut bones = Vec::with_capacity(BONES);
+        for b in 0..BONES {
+            bones.push(BoneReport {
+                bone: humanoid::BONES[b].to_string(),
+                stages: self.layout.stage_count[b],
+                error_deg: self.series.stats(b)?,
+                floor_deg: if self.layout.stage_count[b] < 3 && b != 0 {
+                    Some(self.series.stats(BONES + b)?)
+                } else {
+                    None
+                },
+            });
+        }
+        Ok(EvalReport {
+            samples: self.count,
+            first_seq: self.from_seq,
+            bones,
+            root: self.roots.report(),
+            hands: Vec::new(),
         })
-        .collect();
-    EvalReport {
-        samples: count,
-        first_seq: from_seq,
-        bones,
-        root: root_report(&roots),
-        hands: Vec::new(),
     }
 }
 
@@ -152,40 +231,59 @@ fn floor_chain(
     }
 }
 
-fn root_report(roots: &[(Vec3, Vec3)]) -> RootReport {
-    if roots.is_empty() {
-        return RootReport {
-            rms_m: 0.0,
-            max_m: 0.0,
-            final_m: 0.0,
-            distance_m: 0.0,
-            rms_pct_of_distance: 0.0,
-            max_pct_of_distance: 0.0,
+/// The root trajectory's figures, accumulated sample by sample (solved, true).
+#[derive(Default)]
+struct RootAcc {
+    /// The first sample's horizontal alignment and the last true position.
+    first: Option<(Vec3, Vec3)>,
+    last: (Vec3, Vec3),
+    sq: f64,
+    max: f32,
+    dist: f32,
+    n: usize,
+}
+
+impl RootAcc {
+    fn push(&mut self, s: Vec3, t: Vec3) {
+        let (align, last_t) = match self.first {
+            Some((align, _)) => (align, self.last.1),
+            None => {
+                let align = Vec3::new(t.x - s.x, 0.0, t.z - s.z);
+                self.first = Some((align, t));
+                (align, t)
+            }
         };
+        let e = (s + align - t).length();
+        self.sq += (e as f64) * (e as f64);
+        self.max = self.max.max(e);
+        self.dist += Vec3::new(t.x - last_t.x, 0.0, t.z - last_t.z).length();
+        self.last = (s, t);
+        self.n += 1;
     }
-    let (s0, t0) = roots[0];
-    let align = Vec3::new(t0.x - s0.x, 0.0, t0.z - s0.z);
-    let mut sq = 0.0f64;
-    let mut max = 0.0f32;
-    let mut dist = 0.0f32;
-    let mut last_t = t0;
-    for (s, t) in roots {
-        let e = (*s + align - *t).length();
-        sq += (e as f64) * (e as f64);
-        max = max.max(e);
-        dist += Vec3::new(t.x - last_t.x, 0.0, t.z - last_t.z).length();
-        last_t = *t;
-    }
-    let (sl, tl) = roots[roots.len() - 1];
-    let rms = (sq / roots.len() as f64).sqrt() as f32;
-    let pct = |x: f32| if dist > 1e-6 { x / dist * 100.0 } else { 0.0 };
-    RootReport {
-        rms_m: rms,
-        max_m: max,
-        final_m: (sl + align - tl).length(),
-        distance_m: dist,
-        rms_pct_of_distance: pct(rms),
-        max_pct_of_distance: pct(max),
+
+    fn report(&self) -> RootReport {
+        let Some((align, _)) = self.first else {
+            return RootReport {
+                rms_m: 0.0,
+                max_m: 0.0,
+                final_m: 0.0,
+                distance_m: 0.0,
+                rms_pct_of_distance: 0.0,
+                max_pct_of_distance: 0.0,
+            };
+        };
+        let (sl, tl) = self.last;
+        let dist = self.dist;
+        let rms = (self.sq / self.n as f64).sqrt() as f32;
+        let pct = |x: f32| if dist > 1e-6 { x / dist * 100.0 } else { 0.0 };
+        RootReport {
+            rms_m: rms,
+            max_m: self.max,
+            final_m: (sl + align - tl).length(),
+            distance_m: dist,
+            rms_pct_of_distance: pct(rms),
+            max_pct_of_distance: pct(self.max),
+        }
     }
 }
 

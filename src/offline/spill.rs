@@ -81,39 +81,65 @@ impl Spill {
         &mut self,
         each: &mut dyn FnMut(TimedPose) -> anyhow::Result<()>,
     ) -> anyhow::Result<()> {
+        let mut c = self.cursor()?;
+        while let Some(p) = c.next()? {
+            each(p)?;
+        }
+        Ok(())
+    }
+
+    /// The poses written, from the first, one at a time (no more can be pushed after).
+    pub(super) fn cursor(&mut self) -> anyhow::Result<SpillCursor<'_>> {
         if let Some(out) = self.out.take() {
             self.file = Some(out.into_inner().map_err(|e| e.into_error())?);
         }
         let f = self.file.as_mut().context("spill not written")?;
         f.seek(SeekFrom::Start(0))?;
-        let mut r = BufReader::with_capacity(1 << 20, &*f);
+        Ok(SpillCursor {
+            r: BufReader::with_capacity(1 << 20, &*f),
+            left: self.len,
+        })
+    }
+}
+
+/// Reads a [`Spill`]'s poses in order.
+pub(super) struct SpillCursor<'s> {
+    r: BufReader<&'s File>,
+    left: u64,
+}
+
+impl SpillCursor<'_> {
+    /// The next pose, or `None` after the last.
+    pub(super) fn next(&mut self) -> anyhow::Result<Option<TimedPose>> {
+        if self.left == 0 {
+            return Ok(None);
+        }
+        self.left -= 1;
         let mut rec = [0u8; RECORD];
+        self.r
+            .read_exact(&mut rec)
+            .context("reading the poses' temporary file")?;
         let u64_at = |r: &[u8], i: usize| u64::from_le_bytes(r[i..i + 8].try_into().expect("8"));
         let f32_at = |r: &[u8], i: usize| f32::from_le_bytes(r[i..i + 4].try_into().expect("4"));
-        for _ in 0..self.len {
-            r.read_exact(&mut rec)
-                .context("reading the poses' temporary file")?;
-            let mut local = [Quat::IDENTITY; BONES];
-            for (k, q) in local.iter_mut().enumerate() {
-                let o = 41 + k * 16;
-                *q = Quat::from_xyzw(
-                    f32_at(&rec, o),
-                    f32_at(&rec, o + 4),
-                    f32_at(&rec, o + 8),
-                    f32_at(&rec, o + 12),
-                );
-            }
-            each(TimedPose {
-                seq: u64_at(&rec, 0),
-                t_us: u64_at(&rec, 8),
-                host_ns: Some(u64_at(&rec, 16)).filter(|&h| h > 0),
-                flags: u32::from_le_bytes(rec[24..28].try_into().expect("4")),
-                feet: rec[28],
-                root: Vec3::new(f32_at(&rec, 29), f32_at(&rec, 33), f32_at(&rec, 37)),
-                local,
-            })?;
+        let mut local = [Quat::IDENTITY; BONES];
+        for (k, q) in local.iter_mut().enumerate() {
+            let o = 41 + k * 16;
+            *q = Quat::from_xyzw(
+                f32_at(&rec, o),
+                f32_at(&rec, o + 4),
+                f32_at(&rec, o + 8),
+                f32_at(&rec, o + 12),
+            );
         }
-        Ok(())
+        Ok(Some(TimedPose {
+            seq: u64_at(&rec, 0),
+            t_us: u64_at(&rec, 8),
+            host_ns: Some(u64_at(&rec, 16)).filter(|&h| h > 0),
+            flags: u32::from_le_bytes(rec[24..28].try_into().expect("4")),
+            feet: rec[28],
+            root: Vec3::new(f32_at(&rec, 29), f32_at(&rec, 33), f32_at(&rec, 37)),
+            local,
+        }))
     }
 }
 
