@@ -1,5 +1,6 @@
-//! The offline commands on long takes: `replay`, `replay --export OUT.bvh` and `export --out OUT.bvh` (a take
-//! with recorded poses) on takes of 10 s, 134 s and one hour, written into a temporary folder by
+//! The offline commands on long takes: `replay`, `replay --export OUT.bvh`, `export --out OUT.bvh` (a take
+//! with recorded poses), `replay --character C --export OUT.glb` and `OUT.bvh` (CesiumMan) and `eval` (a take
+//! with ground truth) on takes of 10 s, 134 s and one hour, written into a temporary folder by
 //! [`mocapd::offline::synth::write_long_take`]. For each: wall time, times real time, and the peak resident memory of
 //! the `mocapd` process (its VmHWM, read from /proc while it runs). With `MOCAPD_BASELINE=/path/to/mocapd`
 //! (e.g. the binary of an older tree) the same commands run with that binary in the same rounds, and the
@@ -17,6 +18,12 @@ use std::time::{Duration, Instant};
 const CLIP: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/tests/data/motion/cmu_max_131_01_mj_walk.bvh"
+);
+
+/// The character of the `--character` rows.
+const CHARACTER: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/data/characters/CesiumMan.glb"
 );
 
 /// Rounds per command (best of).
@@ -112,8 +119,24 @@ fn main() {
             "walk",
             &opts,
             secs,
-            LongTake { solved: true },
+            LongTake {
+                solved: true,
+                truth: false,
+            },
             &solved,
+        )
+        .expect("take");
+        let truth = dir.join(format!("take-{secs}s-truth.mcap"));
+        write_long_take(
+            &clip,
+            "walk",
+            &opts,
+            secs,
+            LongTake {
+                solved: false,
+                truth: true,
+            },
+            &truth,
         )
         .expect("take");
         eprintln!(
@@ -123,6 +146,8 @@ fn main() {
             t.elapsed().as_secs_f64()
         );
         let out = dir.join("out.bvh");
+        let glb = dir.join("out.glb");
+        let character: std::ffi::OsString = CHARACTER.into();
         let commands: Vec<(&str, Vec<std::ffi::OsString>)> = vec![
             ("replay", vec!["replay".into(), raw.clone().into()]),
             (
@@ -142,6 +167,32 @@ fn main() {
                     "--out".into(),
                     out.clone().into(),
                 ],
+            ),
+            (
+                "replay --character C --export OUT.glb",
+                vec![
+                    "replay".into(),
+                    raw.clone().into(),
+                    "--character".into(),
+                    character.clone(),
+                    "--export".into(),
+                    glb.clone().into(),
+                ],
+            ),
+            (
+                "replay --character C --export OUT.bvh",
+                vec![
+                    "replay".into(),
+                    raw.clone().into(),
+                    "--character".into(),
+                    character.clone(),
+                    "--export".into(),
+                    out.clone().into(),
+                ],
+            ),
+            (
+                "eval (re-solved, with truth)",
+                vec!["eval".into(), truth.clone().into()],
             ),
         ];
         for (what, args) in commands {
@@ -172,9 +223,11 @@ fn main() {
             });
         }
         let _ = std::fs::remove_file(&out);
+        let _ = std::fs::remove_file(&glb);
         if !keep {
             let _ = std::fs::remove_file(&raw);
             let _ = std::fs::remove_file(&solved);
+            let _ = std::fs::remove_file(&truth);
         }
     }
     println!(

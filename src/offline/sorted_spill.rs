@@ -90,7 +90,9 @@ impl SortedSpill {
 
     /// [`Stats::of`] the series' values, exactly; the series is empty after.
     pub(super) fn stats(&mut self, series: usize) -> anyhow::Result<Stats> {
-        self.out.flush().context("writing the errors' temporary file")?;
+        self.out
+            .flush()
+            .context("writing the errors' temporary file")?;
         let s = std::mem::take(&mut self.series[series]);
         if s.len == 0 {
             return Ok(Stats::default());
@@ -226,7 +228,11 @@ mod tests {
             );
             let neg = Stats::of(vals.iter().map(|v| -v).collect());
             let got = spill.stats(0).unwrap();
-            assert_eq!(got.mean.to_bits(), neg.mean.to_bits(), "{n} values, negated");
+            assert_eq!(
+                got.mean.to_bits(),
+                neg.mean.to_bits(),
+                "{n} values, negated"
+            );
             assert_eq!(got.p95.to_bits(), neg.p95.to_bits(), "{n} values, negated");
         }
     }

@@ -1,8 +1,9 @@
-//! The offline commands stream: `replay`, `replay --export OUT.bvh` and `export` of a 10-minute take peak at
-//! about the memory of a 10-second one (the `mocapd` process's VmHWM, read from /proc while it runs; the
-//! bound is generous, the whole-take path needed some 1.4 MB per second of take), and the streamed files say
-//! what the take holds: its real length in frames, the same bytes from the recorded poses as from the
-//! re-solve.
+//! The offline commands stream: `replay`, `replay --export OUT.bvh`, `export`, `replay --character C
+//! --export` (GLB and BVH) and `eval` of a 10-minute take peak at about the memory of a 10-second one (the
+//! `mocapd` process's VmHWM, read from /proc while it runs; the bound is generous, the whole-take path needed
+//! some 1.4 MB per second of take), and the streamed files say what the take holds: its real length in
+//! frames, the same bytes from the recorded poses as from the re-solve, a character animation of as many
+//! frames, an evaluation of every sample after the clip's start.
 
 use mocapd::formats::bvh::Bvh;
 use mocapd::offline::synth::{write_long_take, LongTake, SynthOptions};
@@ -14,16 +15,28 @@ const CLIP: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/tests/data/motion/cmu_max_131_01_mj_walk.bvh"
 );
+const CHARACTER: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/data/characters/CesiumMan.glb"
+);
 
 fn temp_dir(name: &str) -> PathBuf {
     crate::support::temp_dir("offline", name)
 }
 
-/// Runs mocapd with `args`; its stderr and peak resident memory (kB).
+/// Runs mocapd with `args`; its stdout and stderr, and its peak resident memory (kB).
 fn run(args: &[&std::ffi::OsStr]) -> (String, u64) {
+    let out = std::env::temp_dir().join(format!(
+        "mocapd-offline-stdout-{}-{}.txt",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos()
+    ));
     let mut child = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .args(args)
-        .stdout(Stdio::null())
+        .stdout(std::fs::File::create(&out).unwrap())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -52,12 +65,54 @@ fn run(args: &[&std::ffi::OsStr]) -> (String, u64) {
         .unwrap()
         .read_to_string(&mut err)
         .unwrap();
+    let text = std::fs::read_to_string(&out).unwrap_or_default();
+    let _ = std::fs::remove_file(&out);
     assert!(st.success(), "mocapd {args:?}: {err}");
-    (err, peak)
+    (format!("{text}{err}"), peak)
 }
 
 fn frames_of(bvh: &Path) -> usize {
     Bvh::from_path(bvh).unwrap().num_frames()
+}
+
+/// A GLB's frames: its animation's time accessor's count, after checking the file is whole (its header's
+/// length) and the last time is that of the last frame at `rate`.
+fn glb_frames(glb: &Path, rate: f64) -> usize {
+    let b = std::fs::read(glb).unwrap();
+    assert_eq!(&b[..4], b"glTF");
+    let word = |i: usize| u32::from_le_bytes(b[i..i + 4].try_into().unwrap()) as usize;
+    assert_eq!(word(8), b.len(), "{}: GLB length", glb.display());
+    let json: serde_json::Value = serde_json::from_slice(&b[20..20 + word(12)]).unwrap();
+    let bin_len = word(20 + word(12));
+    assert_eq!(
+        json["buffers"][0]["byteLength"].as_u64().unwrap() as usize,
+        bin_len
+    );
+    // Ours is the last animation (the character keeps its own).
+    let anim = json["animations"].as_array().unwrap().last().unwrap();
+    let input = anim["samplers"][0]["input"].as_u64().unwrap() as usize;
+    let times = &json["accessors"][input];
+    let n = times["count"].as_u64().unwrap() as usize;
+    let last = times["max"][0].as_f64().unwrap();
+    assert!(
+        (last - (n - 1) as f64 / rate).abs() < 1e-3 * last.max(1.0),
+        "{}: last time {last} for {n} frames",
+        glb.display()
+    );
+    // Every channel has a value per frame.
+    for s in anim["samplers"].as_array().unwrap() {
+        let out = &json["accessors"][s["output"].as_u64().unwrap() as usize];
+        assert_eq!(out["count"].as_u64().unwrap() as usize, n);
+    }
+    n
+}
+
+/// The sample count an `eval` report states.
+fn eval_samples(text: &str) -> usize {
+    text.lines()
+        .find_map(|l| l.split_once(" samples from seq "))
+        .and_then(|(n, _)| n.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no sample count in {text}"))
 }
 
 #[test]
@@ -67,46 +122,82 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
     let clip = Bvh::from_path(Path::new(CLIP)).unwrap();
     let opts = SynthOptions::default();
     let rate = opts.rate_hz as f64;
-    let mut peaks: Vec<(f64, [u64; 3])> = Vec::new();
+    let what = [
+        "replay",
+        "replay --export",
+        "export",
+        "replay --character --export OUT.glb",
+        "replay --character --export OUT.bvh",
+        "eval",
+    ];
+    let mut peaks: Vec<(f64, Vec<u64>)> = Vec::new();
     for secs in [10.0, 600.0] {
         let raw = dir.join(format!("raw-{secs}.mcap"));
         let solved = dir.join(format!("solved-{secs}.mcap"));
-        write_long_take(&clip, "walk", &opts, secs, LongTake::default(), &raw).unwrap();
-        write_long_take(
-            &clip,
-            "walk",
-            &opts,
-            secs,
-            LongTake { solved: true },
-            &solved,
-        )
-        .unwrap();
+        let truth = dir.join(format!("truth-{secs}.mcap"));
+        for (path, solved, truth) in [
+            (&raw, false, false),
+            (&solved, true, false),
+            (&truth, false, true),
+        ] {
+            write_long_take(&clip, "walk", &opts, secs, LongTake { solved, truth }, path).unwrap();
+        }
         let replayed = dir.join(format!("replayed-{secs}.bvh"));
         let exported = dir.join(format!("exported-{secs}.bvh"));
-        let (text, replay) = run(&["replay".as_ref(), raw.as_os_str()]);
-        assert!(text.contains(" poses from "), "{text}");
-        let (_, replay_export) = run(&[
-            "replay".as_ref(),
-            raw.as_os_str(),
-            "--export".as_ref(),
-            replayed.as_os_str(),
-        ]);
-        let (text, export) = run(&[
-            "export".as_ref(),
-            solved.as_os_str(),
-            "--out".as_ref(),
-            exported.as_os_str(),
-        ]);
+        let glb = dir.join(format!("character-{secs}.glb"));
+        let char_bvh = dir.join(format!("character-{secs}.bvh"));
+        let c = CHARACTER.as_ref();
+        let cases: [Vec<&std::ffi::OsStr>; 6] = [
+            vec!["replay".as_ref(), raw.as_os_str()],
+            vec![
+                "replay".as_ref(),
+                raw.as_os_str(),
+                "--export".as_ref(),
+                replayed.as_os_str(),
+            ],
+            vec![
+                "export".as_ref(),
+                solved.as_os_str(),
+                "--out".as_ref(),
+                exported.as_os_str(),
+            ],
+            vec![
+                "replay".as_ref(),
+                raw.as_os_str(),
+                "--character".as_ref(),
+                c,
+                "--export".as_ref(),
+                glb.as_os_str(),
+            ],
+            vec![
+                "replay".as_ref(),
+                raw.as_os_str(),
+                "--character".as_ref(),
+                c,
+                "--export".as_ref(),
+                char_bvh.as_os_str(),
+            ],
+            vec!["eval".as_ref(), truth.as_os_str()],
+        ];
+        let mut texts = Vec::new();
+        let mut peak = Vec::new();
+        for args in &cases {
+            let (text, p) = run(args);
+            texts.push(text);
+            peak.push(p);
+        }
+        assert!(texts[0].contains(" poses from "), "{}", texts[0]);
         assert!(
-            !text.contains("re-solving"),
-            "{secs} s take: export did not read the recorded poses: {text}"
+            !texts[2].contains("re-solving"),
+            "{secs} s take: export did not read the recorded poses: {}",
+            texts[2]
         );
         // The take's real length: every sample after the calibration hold, one frame each (within one
         // frame), and the recorded poses export to the very bytes the re-solve does.
-        let frames = frames_of(&replayed) as f64;
+        let frames = frames_of(&replayed);
         let hold = opts.hold_s as f64;
         assert!(
-            frames <= secs * rate && frames >= (secs - hold - 2.0) * rate,
+            frames as f64 <= secs * rate && frames as f64 >= (secs - hold - 2.0) * rate,
             "{secs} s take: {frames} frames"
         );
         assert_eq!(
@@ -114,13 +205,33 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
             std::fs::read(&exported).unwrap(),
             "{secs} s take: export of the recorded poses and replay --export differ"
         );
-        peaks.push((secs, [replay, replay_export, export]));
-        for f in [&raw, &solved, &replayed, &exported] {
+        // The character's animation: a frame per frame of the performer's.
+        assert_eq!(glb_frames(&glb, rate), frames, "{secs} s take: GLB frames");
+        assert_eq!(
+            frames_of(&char_bvh),
+            frames,
+            "{secs} s take: character BVH frames"
+        );
+        assert!(
+            texts[3].contains(&format!("{frames} frames at 240.0 Hz on CesiumMan")),
+            "{}",
+            texts[3]
+        );
+        // eval: every truth sample from the clip's start on that has a solved pose, within the hold.
+        let samples = eval_samples(&texts[5]) as f64;
+        assert!(
+            samples <= secs * rate && samples >= (secs - hold - 2.0) * rate,
+            "{secs} s take: eval of {samples} samples: {}",
+            texts[5]
+        );
+        assert!(texts[5].contains("LeftUpperLeg"), "{}", texts[5]);
+        peaks.push((secs, peak));
+        for f in [&raw, &solved, &truth, &replayed, &exported, &glb, &char_bvh] {
             let _ = std::fs::remove_file(f);
         }
     }
-    let (short, long) = (peaks[0].1, peaks[1].1);
-    for (i, what) in ["replay", "replay --export", "export"].iter().enumerate() {
+    let (short, long) = (&peaks[0].1, &peaks[1].1);
+    for (i, what) in what.iter().enumerate() {
         // Generous: half again the short take's peak (at least 20 MB) plus 16 MB; the whole-take path took
         // some 800 MB more for the ten minutes.
         let bound = short[i].max(20 * 1024) * 3 / 2 + 16 * 1024;

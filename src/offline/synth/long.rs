@@ -15,6 +15,9 @@ pub struct LongTake {
     /// Also record the solved poses (`/pose/solved`, with `/skeleton` and `/calibration`), as a live take
     /// does: re-solved from the raw bytes as they are written.
     pub solved: bool,
+    /// Also record the ground truth (`/pose/truth`, each sample's clip pose), as a synthesized take does,
+    /// so `eval` can measure a long take.
+    pub truth: bool,
 }
 
 /// Writes a take of `seconds` at `opts.rate_hz` to `path`: `clip` synthesized once with `opts` (its T-pose
@@ -47,6 +50,10 @@ pub fn write_long_take(
         }
     }
     anyhow::ensure!(!samples.is_empty(), "the clip gave no samples");
+    anyhow::ensure!(
+        !what.truth || s.truth.len() >= samples.len(),
+        "the clip's truth is shorter than its samples"
+    );
     let rate = opts.rate_hz.max(1) as u64;
     let period_us = 1_000_000 / rate;
     let total = (seconds * rate as f64).round() as u64;
@@ -87,6 +94,18 @@ pub fn write_long_take(
         let t_us = t0_us + k * period_us;
         x.t_us = (t_us & 0xFFFF_FFFF) as u32;
         let rx = rx0 + k * period_us * 1000 + 300_000;
+        if what.truth {
+            let t = &s.truth[src];
+            w.write_pose(
+                recording::TOPIC_POSE_TRUTH,
+                rx,
+                k,
+                t_us,
+                0,
+                t.root,
+                &t.local,
+            )?;
+        }
         let n =
             encode(&Message::Sample(x), &mut buf).map_err(|e| anyhow::anyhow!("encode: {e:?}"))?;
         w.write_raw(&dev, rx, &buf[..n])?;
