@@ -397,14 +397,8 @@ pub fn retarget_clip(
     mut out: impl FnMut(CharacterPose),
 ) {
     for (root, local, feet) in frames {
-        let stage = match ik.as_mut() {
-            Some(s) => Some(&mut **s),
-            None => None,
-        };
-        let m = match meter.as_mut() {
-            Some(m) => Some(&mut **m),
-            None => None,
-        };
+        let stage = ik.as_mut().map(|s| &mut **s as &mut dyn IkStage);
+        let m = meter.as_deref_mut();
         out(retarget_frame(r, root, &local, feet, dt, stage, m));
     }
 }
@@ -430,11 +424,7 @@ pub fn retarget_frame<'s>(
         feet,
         dt,
     };
-    let stage: Option<&mut dyn IkStage> = match ik {
-        Some(s) => Some(s),
-        None => None,
-    };
-    r.step(&input, &mut pose, stage);
+    r.step(&input, &mut pose, ik.map(|s| s as &mut dyn IkStage));
     if let Some(m) = meter {
         m.push(r, &input, &pose);
     }

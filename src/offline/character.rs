@@ -108,14 +108,17 @@ enum CharacterOut<'a> {
     None,
 }
 
+/// Hands each frame, in order, to the function it is given.
+pub type EachFrame<'a> =
+    dyn FnMut(&mut dyn FnMut(&TimedPose) -> anyhow::Result<()>) -> anyhow::Result<()> + 'a;
+
 /// What [`retarget_streamed`] is handed: `frames` frames on the take's uniform timeline, `frame_time` apart,
 /// each passed in order to the function `each` is given; `feet`: whether any frame holds a foot switch.
 pub struct StreamedFrames<'a> {
     pub frames: usize,
     pub frame_time: f64,
     pub feet: bool,
-    pub each:
-        &'a mut dyn FnMut(&mut dyn FnMut(&TimedPose) -> anyhow::Result<()>) -> anyhow::Result<()>,
+    pub each: &'a mut EachFrame<'a>,
 }
 
 /// As [`retarget_and_write`], the frames streamed: each is retargeted and written (glTF/GLB, BVH) as it
