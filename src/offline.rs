@@ -9,6 +9,7 @@
 pub mod bvh_out;
 pub mod character;
 pub mod commands;
+mod copy;
 pub mod eval;
 pub mod export;
 pub mod replay;

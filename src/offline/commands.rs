@@ -19,7 +19,7 @@ use super::replay::{
     take_frames, timed_poses, StoredCalibration, TakeHead,
 };
 use super::spill::Spill;
-use crate::recording::{self, Take, TakeMessage, TakeVisitor, TakeWriter, Topic};
+use crate::recording::{self, Take, TakeMessage, TakeVisitor, Topic};
 use anyhow::{bail, Context};
 use mocap_solve::pipeline;
 use mocap_solve::skeleton::Skeleton;
@@ -61,12 +61,11 @@ pub fn replay(path: &Path, req: ReplayRequest<'_>) -> anyhow::Result<()> {
         _ => None,
     };
     let head = TakeHead::read(path)?;
-    let streams = req.out.is_none()
-        && (loaded.is_some() || format.is_none_or(|f| f == "bvh"))
+    let streams = (loaded.is_some() || format.is_none_or(|f| f == "bvh"))
         && pipeline::glove_devices(&head.take).is_empty();
     if streams {
         head.warn(path);
-        return replay_streamed(path, &head, calibration, req.export, loaded.as_ref());
+        return replay_streamed(path, &head, calibration, &req, loaded.as_ref());
     }
     let take = Take::open(path)?;
     let r = resolve_with(&take, calibration).with_context(|| format!("{}", path.display()))?;
@@ -91,7 +90,7 @@ pub fn replay(path: &Path, req: ReplayRequest<'_>) -> anyhow::Result<()> {
         write_poses(skel, &timed_poses(&r), rate, e)?;
     }
     if let Some(o) = req.out {
-        copy_with_poses(&take, &r, o)?;
+        super::copy::copy_with_poses(&take, &r, o)?;
         eprintln!("wrote {}", o.display());
     }
     Ok(())
@@ -122,23 +121,25 @@ fn print_replayed(
     Ok(())
 }
 
-/// `replay` of a suit-only take, streamed (see the module docs): with `character`, `export` is written on
-/// it.
+/// `replay` of a suit-only take, streamed (see the module docs): with `character`, the export is written
+/// on it.
 fn replay_streamed(
     path: &Path,
     head: &TakeHead,
     calibration: StoredCalibration,
-    export: Option<&Path>,
+    req: &ReplayRequest<'_>,
     character: Option<&LoadedCharacter>,
 ) -> anyhow::Result<()> {
-    let (summary, solved) = solve_streamed(path, head, calibration, export.is_some())?;
+    let export = req.export;
+    let keep = export.is_some() || req.out.is_some();
+    let (summary, mut solved) = solve_streamed(path, head, calibration, keep)?;
     print_replayed(
         path,
         summary.poses,
         &summary.driver,
         summary.calibration.as_ref().map(|c| c.source.as_str()),
     )?;
-    if let (Some(e), Some((plan, mut spill))) = (export, solved) {
+    if let (Some(e), Some((plan, spill))) = (export, solved.as_mut()) {
         let skel = summary.skeleton.as_ref().context("no skeleton")?;
         let rate = rate_of(summary.descriptor.as_ref());
         if let Some(loaded) = character {
@@ -146,18 +147,14 @@ fn replay_streamed(
                 .file_stem()
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default();
-            retarget_spilled(
-                skel,
-                &plan,
-                &mut spill,
-                rate,
-                loaded,
-                Some((e, &name)),
-                false,
-            )?;
-            return Ok(());
+            retarget_spilled(skel, plan, spill, rate, loaded, Some((e, &name)), false)?;
+        } else {
+            write_bvh_streamed(skel, plan, rate, e, &mut |each| spill.read(each))?;
         }
-        write_bvh_streamed(skel, &plan, rate, e, &mut |each| spill.read(each))?;
+    }
+    if let (Some(o), Some((_, spill))) = (req.out, solved.as_mut()) {
+        super::copy::copy_streamed(path, head, &summary, spill, o)?;
+        eprintln!("wrote {}", o.display());
     }
     Ok(())
 }
@@ -312,53 +309,6 @@ pub fn write_poses(
     write_bvh_streamed(skel, &plan, rate, out, &mut |each| {
         poses.iter().try_for_each(|p| each(*p))
     })
-}
-
-/// Writes a copy of a take with re-solved poses, calibration and skeleton.
-fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::Result<()> {
-    let mut w = TakeWriter::create(out)?;
-    if let Some(m) = &take.meta {
-        w.write_json(recording::TOPIC_META, 0, m)?;
-    }
-    for dev in &take.devices {
-        let ch = w.add_device(&dev.name, &dev.driver, &dev.port)?;
-        for d in &dev.descriptors {
-            w.write_descriptor(&ch, 0, d)?;
-        }
-        for (t, b) in &dev.raw {
-            w.write_raw(&ch, *t, b)?;
-        }
-    }
-    if let Some(c) = &r.calibration {
-        w.write_json(recording::TOPIC_CALIBRATION, 0, &c.to_json())?;
-    }
-    if let Some(s) = &r.skeleton {
-        w.write_json(recording::TOPIC_SKELETON, 0, &crate::skeleton_json(s))?;
-    }
-    for t in &take.truth {
-        w.write_pose(
-            recording::TOPIC_POSE_TRUTH,
-            0,
-            t.seq,
-            t.t_us,
-            t.flags,
-            t.root,
-            &t.rotations,
-        )?;
-    }
-    for (p, &host_ns) in r.poses.iter().zip(&r.host_ns) {
-        w.write_pose(
-            recording::TOPIC_POSE_SOLVED,
-            host_ns,
-            p.seq,
-            p.t_us,
-            p.flags,
-            p.root,
-            &p.local,
-        )?;
-    }
-    w.finish()?;
-    Ok(())
 }
 
 /// The recorded poses of a take, streamed from the file to `each` in order.
