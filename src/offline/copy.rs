@@ -10,7 +10,11 @@ use mocap_solve::pipeline;
 use std::path::Path;
 
 /// Writes a copy of a take with re-solved poses, calibration and skeleton.
-pub(super) fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::Result<()> {
+pub(super) fn copy_with_poses(
+    take: &Take,
+    r: &pipeline::Replayed,
+    out: &Path,
+) -> anyhow::Result<()> {
     let mut w = TakeWriter::create(out)?;
     if let Some(m) = &take.meta {
         w.write_json(recording::TOPIC_META, 0, m)?;

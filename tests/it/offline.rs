@@ -129,6 +129,7 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
         "replay --character --export OUT.glb",
         "replay --character --export OUT.bvh",
         "eval",
+        "replay --out COPY",
     ];
     let mut peaks: Vec<(f64, Vec<u64>)> = Vec::new();
     for secs in [10.0, 600.0] {
@@ -146,8 +147,10 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
         let exported = dir.join(format!("exported-{secs}.bvh"));
         let glb = dir.join(format!("character-{secs}.glb"));
         let char_bvh = dir.join(format!("character-{secs}.bvh"));
+        let copy = dir.join(format!("copy-{secs}.mcap"));
+        let copied = dir.join(format!("copied-{secs}.bvh"));
         let c = CHARACTER.as_ref();
-        let cases: [Vec<&std::ffi::OsStr>; 6] = [
+        let cases: [Vec<&std::ffi::OsStr>; 7] = [
             vec!["replay".as_ref(), raw.as_os_str()],
             vec![
                 "replay".as_ref(),
@@ -178,6 +181,12 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
                 char_bvh.as_os_str(),
             ],
             vec!["eval".as_ref(), truth.as_os_str()],
+            vec![
+                "replay".as_ref(),
+                raw.as_os_str(),
+                "--out".as_ref(),
+                copy.as_os_str(),
+            ],
         ];
         let mut texts = Vec::new();
         let mut peak = Vec::new();
@@ -225,8 +234,23 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
             texts[5]
         );
         assert!(texts[5].contains("LeftUpperLeg"), "{}", texts[5]);
+        // The copy holds the re-solved poses: exported, they are the replay's frames to the byte.
+        let (text, _) = run(&[
+            "export".as_ref(),
+            copy.as_os_str(),
+            "--out".as_ref(),
+            copied.as_os_str(),
+        ]);
+        assert!(!text.contains("re-solving"), "{text}");
+        assert_eq!(
+            std::fs::read(&replayed).unwrap(),
+            std::fs::read(&copied).unwrap(),
+            "{secs} s take: the copy's poses export to other frames"
+        );
         peaks.push((secs, peak));
-        for f in [&raw, &solved, &truth, &replayed, &exported, &glb, &char_bvh] {
+        for f in [
+            &raw, &solved, &truth, &replayed, &exported, &glb, &char_bvh, &copy, &copied,
+        ] {
             let _ = std::fs::remove_file(f);
         }
     }
