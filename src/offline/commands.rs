@@ -1,13 +1,21 @@
-//! `replay` and `export`: what they read, which path they take, what they print.
+//! `replay`, `export` and `eval`: what they read, which path they take, what they print.
 //!
-//! Both stream where they can: the take is read record by record ([`crate::recording::visit_take`]) and the
-//! BVH written frame by frame ([`BvhStream`]), in two passes (the timeline is planned from the poses' times,
-//! then the frames are written), so memory does not grow with the take. `export` reads the recorded poses
-//! twice from the take; a re-solve sets its poses aside in a temporary file ([`Spill`]) between the passes.
-//! What still reads the whole take into memory: `--out` (a copy of the take), `--character`, FBX (written
-//! from a whole [`Bvh`]) and takes with gloves (each glove is solved whole, then joined to the body).
+//! They stream where they can: the take is read record by record ([`crate::recording::visit_take`]) and the
+//! output written frame by frame, in two passes (the timeline is planned from the poses' times, then the
+//! frames are written), so memory does not grow with the take. `export` reads the recorded poses twice from
+//! the take; a re-solve sets its poses aside in a temporary file ([`Spill`]) between the passes. Streamed:
+//! `replay` with `--export OUT.bvh` ([`BvhStream`]), with `--character C --export` (GLB/glTF through
+//! [`GltfStream`], BVH through [`CharacterBvhStream`]; the retarget frame by frame), with `--out` (the copy
+//! written from a pass per device, the truth and the spill: [`super::copy`]); `export` to BVH; `eval`
+//! ([`super::eval::take`]) and `eval --character`. What still reads the whole take into memory: takes with
+//! gloves (each glove is solved whole, then joined to the body: [`pipeline::join_hands`] maps every pose
+//! through the last segment's clock, so the join needs the whole suit first), FBX (written from a whole
+//! [`Bvh`]; `--character` FBX keeps the retargeted poses) and the retarget's quality meter (per-frame figures
+//! for its p95s).
 //!
 //! [`Bvh`]: crate::formats::bvh::Bvh
+//! [`GltfStream`]: crate::formats::gltf_export::GltfStream
+//! [`CharacterBvhStream`]: crate::formats::character_bvh::CharacterBvhStream
 
 use super::bvh_out::BvhStream;
 use super::character::{

@@ -1,9 +1,9 @@
 //! Replay: a take re-solved from its recorded raw bytes with the live decoder and solver, and what the replay
 //! takes from the take (the mid-stream calibration rule, the performer, the sample rate).
 //!
-//! Two ways through a take: [`resolve`] reads it whole ([`Take`]) and returns every pose (tests, `eval`,
-//! `--out`, takes with gloves, which are joined to the body once all are solved); [`SuitStream`] solves the
-//! suit's reads as [`crate::recording::visit_take`] hands them on, so `replay` and its BVH export run in
+//! Two ways through a take: [`resolve`] reads it whole ([`Take`]) and returns every pose (tests, FBX, takes
+//! with gloves, which are joined to the body once all are solved); [`SuitStream`] solves the suit's reads as
+//! [`crate::recording::visit_take`] hands them on, so the streamed commands (see [`super::commands`]) run in
 //! memory that does not grow with the take.
 
 use super::export::TimedPose;
