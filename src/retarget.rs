@@ -39,7 +39,7 @@ mod rig;
 
 pub use align::{facing_from_bind, facing_from_map};
 pub use ik_stage::{CharacterIk, IkSettings, IkStats};
-pub use quality::{metres_per_unit, MotionQuality, QualityMeter, QualityReport};
+pub use quality::{metres_per_unit, MakeSamples, MotionQuality, QualityMeter, QualityReport};
 pub use rig::{
     clamp_to_limits, limit_excess, LimitOrigin, LimitsInfo, Rig, Violations, LIMIT_TOLERANCE,
 };

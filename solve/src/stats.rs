@@ -26,3 +26,20 @@ impl Stats {
         }
     }
 }
+
+/// A set of samples waiting for its statistics: in memory (`Vec<f32>`), or elsewhere (e.g. on disk, for a
+/// take of any length) as long as [`Samples::stats`] is exactly [`Stats::of`] the samples pushed.
+pub trait Samples: Send + std::fmt::Debug {
+    fn push(&mut self, v: f32);
+    /// [`Stats::of`] the samples pushed so far.
+    fn stats(&self) -> Stats;
+}
+
+impl Samples for Vec<f32> {
+    fn push(&mut self, v: f32) {
+        Vec::push(self, v);
+    }
+    fn stats(&self) -> Stats {
+        Stats::of(self.clone())
+    }
+}

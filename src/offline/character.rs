@@ -148,7 +148,22 @@ pub fn retarget_streamed(
     let mut r = Retargeter::new(source, c, bm)
         .with_context(|| format!("preparing the retarget onto {}", c.name))?;
     let mut ik = CharacterIk::new(&r);
-    let mut meter = QualityMeter::new(&r, frames);
+    // The per-frame figures on disk, so the meter's memory does not grow with the take.
+    let mut failed = None;
+    let mut meter =
+        QualityMeter::with_samples(
+            &r,
+            &mut || match super::sorted_spill::SpilledSamples::new() {
+                Ok(s) => Box::new(s),
+                Err(e) => {
+                    failed.get_or_insert(e);
+                    Box::new(Vec::<f32>::new())
+                }
+            },
+        );
+    if let Some(e) = failed {
+        return Err(e.context("the retarget quality's temporary files"));
+    }
     let mut sink = match out {
         None => CharacterOut::None,
         Some((o, name)) => match crate::retarget::check_output(o)?.as_str() {

@@ -88,17 +88,17 @@ impl SortedSpill {
         Ok(())
     }
 
-    /// [`Stats::of`] the series' values, exactly; the series is empty after.
+    /// [`Stats::of`] the series' values so far, exactly.
     pub(super) fn stats(&mut self, series: usize) -> anyhow::Result<Stats> {
         self.out
             .flush()
             .context("writing the errors' temporary file")?;
-        let s = std::mem::take(&mut self.series[series]);
+        let s = &self.series[series];
         if s.len == 0 {
             return Ok(Stats::default());
         }
         let file = self.out.get_ref();
-        let mut rest = s.buf;
+        let mut rest = s.buf.clone();
         rest.sort_by(f32::total_cmp);
         // Each run's read buffer, its place in it, and where its next read starts.
         struct Run {
@@ -182,6 +182,53 @@ impl SortedSpill {
             mean: sum / s.len as f32,
             p95,
             max,
+        })
+    }
+}
+
+impl std::fmt::Debug for SortedSpill {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "SortedSpill({})", self.path.display())
+    }
+}
+
+/// One set of samples on disk, for [`crate::retarget::QualityMeter::with_samples`]. Should the temporary
+/// file fail, that is said once (a warning) and the set's figures are zero.
+#[derive(Debug)]
+pub(super) struct SpilledSamples {
+    spill: std::sync::Mutex<SortedSpill>,
+    failed: bool,
+}
+
+impl SpilledSamples {
+    pub(super) fn new() -> anyhow::Result<SpilledSamples> {
+        Ok(SpilledSamples {
+            spill: std::sync::Mutex::new(SortedSpill::new(1)?),
+            failed: false,
+        })
+    }
+}
+
+impl mocap_solve::stats::Samples for SpilledSamples {
+    fn push(&mut self, v: f32) {
+        if self.failed {
+            return;
+        }
+        let spill = self.spill.get_mut().unwrap_or_else(|e| e.into_inner());
+        if let Err(e) = spill.push(0, v) {
+            tracing::warn!("retarget quality figures lost: {e:#}");
+            self.failed = true;
+        }
+    }
+
+    fn stats(&self) -> Stats {
+        if self.failed {
+            return Stats::default();
+        }
+        let mut spill = self.spill.lock().unwrap_or_else(|e| e.into_inner());
+        spill.stats(0).unwrap_or_else(|e| {
+            tracing::warn!("retarget quality figures lost: {e:#}");
+            Stats::default()
         })
     }
 }

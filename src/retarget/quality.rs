@@ -23,7 +23,7 @@ use crate::formats::character::{Character, CharacterSource};
 use glam::{Mat4, Vec3};
 use mocap_solve::humanoid::{idx, BONES};
 use mocap_solve::skeleton::Pose;
-use mocap_solve::stats::Stats;
+use mocap_solve::stats::{Samples, Stats};
 use serde::Serialize;
 use std::fmt::Write as _;
 
@@ -188,13 +188,16 @@ impl QualityReport {
     }
 }
 
-#[derive(Debug, Clone, Default)]
+/// Makes the sets a meter's per-frame figures wait in (see [`QualityMeter::with_samples`]).
+pub type MakeSamples<'a> = dyn FnMut() -> Box<dyn Samples> + 'a;
+
+#[derive(Debug)]
 struct Acc {
-    skate: Vec<f32>,
-    skate_contact: Vec<f32>,
-    height: Vec<f32>,
-    feet: Vec<f32>,
-    hands: Vec<f32>,
+    skate: Box<dyn Samples>,
+    skate_contact: Box<dyn Samples>,
+    height: Box<dyn Samples>,
+    feet: Box<dyn Samples>,
+    hands: Box<dyn Samples>,
     violations: usize,
     checked: usize,
     worst: f32,
@@ -202,24 +205,27 @@ struct Acc {
 }
 
 impl Acc {
-    fn with_capacity(n: usize) -> Acc {
+    fn new(make: &mut MakeSamples<'_>) -> Acc {
         Acc {
-            skate: Vec::with_capacity(n),
-            skate_contact: Vec::with_capacity(n),
-            height: Vec::with_capacity(n),
-            feet: Vec::with_capacity(n),
-            hands: Vec::with_capacity(2 * n),
-            ..Acc::default()
+            skate: make(),
+            skate_contact: make(),
+            height: make(),
+            feet: make(),
+            hands: make(),
+            violations: 0,
+            checked: 0,
+            worst: 0.0,
+            worst_joint: None,
         }
     }
 
     fn report(&self, hands: bool) -> MotionQuality {
         MotionQuality {
-            foot_skate_mm_s: Stats::of(self.skate.clone()),
-            foot_skate_contact_mm_s: Stats::of(self.skate_contact.clone()),
-            contact_height_mm: Stats::of(self.height.clone()),
-            foot_error_rel: Stats::of(self.feet.clone()),
-            hand_error_rel: hands.then(|| Stats::of(self.hands.clone())),
+            foot_skate_mm_s: self.skate.stats(),
+            foot_skate_contact_mm_s: self.skate_contact.stats(),
+            contact_height_mm: self.height.stats(),
+            foot_error_rel: self.feet.stats(),
+            hand_error_rel: hands.then(|| self.hands.stats()),
             limit_violations: self.violations,
             joint_frames_checked: self.checked,
             worst_violation_deg: self.worst.to_degrees(),
@@ -243,7 +249,7 @@ fn horizontal(a: Vec3, b: Vec3) -> f32 {
 }
 
 /// Accumulates the quality figures of a retarget, frame by frame.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct QualityMeter {
     name: String,
     rig: Rig,
@@ -267,6 +273,12 @@ pub struct QualityMeter {
 impl QualityMeter {
     /// A meter for retargets by `r`; `frames` is a capacity hint.
     pub fn new(r: &Retargeter, frames: usize) -> QualityMeter {
+        QualityMeter::with_samples(r, &mut || Box::new(Vec::<f32>::with_capacity(frames)))
+    }
+
+    /// A meter whose per-frame figures wait for their statistics in the sets `make` makes (e.g. on disk,
+    /// so a take of any length is measured in the same memory).
+    pub fn with_samples(r: &Retargeter, make: &mut MakeSamples<'_>) -> QualityMeter {
         let c = r.character();
         let m = &r.map().bones;
         let mut fk = Vec::new();
@@ -302,8 +314,8 @@ impl QualityMeter {
             prev: [None; 2],
             src_prev: [None; 2],
             src_plant: [None; 2],
-            ours: Acc::with_capacity(frames),
-            src: Acc::with_capacity(frames),
+            ours: Acc::new(make),
+            src: Acc::new(make),
             fk,
             rig_pose: Pose::rest(c.len()),
         }
