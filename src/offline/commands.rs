@@ -9,9 +9,9 @@
 //! written from a pass per device, the truth and the spill: [`super::copy`]); `export` to BVH; `eval`
 //! ([`super::eval::take`]) and `eval --character`. What still reads the whole take into memory: takes with
 //! gloves (each glove is solved whole, then joined to the body: [`pipeline::join_hands`] maps every pose
-//! through the last segment's clock, so the join needs the whole suit first), FBX (written from a whole
-//! [`Bvh`]; `--character` FBX keeps the retargeted poses) and the retarget's quality meter (per-frame figures
-//! for its p95s).
+//! through the last segment's clock, so the join needs the whole suit first) and FBX (written from a whole
+//! [`Bvh`]; `--character` FBX keeps the retargeted poses). The retarget's quality figures wait on disk
+//! ([`super::sorted_spill`]) for their exact p95s.
 //!
 //! [`Bvh`]: crate::formats::bvh::Bvh
 //! [`GltfStream`]: crate::formats::gltf_export::GltfStream

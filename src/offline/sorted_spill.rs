@@ -1,8 +1,9 @@
-//! Per-sample errors set aside on disk, so the statistics of a take of any length ([`Stats::of`]: mean, p95,
-//! max) come out exactly as from the values in memory, in memory that does not grow with the take: each
-//! series' values gather in a small buffer, written sorted as a run when it fills; its statistics merge the
-//! runs in order (an external merge sort), so the mean is summed in the very order [`Stats::of`] sums it and
-//! the p95 is the same order statistic. A temporary file, removed when dropped.
+//! Per-sample figures (eval's errors, the retarget quality's figures) set aside on disk, so the statistics
+//! of a take of any length ([`Stats::of`]: mean, p95, max) come out exactly as from the values in memory, in
+//! memory that does not grow with the take: each series' values gather in a small buffer, written sorted as
+//! a run when it fills; its statistics merge the runs in order (an external merge sort), so the mean is
+//! summed in the very order [`Stats::of`] sums it and the p95 is the same order statistic. A temporary file,
+//! removed when dropped.
 
 use anyhow::Context;
 use mocap_solve::stats::Stats;
