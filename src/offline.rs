@@ -9,9 +9,11 @@
 pub mod bvh_out;
 pub mod character;
 pub mod commands;
+mod copy;
 pub mod eval;
 pub mod export;
 pub mod replay;
+mod sorted_spill;
 mod spill;
 pub mod synth;
 

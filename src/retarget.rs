@@ -39,7 +39,7 @@ mod rig;
 
 pub use align::{facing_from_bind, facing_from_map};
 pub use ik_stage::{CharacterIk, IkSettings, IkStats};
-pub use quality::{metres_per_unit, MotionQuality, QualityMeter, QualityReport};
+pub use quality::{metres_per_unit, MakeSamples, MotionQuality, QualityMeter, QualityReport};
 pub use rig::{
     clamp_to_limits, limit_excess, LimitOrigin, LimitsInfo, Rig, Violations, LIMIT_TOLERANCE,
 };
@@ -397,30 +397,38 @@ pub fn retarget_clip(
     mut out: impl FnMut(CharacterPose),
 ) {
     for (root, local, feet) in frames {
-        let mut pose = CharacterPose {
-            local: Vec::new(),
-            translated_joint: 0,
-            translation: Vec3::ZERO,
-        };
-        let input = RetargetInput {
-            root,
-            local: &local,
-            feet,
-            dt,
-        };
-        r.step(
-            &input,
-            &mut pose,
-            match ik.as_mut() {
-                Some(s) => Some(&mut **s),
-                None => None,
-            },
-        );
-        if let Some(m) = meter.as_mut() {
-            m.push(r, &input, &pose);
-        }
-        out(pose);
+        let stage = ik.as_mut().map(|s| &mut **s as &mut dyn IkStage);
+        let m = meter.as_deref_mut();
+        out(retarget_frame(r, root, &local, feet, dt, stage, m));
     }
+}
+
+/// One frame of [`retarget_clip`] (for a clip whose frames come one at a time, e.g. streamed from a take).
+pub fn retarget_frame<'s>(
+    r: &mut Retargeter,
+    root: Vec3,
+    local: &[Quat; 55],
+    feet: Option<u8>,
+    dt: f32,
+    ik: Option<&mut (dyn IkStage + 's)>,
+    meter: Option<&mut QualityMeter>,
+) -> CharacterPose {
+    let mut pose = CharacterPose {
+        local: Vec::new(),
+        translated_joint: 0,
+        translation: Vec3::ZERO,
+    };
+    let input = RetargetInput {
+        root,
+        local,
+        feet,
+        dt,
+    };
+    r.step(&input, &mut pose, ik.map(|s| s as &mut dyn IkStage));
+    if let Some(m) = meter {
+        m.push(r, &input, &pose);
+    }
+    pose
 }
 
 /// Checks that `out` names a character take format (.glb, .gltf, .bvh or .fbx); returns the extension.

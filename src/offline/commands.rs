@@ -1,23 +1,33 @@
-//! `replay` and `export`: what they read, which path they take, what they print.
+//! `replay`, `export` and `eval`: what they read, which path they take, what they print.
 //!
-//! Both stream where they can: the take is read record by record ([`crate::recording::visit_take`]) and the
-//! BVH written frame by frame ([`BvhStream`]), in two passes (the timeline is planned from the poses' times,
-//! then the frames are written), so memory does not grow with the take. `export` reads the recorded poses
-//! twice from the take; a re-solve sets its poses aside in a temporary file ([`Spill`]) between the passes.
-//! What still reads the whole take into memory: `--out` (a copy of the take), `--character`, FBX (written
-//! from a whole [`Bvh`]) and takes with gloves (each glove is solved whole, then joined to the body).
+//! They stream where they can: the take is read record by record ([`crate::recording::visit_take`]) and the
+//! output written frame by frame, in two passes (the timeline is planned from the poses' times, then the
+//! frames are written), so memory does not grow with the take. `export` reads the recorded poses twice from
+//! the take; a re-solve sets its poses aside in a temporary file ([`Spill`]) between the passes. Streamed:
+//! `replay` with `--export OUT.bvh` ([`BvhStream`]), with `--character C --export` (GLB/glTF through
+//! [`GltfStream`], BVH through [`CharacterBvhStream`]; the retarget frame by frame), with `--out` (the copy
+//! written from a pass per device, the truth and the spill: [`super::copy`]); `export` to BVH; `eval`
+//! ([`super::eval::take`]) and `eval --character`. What still reads the whole take into memory: takes with
+//! gloves (each glove is solved whole, then joined to the body: [`pipeline::join_hands`] maps every pose
+//! through the last segment's clock, so the join needs the whole suit first) and FBX (written from a whole
+//! [`Bvh`]; `--character` FBX keeps the retargeted poses). The retarget's quality figures wait on disk
+//! ([`super::sorted_spill`]) for their exact p95s.
 //!
 //! [`Bvh`]: crate::formats::bvh::Bvh
+//! [`GltfStream`]: crate::formats::gltf_export::GltfStream
+//! [`CharacterBvhStream`]: crate::formats::character_bvh::CharacterBvhStream
 
 use super::bvh_out::BvhStream;
-use super::character::{load_character, retarget_and_write};
+use super::character::{
+    load_character, retarget_and_write, retarget_streamed, LoadedCharacter, StreamedFrames,
+};
 use super::export::{self, BvhLayout, PlanBuilder, Resampler, TimedPose};
 use super::replay::{
     load_calibration, rate_of, recorded_rate, resolve, resolve_with, solver_config, stream_suit,
     take_frames, timed_poses, StoredCalibration, TakeHead,
 };
 use super::spill::Spill;
-use crate::recording::{self, Take, TakeMessage, TakeVisitor, TakeWriter, Topic};
+use crate::recording::{self, Take, TakeMessage, TakeVisitor, Topic};
 use anyhow::{bail, Context};
 use mocap_solve::pipeline;
 use mocap_solve::skeleton::Skeleton;
@@ -59,13 +69,11 @@ pub fn replay(path: &Path, req: ReplayRequest<'_>) -> anyhow::Result<()> {
         _ => None,
     };
     let head = TakeHead::read(path)?;
-    let streams = req.out.is_none()
-        && loaded.is_none()
-        && format.is_none_or(|f| f == "bvh")
+    let streams = (loaded.is_some() || format.is_none_or(|f| f == "bvh"))
         && pipeline::glove_devices(&head.take).is_empty();
     if streams {
         head.warn(path);
-        return replay_streamed(path, &head, calibration, req.export);
+        return replay_streamed(path, &head, calibration, &req, loaded.as_ref());
     }
     let take = Take::open(path)?;
     let r = resolve_with(&take, calibration).with_context(|| format!("{}", path.display()))?;
@@ -90,7 +98,7 @@ pub fn replay(path: &Path, req: ReplayRequest<'_>) -> anyhow::Result<()> {
         write_poses(skel, &timed_poses(&r), rate, e)?;
     }
     if let Some(o) = req.out {
-        copy_with_poses(&take, &r, o)?;
+        super::copy::copy_with_poses(&take, &r, o)?;
         eprintln!("wrote {}", o.display());
     }
     Ok(())
@@ -121,26 +129,108 @@ fn print_replayed(
     Ok(())
 }
 
-/// `replay` of a suit-only take, streamed (see the module docs).
+/// `replay` of a suit-only take, streamed (see the module docs): with `character`, the export is written
+/// on it.
 fn replay_streamed(
     path: &Path,
     head: &TakeHead,
     calibration: StoredCalibration,
-    export: Option<&Path>,
+    req: &ReplayRequest<'_>,
+    character: Option<&LoadedCharacter>,
 ) -> anyhow::Result<()> {
-    let (summary, solved) = solve_streamed(path, head, calibration, export.is_some())?;
+    let export = req.export;
+    let keep = export.is_some() || req.out.is_some();
+    let (summary, mut solved) = solve_streamed(path, head, calibration, keep)?;
     print_replayed(
         path,
         summary.poses,
         &summary.driver,
         summary.calibration.as_ref().map(|c| c.source.as_str()),
     )?;
-    if let (Some(e), Some((plan, mut spill))) = (export, solved) {
+    if let (Some(e), Some((plan, spill))) = (export, solved.as_mut()) {
         let skel = summary.skeleton.as_ref().context("no skeleton")?;
         let rate = rate_of(summary.descriptor.as_ref());
-        write_bvh_streamed(skel, &plan, rate, e, &mut |each| spill.read(each))?;
+        if let Some(loaded) = character {
+            let name = path
+                .file_stem()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            retarget_spilled(skel, plan, spill, rate, loaded, Some((e, &name)), false)?;
+        } else {
+            write_bvh_streamed(skel, plan, rate, e, &mut |each| spill.read(each))?;
+        }
+    }
+    if let (Some(o), Some((_, spill))) = (req.out, solved.as_mut()) {
+        super::copy::copy_streamed(path, head, &summary, spill, o)?;
+        eprintln!("wrote {}", o.display());
     }
     Ok(())
+}
+
+/// The frames of a planned re-solve set aside in `spill`, in order, to `each`.
+fn spilled_frames(
+    plan: &export::Plan,
+    spill: &mut Spill,
+    each: &mut dyn FnMut(&TimedPose) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let mut resampler = Resampler::new(plan);
+    let mut out = |f: &TimedPose, _| each(f);
+    spill.read(&mut |p| resampler.push(p, &mut out))?;
+    resampler.finish(&mut out)?;
+    Ok(())
+}
+
+/// A re-solve set aside in `spill` retargeted onto a character frame by frame ([`retarget_streamed`]):
+/// a first pass over the frames says whether the suit reported foot switches, the second retargets them.
+fn retarget_spilled(
+    skel: &Skeleton,
+    plan: &PlanBuilder,
+    spill: &mut Spill,
+    rate: f64,
+    loaded: &LoadedCharacter,
+    out: Option<(&Path, &str)>,
+    json: bool,
+) -> anyhow::Result<crate::retarget::QualityReport> {
+    let plan = plan.finish(rate)?;
+    let mut feet = false;
+    spilled_frames(&plan, spill, &mut |f| {
+        feet |= f.feet != 0;
+        Ok(())
+    })?;
+    let input = StreamedFrames {
+        frames: plan.frames(),
+        frame_time: 1.0 / rate,
+        feet,
+        each: &mut |each| spilled_frames(&plan, spill, each),
+    };
+    retarget_streamed(skel, input, loaded, out, json)
+}
+
+/// `eval --character` of a suit-only take, streamed: the re-solve set aside, then retargeted frame by frame;
+/// `None` for a take with gloves (joined to the body whole: see [`super::character::eval_character`]).
+pub fn eval_character_streamed(
+    path: &Path,
+    loaded: &LoadedCharacter,
+    json: bool,
+) -> anyhow::Result<Option<()>> {
+    let head = TakeHead::read(path)?;
+    if !pipeline::glove_devices(&head.take).is_empty() {
+        return Ok(None);
+    }
+    head.warn(path);
+    let (summary, kept) = solve_streamed(path, &head, StoredCalibration::default(), true)?;
+    let Some((plan, mut spill)) = kept.filter(|(_, s)| !s.is_empty()) else {
+        bail!("{}: no poses to retarget", path.display());
+    };
+    let skel = summary.skeleton.as_ref().context("no skeleton")?;
+    let rate = rate_of(summary.descriptor.as_ref());
+    let quality = retarget_spilled(skel, &plan, &mut spill, rate, loaded, None, json)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&quality)?);
+    } else {
+        print!("{}", quality.to_text());
+    }
+    Ok(Some(()))
 }
 
 /// A streamed re-solve's poses, set aside, and their timeline being planned.
@@ -148,7 +238,7 @@ type Kept = (PlanBuilder, Spill);
 
 /// Re-solves the suit of a take streamed; with `keep`, its poses go to a spill file and its timeline is
 /// planned.
-fn solve_streamed(
+pub(super) fn solve_streamed(
     path: &Path,
     head: &TakeHead,
     calibration: StoredCalibration,
@@ -229,55 +319,8 @@ pub fn write_poses(
     })
 }
 
-/// Writes a copy of a take with re-solved poses, calibration and skeleton.
-fn copy_with_poses(take: &Take, r: &pipeline::Replayed, out: &Path) -> anyhow::Result<()> {
-    let mut w = TakeWriter::create(out)?;
-    if let Some(m) = &take.meta {
-        w.write_json(recording::TOPIC_META, 0, m)?;
-    }
-    for dev in &take.devices {
-        let ch = w.add_device(&dev.name, &dev.driver, &dev.port)?;
-        for d in &dev.descriptors {
-            w.write_descriptor(&ch, 0, d)?;
-        }
-        for (t, b) in &dev.raw {
-            w.write_raw(&ch, *t, b)?;
-        }
-    }
-    if let Some(c) = &r.calibration {
-        w.write_json(recording::TOPIC_CALIBRATION, 0, &c.to_json())?;
-    }
-    if let Some(s) = &r.skeleton {
-        w.write_json(recording::TOPIC_SKELETON, 0, &crate::skeleton_json(s))?;
-    }
-    for t in &take.truth {
-        w.write_pose(
-            recording::TOPIC_POSE_TRUTH,
-            0,
-            t.seq,
-            t.t_us,
-            t.flags,
-            t.root,
-            &t.rotations,
-        )?;
-    }
-    for (p, &host_ns) in r.poses.iter().zip(&r.host_ns) {
-        w.write_pose(
-            recording::TOPIC_POSE_SOLVED,
-            host_ns,
-            p.seq,
-            p.t_us,
-            p.flags,
-            p.root,
-            &p.local,
-        )?;
-    }
-    w.finish()?;
-    Ok(())
-}
-
 /// The recorded poses of a take, streamed from the file to `each` in order.
-fn recorded_poses(
+pub(super) fn recorded_poses(
     path: &Path,
     each: &mut dyn FnMut(TimedPose) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
@@ -392,8 +435,12 @@ pub fn export_take(path: &Path, out: &Path) -> anyhow::Result<()> {
     write_poses(&skel, &poses, rate, out)
 }
 
-/// `mocapd eval TAKE`: the solved poses (recorded, or re-solved) against the take's ground truth.
+/// `mocapd eval TAKE`: the solved poses (recorded, or re-solved) against the take's ground truth; streamed
+/// for a suit-only take ([`super::eval::take`]).
 pub fn eval_take(path: &Path, json: bool) -> anyhow::Result<()> {
+    if let Some(report) = super::eval::take::eval_streamed(path)? {
+        return print_eval(&report, json);
+    }
     let take = Take::open(path)?;
     if take.truth.is_empty() {
         bail!(
@@ -418,8 +465,12 @@ pub fn eval_take(path: &Path, json: bool) -> anyhow::Result<()> {
         poses.iter().map(|p| (p.seq, p.root, p.local)).collect();
     let mut report = super::eval::evaluate(&solved, &take.truth, &layout, from);
     report.hands = super::eval::evaluate_hands(&take.hand_truth, &r.gloves);
+    print_eval(&report, json)
+}
+
+fn print_eval(report: &super::eval::EvalReport, json: bool) -> anyhow::Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        println!("{}", serde_json::to_string_pretty(report)?);
     } else {
         print!("{}", report.to_text());
     }
