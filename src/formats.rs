@@ -10,3 +10,4 @@ pub mod foxglove;
 pub mod gltf_export;
 pub mod leap;
 pub mod outfile;
+pub mod scratch;

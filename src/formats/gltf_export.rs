@@ -11,6 +11,7 @@
 
 use crate::formats::character::CharacterPose;
 use crate::formats::character::{base64_encode, Character, CharacterSource, Trs};
+use crate::formats::scratch::Scratch;
 use anyhow::{bail, Context};
 use glam::{Mat4, Quat};
 use serde_json::{json, Value};
@@ -162,22 +163,13 @@ pub struct GltfStream {
     out: Box<dyn Store>,
     /// `.gltf`: the buffer before it is encoded (a temporary file, removed when done).
     bin: Option<Box<dyn Store>>,
-    temp: Option<TempFile>,
+    temp: Option<Scratch>,
     /// Time, one rotation per joint, the translation.
     channels: Vec<ChannelBuf>,
     prev: Vec<Quat>,
     translated: usize,
     pushed: usize,
     bytes: u64,
-}
-
-/// A temporary file removed when dropped.
-struct TempFile(std::path::PathBuf);
-
-impl Drop for TempFile {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
-    }
 }
 
 impl GltfStream {
@@ -201,18 +193,8 @@ impl GltfStream {
         let (bin, temp) = if glb {
             (None, None)
         } else {
-            static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-            let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            let path = std::env::temp_dir()
-                .join(format!("mocapd-gltf-bin-{}-{n}.bin", std::process::id()));
-            let t = std::fs::OpenOptions::new()
-                .read(true)
-                .write(true)
-                .create(true)
-                .truncate(true)
-                .open(&path)
-                .with_context(|| format!("creating {}", path.display()))?;
-            (Some(Box::new(t) as Box<dyn Store>), Some(TempFile(path)))
+            let (t, scratch) = Scratch::create("gltf-bin")?;
+            (Some(Box::new(t) as Box<dyn Store>), Some(scratch))
         };
         let mut s = GltfStream::new(c, frames, frame_time, name, Box::new(f), bin)?;
         s.temp = temp;

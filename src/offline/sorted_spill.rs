@@ -5,6 +5,7 @@
 //! summed in the very order [`Stats::of`] sums it and the p95 is the same order statistic. A temporary file,
 //! removed when dropped.
 
+use crate::formats::scratch::Scratch;
 use anyhow::Context;
 use mocap_solve::stats::Stats;
 use std::cmp::Reverse;
@@ -12,7 +13,6 @@ use std::collections::BinaryHeap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::os::unix::fs::FileExt;
-use std::path::PathBuf;
 
 /// Values a series holds in memory before it writes them as a sorted run.
 const RUN: usize = 8192;
@@ -45,31 +45,22 @@ struct Series {
 
 /// Series of values on disk (see the module docs).
 pub(super) struct SortedSpill {
-    path: PathBuf,
     out: BufWriter<File>,
     at: u64,
     series: Vec<Series>,
+    /// Last: the file is removed after its handle is closed.
+    scratch: Scratch,
 }
 
 impl SortedSpill {
     /// `n` empty series in a new temporary file.
     pub(super) fn new(n: usize) -> anyhow::Result<SortedSpill> {
-        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-        let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let path =
-            std::env::temp_dir().join(format!("mocapd-errors-{}-{k}.bin", std::process::id()));
-        let f = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(&path)
-            .with_context(|| format!("creating {}", path.display()))?;
+        let (f, scratch) = Scratch::create("errors")?;
         Ok(SortedSpill {
-            path,
             out: BufWriter::with_capacity(1 << 16, f),
             at: 0,
             series: (0..n).map(|_| Series::default()).collect(),
+            scratch,
         })
     }
 
@@ -189,7 +180,7 @@ impl SortedSpill {
 
 impl std::fmt::Debug for SortedSpill {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "SortedSpill({})", self.path.display())
+        write!(f, "SortedSpill({})", self.scratch.path().display())
     }
 }
 
@@ -231,12 +222,6 @@ impl mocap_solve::stats::Samples for SpilledSamples {
             tracing::warn!("retarget quality figures lost: {e:#}");
             Stats::default()
         })
-    }
-}
-
-impl Drop for SortedSpill {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
     }
 }
 

@@ -4,46 +4,37 @@
 //! foot-switch check, reads it again). A temporary file of fixed-size records, removed when dropped.
 
 use super::export::TimedPose;
+use crate::formats::scratch::Scratch;
 use anyhow::Context;
 use glam::{Quat, Vec3};
 use mocap_solve::solver::BONES;
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
-use std::path::PathBuf;
 
 /// seq, t_us, host_ns (0: none), flags, feet, root, rotations.
 const RECORD: usize = 8 + 8 + 8 + 4 + 1 + 12 + BONES * 16;
 
 /// A temporary file of poses (see the module docs).
 pub(super) struct Spill {
-    path: PathBuf,
     out: Option<BufWriter<File>>,
     /// The file once written (it can be read again and again).
     file: Option<File>,
     len: u64,
     buf: Vec<u8>,
+    /// Last: the file is removed after its handles are closed.
+    _scratch: Scratch,
 }
 
 impl Spill {
     /// A new, empty spill file in the system's temporary folder.
     pub(super) fn new() -> anyhow::Result<Spill> {
-        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let path =
-            std::env::temp_dir().join(format!("mocapd-poses-{}-{n}.bin", std::process::id()));
-        let f = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(&path)
-            .with_context(|| format!("creating {}", path.display()))?;
+        let (f, scratch) = Scratch::create("poses")?;
         Ok(Spill {
-            path,
             out: Some(BufWriter::with_capacity(1 << 20, f)),
             file: None,
             len: 0,
             buf: Vec::with_capacity(RECORD),
+            _scratch: scratch,
         })
     }
 
@@ -140,13 +131,5 @@ impl SpillCursor<'_> {
             root: Vec3::new(f32_at(&rec, 29), f32_at(&rec, 33), f32_at(&rec, 37)),
             local,
         }))
-    }
-}
-
-impl Drop for Spill {
-    fn drop(&mut self) {
-        self.out = None;
-        self.file = None;
-        let _ = std::fs::remove_file(&self.path);
     }
 }
