@@ -12,6 +12,7 @@ pub mod commands;
 mod copy;
 pub mod eval;
 pub mod export;
+mod glove_stream;
 pub mod replay;
 mod sorted_spill;
 mod spill;

@@ -7,9 +7,12 @@
 //! `replay` with `--export OUT.bvh` ([`BvhStream`]), with `--character C --export` (GLB/glTF through
 //! [`GltfStream`], BVH through [`CharacterBvhStream`]; the retarget frame by frame), with `--out` (the copy
 //! written from a pass per device, the truth and the spill: [`super::copy`]); `export` to BVH; `eval`
-//! ([`super::eval::take`]) and `eval --character`. What still reads the whole take into memory: takes with
-//! gloves (each glove is solved whole, then joined to the body: [`pipeline::join_hands`] maps every pose
-//! through the last segment's clock, so the join needs the whole suit first) and FBX (written from a whole
+//! ([`super::eval::take`]) and `eval --character`; `replay` and `replay --export OUT.bvh` of a take with
+//! gloves (the suit, then the gloves, solved into temporary files, the hands joined as the frames are
+//! written on the suit's final clock, as [`pipeline::join_hands`] joins them: [`super::glove_stream`]).
+//! What still reads the whole take into memory: the other commands on takes with gloves (each glove is
+//! solved whole, then joined to the body: [`pipeline::join_hands`] maps every pose through the last
+//! segment's clock, so the join needs the whole suit first) and FBX (written from a whole
 //! [`Bvh`]; `--character` FBX keeps the retargeted poses). The retarget's quality figures wait on disk
 //! ([`super::sorted_spill`]) for their exact p95s.
 //!
@@ -74,6 +77,10 @@ pub fn replay(path: &Path, req: ReplayRequest<'_>) -> anyhow::Result<()> {
     if streams {
         head.warn(path);
         return replay_streamed(path, &head, calibration, &req, loaded.as_ref());
+    }
+    if loaded.is_none() && req.out.is_none() && format.is_none_or(|f| f == "bvh") {
+        head.warn(path);
+        return replay_gloves_streamed(path, &head, calibration, req.export);
     }
     let take = Take::open(path)?;
     let r = resolve_with(&take, calibration).with_context(|| format!("{}", path.display()))?;
@@ -163,6 +170,40 @@ fn replay_streamed(
     if let (Some(o), Some((_, spill))) = (req.out, solved.as_mut()) {
         super::copy::copy_streamed(path, head, &summary, spill, o)?;
         eprintln!("wrote {}", o.display());
+    }
+    Ok(())
+}
+
+/// `replay` (with `--export OUT.bvh` or none) of a take with gloves, streamed: the suit, then the gloves,
+/// solved into temporary files; the hands are joined to the body on the suit's final clock as the frames are
+/// written (see [`super::glove_stream`]).
+fn replay_gloves_streamed(
+    path: &Path,
+    head: &TakeHead,
+    calibration: StoredCalibration,
+    export: Option<&Path>,
+) -> anyhow::Result<()> {
+    let cfg = solver_config(&head.take, calibration.clone());
+    let (summary, mut solved) = solve_streamed(path, head, calibration, export.is_some())?;
+    let mut hands =
+        super::glove_stream::stream_gloves(path, pipeline::glove_devices(&head.take), &cfg)
+            .with_context(|| format!("{}", path.display()))?;
+    print_replayed(
+        path,
+        summary.poses,
+        &summary.driver,
+        summary.calibration.as_ref().map(|c| c.source.as_str()),
+    )?;
+    if let (Some(e), Some((plan, spill))) = (export, solved.as_mut()) {
+        let skel = summary.skeleton.as_ref().context("no skeleton")?;
+        let rate = rate_of(summary.descriptor.as_ref());
+        let clock = summary.clock;
+        write_bvh_streamed(skel, plan, rate, e, &mut |each| {
+            spill.read(&mut |mut p| {
+                hands.join(&clock, &mut p)?;
+                each(p)
+            })
+        })?;
     }
     Ok(())
 }

@@ -1,10 +1,10 @@
 //! Replay: a take re-solved from its recorded raw bytes with the live decoder and solver, and what the replay
 //! takes from the take (the mid-stream calibration rule, the performer, the sample rate).
 //!
-//! Two ways through a take: [`resolve`] reads it whole ([`Take`]) and returns every pose (tests, FBX, takes
-//! with gloves, which are joined to the body once all are solved); [`SuitStream`] solves the suit's reads as
-//! [`crate::recording::visit_take`] hands them on, so the streamed commands (see [`super::commands`]) run in
-//! memory that does not grow with the take.
+//! Two ways through a take: [`resolve`] reads it whole ([`Take`]) and returns every pose (tests, FBX, most
+//! commands on takes with gloves, which are joined to the body once all are solved); [`SuitStream`] solves
+//! the suit's reads as [`crate::recording::visit_take`] hands them on, so the streamed commands (see
+//! [`super::commands`]) run in memory that does not grow with the take.
 
 use super::export::TimedPose;
 use crate::recording::{Take, TakeMessage, TakeVisitor, Topic};
@@ -338,6 +338,8 @@ pub struct SuitSummary {
     pub calibration: Option<Calibration>,
     pub skeleton: Option<mocap_solve::skeleton::Skeleton>,
     pub driver: mocap_drivers::DriverStats,
+    /// The suit's clock on the host's at the end of the take (what [`pipeline::join_hands`] maps poses with).
+    pub clock: HostClock,
 }
 
 impl SuitStream {
@@ -428,6 +430,7 @@ impl SuitStream {
             calibration: self.pipe.solver().and_then(|s| s.calibration().cloned()),
             skeleton: self.pipe.solver().map(|s| s.skeleton().clone()),
             driver: *self.driver.stats(),
+            clock: self.clock,
         })
     }
 }

@@ -6,7 +6,7 @@
 //! frames, an evaluation of every sample after the clip's start.
 
 use mocapd::formats::bvh::Bvh;
-use mocapd::offline::synth::{write_long_take, LongTake, SynthOptions};
+use mocapd::offline::synth::{write_long_take, GloveSynth, LongTake, SynthOptions};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -122,6 +122,22 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
     let clip = Bvh::from_path(Path::new(CLIP)).unwrap();
     let opts = SynthOptions::default();
     let rate = opts.rate_hz as f64;
+    let hand = |f: &str| {
+        mocapd::formats::leap::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("tests/data/motion/hand")
+                .join(f),
+        )
+        .unwrap()
+    };
+    let glove_opts = SynthOptions {
+        gloves: Some(GloveSynth {
+            left: Some(hand("leap_grab.json")),
+            right: Some(hand("leap_HandSplay-110fps.json")),
+            ..GloveSynth::new(mocap_drivers::GloveModel::OpenGloves)
+        }),
+        ..opts.clone()
+    };
     let what = [
         "replay",
         "replay --export",
@@ -130,6 +146,8 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
         "replay --character --export OUT.bvh",
         "eval",
         "replay --out COPY",
+        "replay (gloves)",
+        "replay --export (gloves)",
     ];
     let mut peaks: Vec<(f64, Vec<u64>)> = Vec::new();
     for secs in [10.0, 600.0] {
@@ -143,6 +161,17 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
         ] {
             write_long_take(&clip, "walk", &opts, secs, LongTake { solved, truth }, path).unwrap();
         }
+        let gloved = dir.join(format!("gloves-{secs}.mcap"));
+        write_long_take(
+            &clip,
+            "walk",
+            &glove_opts,
+            secs,
+            LongTake::default(),
+            &gloved,
+        )
+        .unwrap();
+        let gloved_bvh = dir.join(format!("gloves-{secs}.bvh"));
         let replayed = dir.join(format!("replayed-{secs}.bvh"));
         let exported = dir.join(format!("exported-{secs}.bvh"));
         let glb = dir.join(format!("character-{secs}.glb"));
@@ -150,7 +179,7 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
         let copy = dir.join(format!("copy-{secs}.mcap"));
         let copied = dir.join(format!("copied-{secs}.bvh"));
         let c = CHARACTER.as_ref();
-        let cases: [Vec<&std::ffi::OsStr>; 7] = [
+        let cases: [Vec<&std::ffi::OsStr>; 9] = [
             vec!["replay".as_ref(), raw.as_os_str()],
             vec![
                 "replay".as_ref(),
@@ -186,6 +215,13 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
                 raw.as_os_str(),
                 "--out".as_ref(),
                 copy.as_os_str(),
+            ],
+            vec!["replay".as_ref(), gloved.as_os_str()],
+            vec![
+                "replay".as_ref(),
+                gloved.as_os_str(),
+                "--export".as_ref(),
+                gloved_bvh.as_os_str(),
             ],
         ];
         let mut texts = Vec::new();
@@ -247,9 +283,40 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
             std::fs::read(&copied).unwrap(),
             "{secs} s take: the copy's poses export to other frames"
         );
+        // The glove take: its real length, and both hands' fingers moving in the frames.
+        assert!(texts[7].contains(" poses from "), "{}", texts[7]);
+        let g = Bvh::from_path(&gloved_bvh).unwrap();
+        let n = g.num_frames();
+        assert!(
+            n as f64 <= secs * rate && n as f64 >= (secs - hold - 6.0) * rate,
+            "{secs} s glove take: {n} frames"
+        );
+        for name in ["LeftIndexProximal", "RightIndexProximal"] {
+            let j = g
+                .joints
+                .iter()
+                .position(|j| j.name == name)
+                .unwrap_or_else(|| panic!("no joint {name}"));
+            let first = g.local_rotation(0, j);
+            assert!(
+                (0..n).any(|f| g.local_rotation(f, j).angle_between(first) > 0.2),
+                "{secs} s glove take: {name} never moves"
+            );
+        }
+        drop(g);
         peaks.push((secs, peak));
         for f in [
-            &raw, &solved, &truth, &replayed, &exported, &glb, &char_bvh, &copy, &copied,
+            &raw,
+            &solved,
+            &truth,
+            &replayed,
+            &exported,
+            &glb,
+            &char_bvh,
+            &copy,
+            &copied,
+            &gloved,
+            &gloved_bvh,
         ] {
             let _ = std::fs::remove_file(f);
         }

@@ -1,6 +1,6 @@
 //! Takes of any length for benchmarks and memory tests: a clip synthesized once, its samples looped (seq,
 //! suit clock and host times running on) and written through the take writer as they are made, so a
-//! one-hour take costs the memory of one clip.
+//! one-hour take costs the memory of one clip. Gloves, when asked for, loop their reads on the same period.
 
 use super::{synthesize, SynthOptions};
 use crate::recording::{self, TakeWriter};
@@ -32,7 +32,6 @@ pub fn write_long_take(
     path: &Path,
 ) -> anyhow::Result<u64> {
     let s = synthesize(clip, name, opts)?;
-    anyhow::ensure!(s.gloves.is_empty(), "long takes have no gloves");
     // The boot (everything before the first sample) as recorded, then the samples, decoded.
     let mut head: Vec<(u64, Vec<u8>)> = Vec::new();
     let mut samples: Vec<Sample> = Vec::new();
@@ -70,6 +69,39 @@ pub fn write_long_take(
                  "clip_start_seq": s.clip_start }),
     )?;
     w.write_descriptor(&dev, rx0, &descriptor_json(&s.descriptor))?;
+    // Gloves: their reads as synthesized up to the end of the clip's first loop, then those from the loop's
+    // start on, again and again, each time one loop later.
+    let loop_start_ns = rx0 + loop_from as u64 * period_us * 1000 + 300_000;
+    let loop_ns = (samples.len() - loop_from).max(1) as u64 * period_us * 1000;
+    let mut gloves = Vec::new();
+    for g in &s.gloves {
+        let d = w.add_device(&g.device, g.model.as_str(), "synth")?;
+        w.write_descriptor(&d, rx0, &super::glove_descriptor_json(g))?;
+        let from = g.chunks.partition_point(|c| c.0 < loop_start_ns);
+        let end = g.chunks.partition_point(|c| c.0 < loop_start_ns + loop_ns);
+        gloves.push((d, &g.chunks, from, end, 0usize, 0u64));
+    }
+    let mut write_gloves = |w: &mut TakeWriter, until: u64| -> anyhow::Result<()> {
+        for (d, chunks, from, end, next, lap) in gloves.iter_mut() {
+            loop {
+                if *next >= *end {
+                    if *from >= *end {
+                        break;
+                    }
+                    *next = *from;
+                    *lap += 1;
+                }
+                let (t, b) = &chunks[*next];
+                let at = t + *lap * loop_ns;
+                if at > until {
+                    break;
+                }
+                w.write_raw(d, at, b)?;
+                *next += 1;
+            }
+        }
+        Ok(())
+    };
     let mut suit = what.solved.then(|| {
         let cfg = mocap_solve::solver::SolverConfig::default();
         super::super::replay::SuitStream::new(cfg)
@@ -94,6 +126,7 @@ pub fn write_long_take(
         let t_us = t0_us + k * period_us;
         x.t_us = (t_us & 0xFFFF_FFFF) as u32;
         let rx = rx0 + k * period_us * 1000 + 300_000;
+        write_gloves(&mut w, rx)?;
         if what.truth {
             let t = &s.truth[src];
             w.write_pose(

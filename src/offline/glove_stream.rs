@@ -1,0 +1,360 @@
+//! The gloves of a take solved as [`crate::recording::visit_take`] hands their reads on, each solved hand set
+//! aside in a temporary file, then joined to the streamed body poses as [`pipeline::join_hands`] joins them
+//! (each pose gets the newest hand sample received at or before its host time on the suit's final clock).
+
+use super::export::TimedPose;
+use super::replay::SUIT_DEVICE;
+use crate::recording::{TakeMessage, TakeVisitor, Topic};
+use anyhow::Context;
+use glam::Quat;
+use mocap_drivers::{GloveDriver, GloveError, GloveEvent, Hand, Transport, TransportError};
+use mocap_solve::hand::finger_bone;
+use mocap_solve::pipeline::{self, GloveDevice, GlovePipeline, HostClock};
+use mocap_solve::solver::{SolverConfig, BONES};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::os::unix::fs::FileExt;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// Finger bones a hand's angles write (five fingers, three segments).
+const FINGER_BONES: usize = 15;
+/// One solved hand in a [`HandSpill`]: receive time, then the finger bones' local rotations.
+const RECORD: usize = 8 + FINGER_BONES * 16;
+/// Records read from a [`HandSpill`] at a time.
+const BLOCK: u64 = 512;
+
+/// The reads of one device handed to its driver one at a time (shared with the boxed driver).
+#[derive(Default)]
+struct Feed {
+    data: Vec<u8>,
+    offset: usize,
+    rx_ns: u64,
+    done: bool,
+}
+
+#[derive(Clone, Default)]
+struct FeedTransport(Arc<Mutex<Feed>>);
+
+impl Transport for FeedTransport {
+    fn read(&mut self, buf: &mut [u8], _timeout: Duration) -> Result<usize, TransportError> {
+        let mut f = self.0.lock().map_err(|_| TransportError::Disconnected)?;
+        if f.offset >= f.data.len() {
+            return if f.done {
+                Err(TransportError::Disconnected)
+            } else {
+                Ok(0)
+            };
+        }
+        let n = (f.data.len() - f.offset).min(buf.len());
+        buf[..n].copy_from_slice(&f.data[f.offset..f.offset + n]);
+        f.offset += n;
+        Ok(n)
+    }
+
+    fn write(&mut self, _data: &[u8]) -> Result<(), TransportError> {
+        Ok(())
+    }
+
+    fn rx_time_ns(&self) -> Option<u64> {
+        self.0.lock().ok().map(|f| f.rx_ns)
+    }
+}
+
+/// One glove's hands solved so far, in a temporary file (removed when dropped).
+pub(super) struct HandSpill {
+    hand: Hand,
+    path: std::path::PathBuf,
+    out: Option<BufWriter<File>>,
+    file: Option<File>,
+    len: u64,
+    /// The block last read: its first record's index and its bytes.
+    block: (u64, Vec<u8>),
+    /// Records at or before the last looked-up host time, and that time.
+    cursor: (u64, u64),
+}
+
+impl HandSpill {
+    fn new(hand: Hand) -> anyhow::Result<Self> {
+        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let path =
+            std::env::temp_dir().join(format!("mocapd-hands-{}-{n}.bin", std::process::id()));
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&path)
+            .with_context(|| format!("creating {}", path.display()))?;
+        Ok(HandSpill {
+            hand,
+            path,
+            out: Some(BufWriter::with_capacity(1 << 16, f)),
+            file: None,
+            len: 0,
+            block: (u64::MAX, Vec::new()),
+            cursor: (0, 0),
+        })
+    }
+
+    fn push(&mut self, h: &pipeline::HandSolved) -> anyhow::Result<()> {
+        let mut local = [Quat::IDENTITY; BONES];
+        h.angles.write_local(self.hand, &mut local);
+        let mut rec = [0u8; RECORD];
+        rec[..8].copy_from_slice(&h.rx_ns.to_le_bytes());
+        for f in 0..5 {
+            for s in 0..3 {
+                let q = local[finger_bone(self.hand, f, s)].to_array();
+                for (k, v) in q.iter().enumerate() {
+                    let o = 8 + ((f * 3 + s) * 4 + k) * 4;
+                    rec[o..o + 4].copy_from_slice(&v.to_le_bytes());
+                }
+            }
+        }
+        self.out
+            .as_mut()
+            .context("hands already read")?
+            .write_all(&rec)
+            .context("writing the hands' temporary file")?;
+        self.len += 1;
+        Ok(())
+    }
+
+    /// Record `i` (read through a block cache).
+    fn record(&mut self, i: u64) -> anyhow::Result<&[u8]> {
+        if let Some(out) = self.out.take() {
+            self.file = Some(out.into_inner().map_err(|e| e.into_error())?);
+        }
+        let first = i / BLOCK * BLOCK;
+        if self.block.0 != first {
+            let n = (self.len - first).min(BLOCK) as usize;
+            self.block.1.resize(n * RECORD, 0);
+            self.file
+                .as_ref()
+                .context("hands not written")?
+                .read_exact_at(&mut self.block.1, first * RECORD as u64)
+                .context("reading the hands' temporary file")?;
+            self.block.0 = first;
+        }
+        let o = (i - first) as usize * RECORD;
+        Ok(&self.block.1[o..o + RECORD])
+    }
+
+    fn rx_of(&mut self, i: u64) -> anyhow::Result<u64> {
+        let r = self.record(i)?;
+        Ok(u64::from_le_bytes(r[..8].try_into().expect("8")))
+    }
+
+    /// How many hands were received at or before `host` (hands are in receive order): forward from the last
+    /// look-up when time moved on, a binary search when it went back.
+    fn count_at(&mut self, host: u64) -> anyhow::Result<u64> {
+        let (mut i, last) = self.cursor;
+        if host < last {
+            let (mut lo, mut hi) = (0, i);
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if self.rx_of(mid)? <= host {
+                    lo = mid + 1;
+                } else {
+                    hi = mid;
+                }
+            }
+            i = lo;
+        } else {
+            while i < self.len && self.rx_of(i)? <= host {
+                i += 1;
+            }
+        }
+        self.cursor = (i, host);
+        Ok(i)
+    }
+
+    /// Puts the newest hand received at or before `host` on the pose's finger bones (none: unchanged).
+    fn apply(&mut self, host: u64, p: &mut TimedPose) -> anyhow::Result<()> {
+        let i = self.count_at(host)?;
+        if i == 0 {
+            return Ok(());
+        }
+        let hand = self.hand;
+        let r = self.record(i - 1)?;
+        let f32_at = |o: usize| f32::from_le_bytes(r[o..o + 4].try_into().expect("4"));
+        for f in 0..5 {
+            for s in 0..3 {
+                let o = 8 + (f * 3 + s) * 16;
+                p.local[finger_bone(hand, f, s)] =
+                    Quat::from_xyzw(f32_at(o), f32_at(o + 4), f32_at(o + 8), f32_at(o + 12));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Drop for HandSpill {
+    fn drop(&mut self) {
+        self.out = None;
+        self.file = None;
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// The gloves of a take, solved and set aside.
+pub(super) struct Hands(Vec<HandSpill>);
+
+impl Hands {
+    /// Puts each glove's hand on a body pose (`clock`: the suit's clock at the end of the take, as
+    /// [`pipeline::join_hands`] maps poses; gloves in the take's device order).
+    pub(super) fn join(&mut self, clock: &HostClock, p: &mut TimedPose) -> anyhow::Result<()> {
+        let Some(host) = clock.host_ns(p.t_us) else {
+            return Ok(());
+        };
+        for g in &mut self.0 {
+            g.apply(host, p)?;
+        }
+        Ok(())
+    }
+}
+
+/// One glove being solved.
+struct Glove {
+    device: GloveDevice,
+    index: Option<usize>,
+    feed: FeedTransport,
+    driver: Box<dyn GloveDriver>,
+    pipe: GlovePipeline,
+    spill: HandSpill,
+}
+
+impl Glove {
+    /// Polls the driver until the fed read is used up (or, once `done`, until the reads are over).
+    fn drain(&mut self) -> anyhow::Result<()> {
+        loop {
+            let left = {
+                let f = self
+                    .feed
+                    .0
+                    .lock()
+                    .map_err(|_| anyhow::anyhow!("feed poisoned"))?;
+                f.done || f.offset < f.data.len()
+            };
+            if !left {
+                return Ok(());
+            }
+            let Glove {
+                driver,
+                pipe,
+                spill,
+                ..
+            } = self;
+            let mut failed = Ok(());
+            let r = driver.poll(Duration::from_millis(1), &mut |ev| {
+                if let GloveEvent::Sample {
+                    sample, rx_time_ns, ..
+                } = ev
+                {
+                    pipe.on_sample(rx_time_ns, sample, &mut |h| {
+                        if failed.is_ok() {
+                            failed = spill.push(h);
+                        }
+                    });
+                }
+            });
+            failed?;
+            match r {
+                Ok(()) => {}
+                Err(GloveError::Transport(TransportError::Disconnected)) => return Ok(()),
+                Err(e) => {
+                    return Err(e)
+                        .with_context(|| format!("replaying glove {}", self.device.device))
+                }
+            }
+        }
+    }
+}
+
+/// Solves every glove of the take at `path` (`devices`: its glove devices) in one streaming pass, with a
+/// stored calibration's gloves where they match, as [`pipeline::replay_take`] does.
+pub(super) fn stream_gloves(
+    path: &Path,
+    devices: Vec<GloveDevice>,
+    cfg: &SolverConfig,
+) -> anyhow::Result<Hands> {
+    struct Pass(Vec<Glove>);
+    impl TakeVisitor for Pass {
+        fn wants(&self, topic: Topic) -> bool {
+            topic == Topic::Raw
+        }
+        fn message(&mut self, m: TakeMessage<'_>) -> anyhow::Result<()> {
+            match m {
+                TakeMessage::Device { index, name, .. } if name != SUIT_DEVICE => {
+                    for g in self.0.iter_mut().filter(|g| g.device.device == name) {
+                        g.index = Some(index);
+                    }
+                }
+                TakeMessage::Raw {
+                    device,
+                    log_ns,
+                    data,
+                } => {
+                    for g in self.0.iter_mut().filter(|g| g.index == Some(device)) {
+                        {
+                            let mut f = g
+                                .feed
+                                .0
+                                .lock()
+                                .map_err(|_| anyhow::anyhow!("feed poisoned"))?;
+                            f.data.clear();
+                            f.data.extend_from_slice(data);
+                            f.offset = 0;
+                            f.rx_ns = log_ns;
+                        }
+                        g.drain()?;
+                    }
+                }
+                _ => {}
+            }
+            Ok(())
+        }
+    }
+    let mut gloves = Vec::new();
+    for dev in devices {
+        let cal = cfg
+            .gloves
+            .iter()
+            .find(|c| c.hand_side() == Some(dev.hand) && c.glove_model() == Some(dev.model))
+            .cloned()
+            .map(|mut c| {
+                c.source = "stored".into();
+                c
+            });
+        let feed = FeedTransport::default();
+        gloves.push(Glove {
+            driver: pipeline::glove_driver(
+                dev.model,
+                feed.clone(),
+                dev.full_scale,
+                Some(dev.hand),
+                false,
+            ),
+            pipe: GlovePipeline::new(dev.model, dev.hand, dev.full_scale, cal, cfg.hold_s),
+            spill: HandSpill::new(dev.hand)?,
+            feed,
+            index: None,
+            device: dev,
+        });
+    }
+    let mut pass = Pass(gloves);
+    crate::recording::visit_take(path, &mut pass)?;
+    let mut out = Vec::new();
+    for mut g in pass.0 {
+        g.feed
+            .0
+            .lock()
+            .map_err(|_| anyhow::anyhow!("feed poisoned"))?
+            .done = true;
+        g.drain()?;
+        out.push(g.spill);
+    }
+    Ok(Hands(out))
+}
