@@ -1,7 +1,7 @@
 //! The offline commands stream: `replay`, `replay --export OUT.bvh`, `export`, `replay --character C
-//! --export` (GLB and BVH) and `eval` of a 10-minute take peak at about the memory of a 10-second one (the
-//! `mocapd` process's VmHWM, read from /proc while it runs; the bound is generous, the whole-take path needed
-//! some 1.4 MB per second of take), and the streamed files say what the take holds: its real length in
+//! --export` (GLB and BVH), `eval`, and `replay` (with and without `--export`) of a take with gloves, of a
+//! 10-minute take peak at about the memory of a 10-second one (the `mocapd` process's VmHWM, read from /proc
+//! while it runs; the bound is generous, the whole-take path needed some 1.4 MB per second of take), and the streamed files say what the take holds: its real length in
 //! frames, the same bytes from the recorded poses as from the re-solve, a character animation of as many
 //! frames, an evaluation of every sample after the clip's start.
 
