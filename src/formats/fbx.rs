@@ -12,17 +12,23 @@
 //! `Geometry` (vertices at the bind pose in the world frame, triangles), a `Skin` deformer and a `Cluster` per
 //! weighted joint (vertex indexes, weights, `TransformLink` = the joint's bind-pose world rotation and
 //! translation, the skeleton's joints carrying no scale; `Transform` its inverse).
+//!
+//! Written frame by frame ([`FbxStream`], the frame count known up front): the curves' values wait
+//! channel-major in a temporary file and are read back curve by curve as the scene is written, so memory
+//! does not grow with the take; a whole [`Bvh`] goes through the same stream.
 
 use crate::formats::bvh::{Bvh, Channel};
 use anyhow::Context;
 use fbxcel::low::v7400::ArrayAttributeEncoding;
 use fbxcel::low::FbxVersion;
 use fbxcel::writer::v7400::binary::{FbxFooter, Writer};
-use std::io::Cursor;
+use std::io::{Read, Seek, Write};
 use std::path::Path;
 
 mod mesh;
+mod stream;
 use mesh::{cluster_id, gltf_meshes, write_mesh};
+pub use stream::FbxStream;
 
 /// FBX time units per second.
 pub const TICKS_PER_SECOND: i64 = 46_186_158_000;
@@ -106,8 +112,21 @@ impl FbxOptions {
 
 /// Writes `bvh` as binary FBX to `out` (take name `name`).
 pub fn write(bvh: &Bvh, opts: &FbxOptions, name: &str, out: &Path) -> anyhow::Result<()> {
-    let bytes = encode(bvh, opts, name).with_context(|| format!("encoding {}", out.display()))?;
-    std::fs::write(out, bytes).with_context(|| format!("writing {}", out.display()))
+    let mut s = FbxStream::create(&header_of(bvh), bvh.num_frames(), opts.clone(), name, out)?;
+    for f in 0..bvh.num_frames() {
+        s.push(bvh.frame(f))?;
+    }
+    s.finish()
+}
+
+/// `bvh` without its frames.
+fn header_of(bvh: &Bvh) -> Bvh {
+    Bvh {
+        joints: bvh.joints.clone(),
+        frame_time: bvh.frame_time,
+        frames: Vec::new(),
+        num_channels: bvh.num_channels,
+    }
 }
 
 /// FBX `RotationOrder` of rotation channels applied as `R = R[0]·R[1]·R[2]` (the last is applied first; FBX
@@ -128,64 +147,6 @@ fn rotation_order(order: [Channel; 3]) -> Option<i32> {
 /// The rotation order used when a joint's channels do not give one (BVH's usual Zrotation Xrotation Yrotation).
 const DEFAULT_ORDER: [Channel; 3] = [Channel::Zrotation, Channel::Xrotation, Channel::Yrotation];
 
-/// One joint's animated values per frame.
-struct JointCurves {
-    order: [Channel; 3],
-    /// Euler degrees (x, y, z) per frame.
-    rotation: Vec<[f32; 3]>,
-    /// Position per frame, for joints with position channels.
-    translation: Option<Vec<[f32; 3]>>,
-}
-
-fn joint_curves(bvh: &Bvh, j: usize) -> JointCurves {
-    let joint = &bvh.joints[j];
-    let rot: Vec<Channel> = joint
-        .channels
-        .iter()
-        .copied()
-        .filter(|c| c.is_rotation())
-        .collect();
-    let declared = (rot.len() == 3)
-        .then(|| [rot[0], rot[1], rot[2]])
-        .filter(|o| rotation_order(*o).is_some());
-    let order = declared.unwrap_or(DEFAULT_ORDER);
-    let n = bvh.num_frames();
-    let mut rotation = Vec::with_capacity(n);
-    let mut prev: Option<[f32; 3]> = None;
-    for f in 0..n {
-        // Values in the order's channel sequence, then placed on x, y, z.
-        let vals: [f32; 3] = if declared.is_some() {
-            let row = bvh.frame(f);
-            let vs: Vec<f32> = joint
-                .channels
-                .iter()
-                .zip(&row[joint.channel_offset..])
-                .filter(|(c, _)| c.is_rotation())
-                .map(|(_, v)| *v)
-                .collect();
-            [vs[0], vs[1], vs[2]]
-        } else {
-            crate::formats::bvh::quat_to_euler(bvh.local_rotation(f, j), order, prev)
-        };
-        prev = Some(vals);
-        let mut xyz = [0.0f32; 3];
-        for (c, v) in order.iter().zip(vals) {
-            xyz[c.axis()] = v;
-        }
-        rotation.push(xyz);
-    }
-    let translation = joint.channels.iter().any(|c| c.is_position()).then(|| {
-        (0..n)
-            .map(|f| bvh.local_translation(f, j).to_array())
-            .collect()
-    });
-    JointCurves {
-        order,
-        rotation,
-        translation,
-    }
-}
-
 /// A property of a `Properties70` block.
 enum Pv<'a> {
     I(i32),
@@ -195,13 +156,21 @@ enum Pv<'a> {
     S(&'a str),
 }
 
-type W = Writer<Cursor<Vec<u8>>>;
+/// Where the file is written: a file, or memory.
+pub(crate) trait Sink: Write + Seek {}
+impl<T: Write + Seek> Sink for T {}
+
+/// Where the curves' values wait, channel-major: a temporary file, or memory.
+pub(crate) trait Store: Read + Write + Seek {}
+impl<T: Read + Write + Seek> Store for T {}
+
+type W = Writer<Box<dyn Sink>>;
 type R = Result<(), fbxcel::writer::v7400::binary::Error>;
 
 fn leaf(
     w: &mut W,
     name: &str,
-    f: impl FnOnce(&mut fbxcel::writer::v7400::binary::AttributesWriter<'_, Cursor<Vec<u8>>>) -> R,
+    f: impl FnOnce(&mut fbxcel::writer::v7400::binary::AttributesWriter<'_, Box<dyn Sink>>) -> R,
 ) -> R {
     {
         let mut a = w.new_node(name)?;
@@ -241,23 +210,35 @@ fn fbx_name(name: &str, class: &str) -> String {
 
 /// `bvh` as binary FBX 7.4 bytes.
 pub fn encode(bvh: &Bvh, opts: &FbxOptions, name: &str) -> anyhow::Result<Vec<u8>> {
-    anyhow::ensure!(!bvh.joints.is_empty(), "no joints to export");
-    let n = bvh.num_frames();
-    anyhow::ensure!(n > 0, "no frames to export");
-    anyhow::ensure!(
-        bvh.frame_time > 0.0 && bvh.frame_time.is_finite(),
-        "bad frame time {}",
-        bvh.frame_time
-    );
-    let rate = 1.0 / bvh.frame_time;
-    let stop = ktime((n - 1) as f64 * bvh.frame_time);
-    let times: Vec<i64> = (0..n).map(|f| ktime(f as f64 * bvh.frame_time)).collect();
-    let curves: Vec<JointCurves> = (0..bvh.joints.len())
-        .map(|j| joint_curves(bvh, j))
-        .collect();
-    let take = if name.is_empty() { "Take 001" } else { name };
-    write_scene(bvh, opts, take, rate, stop, &times, &curves)
-        .map_err(|e| anyhow::anyhow!("FBX writer: {e}"))
+    let out = stream::SharedBytes::default();
+    let mut s = FbxStream::new(
+        &header_of(bvh),
+        bvh.num_frames(),
+        opts.clone(),
+        name,
+        Box::new(out.clone()),
+        Box::new(std::io::Cursor::new(Vec::new())),
+    )?;
+    for f in 0..bvh.num_frames() {
+        s.push(bvh.frame(f))?;
+    }
+    s.finish()?;
+    Ok(out.take())
+}
+
+/// What the scene is written from: the skeleton, and per animated channel group its curves' first values
+/// (the curves themselves wait in the store, channel-major, `frames` values each).
+pub(super) struct Scene<'a> {
+    pub bvh: &'a Bvh,
+    pub opts: &'a FbxOptions,
+    pub take: &'a str,
+    pub frames: usize,
+    /// Per joint, its rotation order.
+    pub orders: &'a [[Channel; 3]],
+    /// Animated channel groups: (joint, is_translation).
+    pub groups: &'a [(usize, bool)],
+    /// Per group, the first frame's values (x, y, z).
+    pub first: &'a [[f32; 3]],
 }
 
 // Object ids: fixed bases so every id is unique and non-zero (0 is the scene's root node).
@@ -273,17 +254,16 @@ const ID_GEOMETRY: i64 = 5_100_000;
 const ID_SKIN: i64 = 5_200_000;
 const ID_CLUSTER: i64 = 6_000_000;
 
-#[allow(clippy::too_many_arguments)]
 fn write_scene(
-    bvh: &Bvh,
-    opts: &FbxOptions,
-    take: &str,
-    rate: f64,
-    stop: i64,
-    times: &[i64],
-    curves: &[JointCurves],
-) -> Result<Vec<u8>, fbxcel::writer::v7400::binary::Error> {
-    let mut w = Writer::new(Cursor::new(Vec::new()), FbxVersion::V7_4)?;
+    sc: &Scene<'_>,
+    out: Box<dyn Sink>,
+    store: &mut dyn Store,
+) -> Result<(), fbxcel::writer::v7400::binary::Error> {
+    let (bvh, opts, take, n, groups) = (sc.bvh, sc.opts, sc.take, sc.frames, sc.groups);
+    let rate = 1.0 / bvh.frame_time;
+    let stop = ktime((n - 1) as f64 * bvh.frame_time);
+    let times = || (0..n).map(|f| ktime(f as f64 * bvh.frame_time));
+    let mut w = Writer::new(out, FbxVersion::V7_4)?;
     let nj = bvh.joints.len();
     let zlib = Some(ArrayAttributeEncoding::Zlib);
 
@@ -371,14 +351,6 @@ fn write_scene(
     open(&mut w, "References")?;
     w.close_node()?;
 
-    // Animated channel groups: (joint, is_translation).
-    let groups: Vec<(usize, bool)> = (0..nj)
-        .flat_map(|j| {
-            let t = curves[j].translation.is_some();
-            std::iter::once((j, false)).chain(t.then_some((j, true)))
-        })
-        .collect();
-
     open(&mut w, "Definitions")?;
     leaf(&mut w, "Version", |a| a.append_i32(100))?;
     let nm = opts.meshes.len();
@@ -429,7 +401,7 @@ fn write_scene(
         }
         leaf(&mut w, "Version", |a| a.append_i32(232))?;
         open(&mut w, "Properties70")?;
-        let order = rotation_order(curves[j].order).unwrap_or(3);
+        let order = rotation_order(sc.orders[j]).unwrap_or(3);
         p(&mut w, "RotationOrder", "enum", "", "", Pv::I(order))?;
         p(&mut w, "RotationActive", "bool", "", "", Pv::I(1))?;
         p(&mut w, "InheritType", "enum", "", "", Pv::I(1))?;
@@ -496,12 +468,8 @@ fn write_scene(
         a.append_string_direct("")?;
     }
     w.close_node()?;
-    for (g, &(j, is_t)) in groups.iter().enumerate() {
-        let values: &[[f32; 3]] = if is_t {
-            curves[j].translation.as_deref().unwrap_or(&[])
-        } else {
-            &curves[j].rotation
-        };
+    for (g, &(_, is_t)) in groups.iter().enumerate() {
+        let first = sc.first[g];
         {
             let mut a = w.new_node("AnimationCurveNode")?;
             a.append_i64(ID_CURVE_NODE + g as i64)?;
@@ -510,24 +478,33 @@ fn write_scene(
         }
         open(&mut w, "Properties70")?;
         for (k, axis) in ["d|X", "d|Y", "d|Z"].iter().zip(0..3) {
-            p(&mut w, k, "Number", "", "A", Pv::D(values[0][axis] as f64))?;
+            p(&mut w, k, "Number", "", "A", Pv::D(first[axis] as f64))?;
         }
         w.close_node()?;
         w.close_node()?;
-        for axis in 0..3 {
+        for (axis, &value) in first.iter().enumerate() {
             {
                 let mut a = w.new_node("AnimationCurve")?;
                 a.append_i64(ID_CURVE + (g * 3 + axis) as i64)?;
                 a.append_string_direct(&fbx_name("", "AnimCurve"))?;
                 a.append_string_direct("")?;
             }
-            leaf(&mut w, "Default", |a| a.append_f64(values[0][axis] as f64))?;
+            leaf(&mut w, "Default", |a| a.append_f64(value as f64))?;
             leaf(&mut w, "KeyVer", |a| a.append_i32(4008))?;
             leaf(&mut w, "KeyTime", |a| {
-                a.append_arr_i64_from_iter(zlib, times.iter().copied())
+                a.append_arr_i64_from_iter(zlib, times())
             })?;
+            let c = (g * 3 + axis) as u64;
+            store.seek(std::io::SeekFrom::Start(c * n as u64 * 4))?;
+            let mut values = std::io::BufReader::with_capacity(1 << 16, &mut *store);
             leaf(&mut w, "KeyValueFloat", |a| {
-                a.append_arr_f32_from_iter(zlib, values.iter().map(|v| v[axis]))
+                a.append_arr_f32_from_result_iter(
+                    zlib,
+                    (0..n).map(|_| {
+                        let mut b = [0u8; 4];
+                        values.read_exact(&mut b).map(|()| f32::from_le_bytes(b))
+                    }),
+                )
             })?;
             // One attribute set for every key: linear interpolation (eInterpolationLinear = 0x4); its data:
             // right slope, next left slope, weights (two 1/3 in 16 bits each), velocity.
@@ -538,7 +515,7 @@ fn write_scene(
                 a.append_arr_f32_from_iter(None, [0.0, 0.0, f32::from_bits(0x0D05_0D05), 0.0])
             })?;
             leaf(&mut w, "KeyAttrRefCount", |a| {
-                a.append_arr_i32_from_iter(None, [times.len() as i32])
+                a.append_arr_i32_from_iter(None, [n as i32])
             })?;
             w.close_node()?;
         }
@@ -610,8 +587,8 @@ fn write_scene(
     w.close_node()?;
     w.close_node()?;
 
-    let cursor = w.finalize(&FbxFooter::default())?;
-    Ok(cursor.into_inner())
+    w.finalize(&FbxFooter::default())?.flush()?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -4,17 +4,18 @@
 //! output written frame by frame, in two passes (the timeline is planned from the poses' times, then the
 //! frames are written), so memory does not grow with the take. `export` reads the recorded poses twice from
 //! the take; a re-solve sets its poses aside in a temporary file ([`Spill`]) between the passes. Streamed:
-//! `replay` with `--export OUT.bvh` ([`BvhStream`]), with `--character C --export` (GLB/glTF through
-//! [`GltfStream`], BVH through [`CharacterBvhStream`]; the retarget frame by frame), with `--out` (the copy
-//! written from a pass per device, the truth and the spill: [`super::copy`]); `export` to BVH; `eval`
-//! ([`super::eval::take`]) and `eval --character`. What still reads the whole take into memory: takes with
-//! gloves (each glove is solved whole, then joined to the body: [`pipeline::join_hands`] maps every pose
-//! through the last segment's clock, so the join needs the whole suit first) and FBX (written from a whole
-//! [`Bvh`]; `--character` FBX keeps the retargeted poses). The retarget's quality figures wait on disk
+//! `replay` with `--export OUT.bvh` ([`BvhStream`]) or `OUT.fbx` ([`FbxStream`]), with `--character C
+//! --export` (GLB/glTF through [`GltfStream`], BVH through [`CharacterBvhStream`]; the retarget frame by
+//! frame), with `--out` (the copy written from a pass per device, the truth and the spill: [`super::copy`]);
+//! `export` to BVH and FBX; `eval` ([`super::eval::take`]) and `eval --character`. What still reads the whole
+//! take into memory: takes with gloves (each glove is solved whole, then joined to the body:
+//! [`pipeline::join_hands`] maps every pose through the last segment's clock, so the join needs the whole
+//! suit first) and `--character` FBX (written from a whole [`Bvh`] of the retargeted poses). The retarget's quality figures wait on disk
 //! ([`super::sorted_spill`]) for their exact p95s.
 //!
 //! [`Bvh`]: crate::formats::bvh::Bvh
 //! [`GltfStream`]: crate::formats::gltf_export::GltfStream
+//! [`FbxStream`]: crate::formats::fbx::FbxStream
 //! [`CharacterBvhStream`]: crate::formats::character_bvh::CharacterBvhStream
 
 use super::bvh_out::BvhStream;
@@ -69,7 +70,7 @@ pub fn replay(path: &Path, req: ReplayRequest<'_>) -> anyhow::Result<()> {
         _ => None,
     };
     let head = TakeHead::read(path)?;
-    let streams = (loaded.is_some() || format.is_none_or(|f| f == "bvh"))
+    let streams = (loaded.is_some() || format.is_none_or(|f| f == "bvh" || f == "fbx"))
         && pipeline::glove_devices(&head.take).is_empty();
     if streams {
         head.warn(path);
@@ -157,7 +158,7 @@ fn replay_streamed(
                 .unwrap_or_default();
             retarget_spilled(skel, plan, spill, rate, loaded, Some((e, &name)), false)?;
         } else {
-            write_bvh_streamed(skel, plan, rate, e, &mut |each| spill.read(each))?;
+            write_streamed(skel, plan, rate, e, &mut |each| spill.read(each))?;
         }
     }
     if let (Some(o), Some((_, spill))) = (req.out, solved.as_mut()) {
@@ -263,9 +264,9 @@ pub(super) fn solve_streamed(
 /// What a streamed pass hands each pose to.
 type EachPose<'a> = dyn FnMut(TimedPose) -> anyhow::Result<()> + 'a;
 
-/// Writes frames streamed to BVH: `poses` hands the take's poses (the same as the plan was built from) in
-/// order to the function it is given.
-fn write_bvh_streamed(
+/// Writes frames streamed to BVH or FBX (by the extension of `out`): `poses` hands the take's poses (the
+/// same as the plan was built from) in order to the function it is given.
+fn write_streamed(
     skel: &Skeleton,
     plan: &PlanBuilder,
     rate: f64,
@@ -274,14 +275,44 @@ fn write_bvh_streamed(
 ) -> anyhow::Result<()> {
     let plan = plan.finish(rate)?;
     let layout = BvhLayout::new(skel, rate)?;
-    let mut bvh = BvhStream::create(out, &layout, plan.frames())?;
     let mut resampler = Resampler::new(&plan);
-    let mut write = |f: &TimedPose, _| bvh.frame(f);
-    poses(&mut |p| resampler.push(p, &mut write))?;
-    resampler.finish(&mut write)?;
-    let n = bvh
-        .finish()
-        .with_context(|| format!("writing {}", out.display()))?;
+    let fbx = out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("fbx"));
+    let n = if fbx {
+        let name = out
+            .file_stem()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let opts = crate::formats::fbx::FbxOptions::metres();
+        let mut fbx = crate::formats::fbx::FbxStream::create(
+            &layout.header,
+            plan.frames(),
+            opts,
+            &name,
+            out,
+        )?;
+        let ch = layout.channels();
+        let (mut row, mut prev, mut first) = (vec![0f32; ch], vec![0f32; ch], true);
+        let mut write = |f: &TimedPose, _| {
+            layout.row(f, (!first).then_some(prev.as_slice()), &mut row);
+            first = false;
+            prev.copy_from_slice(&row);
+            fbx.push(&row)
+        };
+        poses(&mut |p| resampler.push(p, &mut write))?;
+        resampler.finish(&mut write)?;
+        fbx.finish()
+            .with_context(|| format!("writing {}", out.display()))?;
+        plan.frames()
+    } else {
+        let mut bvh = BvhStream::create(out, &layout, plan.frames())?;
+        let mut write = |f: &TimedPose, _| bvh.frame(f);
+        poses(&mut |p| resampler.push(p, &mut write))?;
+        resampler.finish(&mut write)?;
+        bvh.finish()
+            .with_context(|| format!("writing {}", out.display()))?
+    };
     eprintln!("{}: {n} frames at {rate} Hz", out.display());
     Ok(())
 }
@@ -314,7 +345,7 @@ pub fn write_poses(
     for p in poses {
         plan.push(p.t_us, p.host_ns, p.restart());
     }
-    write_bvh_streamed(skel, &plan, rate, out, &mut |each| {
+    write_streamed(skel, &plan, rate, out, &mut |each| {
         poses.iter().try_for_each(|p| each(*p))
     })
 }
@@ -396,7 +427,8 @@ pub fn export_take(path: &Path, out: &Path) -> anyhow::Result<()> {
         crate::formats::outfile::check(out, crate::formats::outfile::TAKE_EXPORT, "--out")?;
     let head = TakeHead::read(path)?;
     let skeleton = head.take.skeleton.as_ref();
-    if format == "bvh" && head.solved > 0 && skeleton.is_some() {
+    let streams = format == "bvh" || format == "fbx";
+    if streams && head.solved > 0 && skeleton.is_some() {
         head.warn(path);
         let skel: Skeleton = serde_json::from_value(skeleton.cloned().expect("a skeleton"))
             .with_context(|| format!("{}: bad /skeleton", path.display()))?;
@@ -406,11 +438,11 @@ pub fn export_take(path: &Path, out: &Path) -> anyhow::Result<()> {
             Ok(())
         })?;
         let rate = recorded_rate(&head.take);
-        return write_bvh_streamed(&skel, &plan, rate, out, &mut |each| {
+        return write_streamed(&skel, &plan, rate, out, &mut |each| {
             recorded_poses(path, each)
         });
     }
-    if format == "bvh" && head.solved == 0 && pipeline::glove_devices(&head.take).is_empty() {
+    if streams && head.solved == 0 && pipeline::glove_devices(&head.take).is_empty() {
         head.warn(path);
         eprintln!(
             "{}: no recorded poses; re-solving from the raw bytes",
@@ -425,7 +457,7 @@ pub fn export_take(path: &Path, out: &Path) -> anyhow::Result<()> {
             bail!("{}: no poses to export", path.display());
         };
         let rate = rate_of(summary.descriptor.as_ref());
-        return write_bvh_streamed(skel, &plan, rate, out, &mut |each| spill.read(each));
+        return write_streamed(skel, &plan, rate, out, &mut |each| spill.read(each));
     }
     let take = Take::open(path)?;
     let (poses, skel, rate, _) = take_poses(&take, path)?;

@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::formats::bvh::BvhJoint;
+use std::io::Cursor;
 
 #[test]
 fn rotation_orders_name_the_axis_applied_first() {
