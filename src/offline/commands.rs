@@ -199,7 +199,7 @@ fn replay_gloves_streamed(
         let skel = summary.skeleton.as_ref().context("no skeleton")?;
         let rate = rate_of(summary.descriptor.as_ref());
         let clock = summary.clock;
-        write_bvh_streamed(skel, plan, rate, e, &mut |each| {
+        write_streamed(skel, plan, rate, e, &mut |each| {
             spill.read(&mut |mut p| {
                 hands.join(&clock, &mut p)?;
                 each(p)

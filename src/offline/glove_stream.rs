@@ -4,6 +4,7 @@
 
 use super::export::TimedPose;
 use super::replay::SUIT_DEVICE;
+use crate::formats::scratch::Scratch;
 use crate::recording::{TakeMessage, TakeVisitor, Topic};
 use anyhow::Context;
 use glam::Quat;
@@ -65,7 +66,6 @@ impl Transport for FeedTransport {
 /// One glove's hands solved so far, in a temporary file (removed when dropped).
 pub(super) struct HandSpill {
     hand: Hand,
-    path: std::path::PathBuf,
     out: Option<BufWriter<File>>,
     file: Option<File>,
     len: u64,
@@ -73,29 +73,21 @@ pub(super) struct HandSpill {
     block: (u64, Vec<u8>),
     /// Records at or before the last looked-up host time, and that time.
     cursor: (u64, u64),
+    /// Last: the file is removed after its handles are closed.
+    _scratch: Scratch,
 }
 
 impl HandSpill {
     fn new(hand: Hand) -> anyhow::Result<Self> {
-        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let path =
-            std::env::temp_dir().join(format!("mocapd-hands-{}-{n}.bin", std::process::id()));
-        let f = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(&path)
-            .with_context(|| format!("creating {}", path.display()))?;
+        let (f, scratch) = Scratch::create("hands")?;
         Ok(HandSpill {
             hand,
-            path,
             out: Some(BufWriter::with_capacity(1 << 16, f)),
             file: None,
             len: 0,
             block: (u64::MAX, Vec::new()),
             cursor: (0, 0),
+            _scratch: scratch,
         })
     }
 
@@ -188,14 +180,6 @@ impl HandSpill {
             }
         }
         Ok(())
-    }
-}
-
-impl Drop for HandSpill {
-    fn drop(&mut self) {
-        self.out = None;
-        self.file = None;
-        let _ = std::fs::remove_file(&self.path);
     }
 }
 

@@ -4,9 +4,10 @@
 
 use super::{rotation_order, write_scene, FbxOptions, Scene, Sink, Store, DEFAULT_ORDER};
 use crate::formats::bvh::{Bvh, Channel};
+use crate::formats::scratch::Scratch;
 use anyhow::Context;
 use std::io::{Seek, SeekFrom, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Values a curve collects before they are written at its place in the store.
 const CURVE_FRAMES: usize = 1024;
@@ -26,15 +27,6 @@ impl CurveBuf {
             self.buf.clear();
         }
         Ok(())
-    }
-}
-
-/// A temporary file removed when dropped.
-struct TempFile(PathBuf);
-
-impl Drop for TempFile {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
     }
 }
 
@@ -81,7 +73,7 @@ pub struct FbxStream {
     curves: Vec<CurveBuf>,
     out: Option<Box<dyn Sink>>,
     store: Box<dyn Store>,
-    _temp: Option<TempFile>,
+    _temp: Option<Scratch>,
 }
 
 impl FbxStream {
@@ -94,18 +86,7 @@ impl FbxStream {
         out: &Path,
     ) -> anyhow::Result<FbxStream> {
         let f = std::fs::File::create(out).with_context(|| format!("writing {}", out.display()))?;
-        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let path =
-            std::env::temp_dir().join(format!("mocapd-fbx-curves-{}-{n}.bin", std::process::id()));
-        let t = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(&path)
-            .with_context(|| format!("creating {}", path.display()))?;
-        let temp = TempFile(path);
+        let (t, temp) = Scratch::create("fbx-curves")?;
         let mut s = FbxStream::new(
             header,
             frames,
