@@ -112,6 +112,10 @@ fn main() {
     for &secs in &lengths {
         let raw = dir.join(format!("take-{secs}s.mcap"));
         let solved = dir.join(format!("take-{secs}s-solved.mcap"));
+        // A kept folder from an earlier run: its takes are made again (a take is never overwritten in place).
+        for p in [&raw, &solved] {
+            let _ = std::fs::remove_file(p);
+        }
         let t = Instant::now();
         write_long_take(&clip, "walk", &opts, secs, LongTake::default(), &raw).expect("take");
         write_long_take(
@@ -127,6 +131,7 @@ fn main() {
         )
         .expect("take");
         let truth = dir.join(format!("take-{secs}s-truth.mcap"));
+        let _ = std::fs::remove_file(&truth);
         write_long_take(
             &clip,
             "walk",
