@@ -83,6 +83,23 @@ impl Channel {
         }
     }
 
+    /// The channels we write for a joint: the root's position then its rotation in `order`, other joints' rotation.
+    pub fn for_joint(root: bool, order: [Channel; 3]) -> Vec<Channel> {
+        if root {
+            let [a, b, c] = order;
+            vec![
+                Channel::Xposition,
+                Channel::Yposition,
+                Channel::Zposition,
+                a,
+                b,
+                c,
+            ]
+        } else {
+            order.to_vec()
+        }
+    }
+
     fn rotation_for_axis(axis: usize) -> Channel {
         [Channel::Xrotation, Channel::Yrotation, Channel::Zrotation][axis]
     }

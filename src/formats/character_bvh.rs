@@ -90,18 +90,7 @@ impl CharacterRows {
         let mut ch = 0;
         for (k, &j) in order.iter().enumerate() {
             let cj = &c.joints[j];
-            let channels: Vec<Channel> = if k == 0 {
-                vec![
-                    Channel::Xposition,
-                    Channel::Yposition,
-                    Channel::Zposition,
-                    rot[0],
-                    rot[1],
-                    rot[2],
-                ]
-            } else {
-                rot.to_vec()
-            };
+            let channels = Channel::for_joint(k == 0, rot);
             let parent_scale = cj.parent.map(|p| scale_of(&fk[p])).unwrap_or(1.0);
             let offset = if k == 0 {
                 Vec3::ZERO

@@ -403,18 +403,7 @@ impl BvhLayout {
         }
         for &i in &order {
             let j = &skel.joints()[i];
-            let channels: Vec<Channel> = if j.parent.is_none() {
-                vec![
-                    Channel::Xposition,
-                    Channel::Yposition,
-                    Channel::Zposition,
-                    rot[0],
-                    rot[1],
-                    rot[2],
-                ]
-            } else {
-                rot.to_vec()
-            };
+            let channels = Channel::for_joint(j.parent.is_none(), rot);
             let n = channels.len();
             joints.push(BvhJoint {
                 name: j.name.clone(),
