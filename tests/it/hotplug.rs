@@ -14,13 +14,13 @@ use mocapd::capture;
 use mocapd::formats::bvh::Bvh;
 use mocapd::offline::synth::{self, SynthOptions, SynthOutput};
 use mocapd::recording::Take;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// A fresh folder for one test.
-fn temp_dir(test: &str) -> PathBuf {
+fn temp_dir(test: &str) -> crate::support::TempDir {
     crate::support::temp_dir("hotplug", test)
 }
 

@@ -7,7 +7,7 @@
 
 use mocapd::formats::bvh::Bvh;
 use mocapd::offline::synth::{write_long_take, GloveSynth, LongTake, SynthOptions};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -20,7 +20,7 @@ const CHARACTER: &str = concat!(
     "/tests/data/characters/CesiumMan.glb"
 );
 
-fn temp_dir(name: &str) -> PathBuf {
+fn temp_dir(name: &str) -> crate::support::TempDir {
     crate::support::temp_dir("offline", name)
 }
 

@@ -29,7 +29,7 @@ fn checkers() -> Option<PathBuf> {
     )
 }
 
-fn tmp(name: &str) -> PathBuf {
+fn tmp(name: &str) -> support::TempDir {
     support::temp_dir("ros2", name)
 }
 

@@ -108,7 +108,12 @@ fn replugs(
         ..CaptureOptions::default()
     };
     // The studio side: unplug each connection once its poses are in, plug the next half a second later.
-    let (seen2, done2, dir2, offsets2) = (seen.clone(), done.clone(), dir.clone(), offsets.clone());
+    let (seen2, done2, dir2, offsets2) = (
+        seen.clone(),
+        done.clone(),
+        dir.to_path_buf(),
+        offsets.clone(),
+    );
     let studio = std::thread::spawn(move || {
         let deadline = Instant::now() + Duration::from_secs(40);
         // Until the sink has seen `n` poses, the last one numbered `last` (each boot numbers from 0).

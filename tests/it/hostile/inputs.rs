@@ -59,7 +59,7 @@ fn hostile_calibrations_fail_with_one_line() {
     }
     let mut problems = Vec::new();
     for (i, (label, bytes)) in cases.into_iter().enumerate() {
-        let f = write(&format!("bad{i}.json"), &bytes);
+        let f = write(&format!("calibration{i}.json"), &bytes);
         let cmds = vec![args(&[
             "replay",
             &take,
@@ -165,7 +165,7 @@ fn hostile_leap_recordings_fail_with_one_line() {
     ));
     let mut problems = Vec::new();
     for (i, (label, bytes)) in cases.into_iter().enumerate() {
-        let f = write(&format!("bad{i}.json"), &bytes);
+        let f = write(&format!("leap{i}.json"), &bytes);
         let cmds = vec![args(&[
             "synth",
             &motion("cmu_max_jumping_jacks.bvh"),

@@ -30,6 +30,7 @@ fn character(name: &str) -> String {
     format!("{DATA}/characters/{name}")
 }
 
+/// The folder of every hostile input, one per test run, shared by the tests (each names its files apart).
 fn dir() -> &'static Path {
     static D: OnceLock<PathBuf> = OnceLock::new();
     D.get_or_init(|| {

@@ -39,12 +39,46 @@ pub(crate) fn lines_of(
     lines
 }
 
-/// A fresh, empty folder `mocapd-<group>-<pid>-<test>` under the system's temp folder.
-pub(crate) fn temp_dir(group: &str, test: &str) -> PathBuf {
+/// A fresh, empty folder `mocapd-<group>-<pid>-<test>` under the system's temp folder, removed when the
+/// returned guard drops, unless the test is failing (then it is kept, and its path printed, to look at).
+pub(crate) fn temp_dir(group: &str, test: &str) -> TempDir {
     let d = std::env::temp_dir().join(format!("mocapd-{group}-{}-{test}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    TempDir(d)
+}
+
+/// A test's temp folder (see [`temp_dir`]); derefs to its path.
+#[derive(Debug)]
+pub(crate) struct TempDir(PathBuf);
+
+impl std::ops::Deref for TempDir {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for TempDir {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for TempDir {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("kept the failing test's folder {}", self.0.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
 }
 
 /// Who holds the pty/fork lock: tests with ptys whose unplug matters, tests spawning children, or one test alone.
