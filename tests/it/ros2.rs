@@ -540,35 +540,13 @@ fn the_takes_ros2_channels_decode_with_mcap_ros2_support() {
 #[test]
 fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
     let _alone = support::alone(); // a subscriber process while its own pty must hang up
-    use mocap_drivers::exo1::{default_layout, EmulatorConfig};
-    use mocap_drivers::SerialTransport;
-    use mocapd::capture::{self, CaptureOptions};
-    use mocapd::formats::bvh::Bvh;
-    use mocapd::offline::synth::{self, SynthOptions};
     use mocapd::ros2::sink::{Ros2Config, Ros2Sink};
     use mocapd::sinks::{Sinks, SINK_QUEUE};
-    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::atomic::Ordering;
 
     let Some(dir) = checkers() else { return };
     let d = tmp("stall");
     let domain = 44;
-    let bvh = Bvh::from_path(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/motion/cmu_max_jumping_jacks.bvh"),
-    )
-    .unwrap();
-    let mut descriptor = default_layout();
-    descriptor.ident.rate_hz = 1000;
-    let opts = SynthOptions {
-        rate_hz: 1000,
-        seconds: Some(4.0),
-        descriptor,
-        ..SynthOptions::default()
-    };
-    let s = synth::synthesize(&bvh, "jumping jacks", &opts).unwrap();
-    let (descriptor, samples) =
-        capture::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
-    let expected = samples.len();
-
     let (stalled, stalled_out) = subscriber(&dir, domain, 30.0, "stall", &["--stall"]);
     let mut sinks = Sinks::new();
     let cfg = Ros2Config::new(domain, None, Some("stall"), 1000.0).unwrap();
@@ -592,34 +570,7 @@ fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
     std::thread::sleep(Duration::from_secs(1));
 
     // In real time: the suit at 1000 Hz, the sink at 1000 Hz.
-    let ecfg = EmulatorConfig {
-        descriptor,
-        realtime: true,
-        boot_log: true,
-        t0_us: s.options.suit_t0_us,
-        status_every_s: 1.0,
-    };
-    let (host, emulator) = support::suit::VirtualSuit::on_pty(samples, false, ecfg);
-    let take_path = d.join("stall.mcap");
-    let copts = CaptureOptions {
-        record: Some(take_path.clone()),
-        seconds: Some(120.0),
-        quiet: true,
-        port: "pty".into(),
-        sink_stats: sinks.stats(),
-        ..CaptureOptions::default()
-    };
-    let done = AtomicBool::new(false);
-    let mut poses = 0usize;
-    let report = capture::capture(SerialTransport::from_tty(host), &copts, &done, &mut |p| {
-        sinks.push(p);
-        poses += 1;
-        if poses == expected {
-            done.store(true, Ordering::Relaxed);
-        }
-    })
-    .unwrap();
-    emulator.finish();
+    let (report, _) = support::stalled::capture_1000_hz(&mut sinks, true, &d.join("stall.mcap"));
     sinks.finish();
     let (sent, dropped, errors) = (
         stats.sent.load(Ordering::Relaxed),
@@ -630,14 +581,6 @@ fn a_stalled_subscriber_costs_a_1000_hz_capture_nothing() {
         "1000 Hz with a stalled subscriber: {} samples, lost {}, recorder drops {}; ros2 sent {sent} dropped {dropped} errors {errors}",
         report.samples, report.lost_samples, report.recorder_drops
     );
-    assert_eq!(report.samples, expected as u64, "{report:?}");
-    assert_eq!(
-        (report.lost_samples, report.recorder_drops),
-        (0, 0),
-        "{report:?}"
-    );
-    let t = Take::open(&take_path).unwrap();
-    assert_eq!(t.solved.len(), expected, "every pose recorded");
     assert!(sent > 0, "the sink published");
     drop(dp);
     let mut c = stalled;

@@ -1,14 +1,8 @@
 //! The VMC sender with real third-party receivers (Python `vmcp`, osc.js), and capture with a VMC receiver that
 //! never reads: the take still has every sample.
 
-use mocap_drivers::exo1::{default_layout, EmulatorConfig};
-use mocap_drivers::SerialTransport;
 use mocap_solve::humanoid::BONES;
 use mocap_solve::solver::SolvedPose;
-use mocapd::capture::{self, CaptureOptions};
-use mocapd::formats::bvh::Bvh;
-use mocapd::offline::synth::{self, SynthOptions};
-use mocapd::recording::Take;
 use mocapd::sinks::vmc::{VmcConfig, VmcSender};
 use mocapd::sinks::{Sinks, SINK_QUEUE};
 use serde_json::Value;
@@ -20,7 +14,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::support::checkers as support_checkers;
-use crate::support::suit::VirtualSuit;
 use support_checkers::free_udp_port;
 
 fn checkers() -> Option<PathBuf> {
@@ -145,26 +138,7 @@ fn osc_js_sees_only_s_f_i_type_tags() {
 
 #[test]
 fn a_vmc_receiver_that_never_reads_loses_nothing_from_the_take() {
-    let dir = std::env::temp_dir().join(format!("mocapd-vmc-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let bvh = Bvh::from_path(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/motion/cmu_max_jumping_jacks.bvh"),
-    )
-    .unwrap();
-    let mut descriptor = default_layout();
-    descriptor.ident.rate_hz = 1000;
-    let opts = SynthOptions {
-        rate_hz: 1000,
-        seconds: Some(4.0),
-        descriptor,
-        ..SynthOptions::default()
-    };
-    let s = synth::synthesize(&bvh, "jumping jacks", &opts).unwrap();
-    let (descriptor, samples) =
-        capture::suit_session(s.chunks.iter().map(|(_, b)| b.as_slice())).unwrap();
-    let expected = samples.len();
-
+    let dir = crate::support::temp_dir("vmc", "deaf");
     // One receiver bound and never read (its buffer fills), one port nobody listens on.
     let deaf = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let closed = free_udp_port();
@@ -178,44 +152,11 @@ fn a_vmc_receiver_that_never_reads_loses_nothing_from_the_take() {
             .spawn(VmcSender::new(cfg).unwrap(), SINK_QUEUE)
             .unwrap();
     }
-
-    // The suit at full speed (not paced) over a pty, as tests/live.rs does.
-    let cfg = EmulatorConfig {
-        descriptor,
-        realtime: false,
-        boot_log: true,
-        t0_us: s.options.suit_t0_us,
-        status_every_s: 1.0,
-    };
-    let (host, emulator) = VirtualSuit::on_pty(samples, false, cfg);
-    let take_path = dir.join("deaf.mcap");
-    let opts = CaptureOptions {
-        record: Some(take_path.clone()),
-        seconds: Some(120.0),
-        quiet: true,
-        port: "pty".into(),
-        sink_stats: sinks.stats(),
-        ..CaptureOptions::default()
-    };
-    let done = AtomicBool::new(false);
-    let mut poses = 0usize;
-    let report = capture::capture(SerialTransport::from_tty(host), &opts, &done, &mut |p| {
-        sinks.push(p);
-        poses += 1;
-        if poses == expected {
-            done.store(true, Ordering::Relaxed);
-        }
-    })
-    .unwrap();
-    emulator.finish();
+    // The suit at full speed (not paced) over a pty.
+    let (_, take) =
+        crate::support::stalled::capture_1000_hz(&mut sinks, false, &dir.join("deaf.mcap"));
     let stats = sinks.stats();
     sinks.finish();
-    assert_eq!(report.samples, expected as u64, "{report:?}");
-    assert_eq!(
-        (report.lost_samples, report.recorder_drops),
-        (0, 0),
-        "{report:?}"
-    );
     for st in &stats {
         assert!(
             st.sent.load(Ordering::Relaxed) + st.errors.load(Ordering::Relaxed) > 0,
@@ -223,16 +164,12 @@ fn a_vmc_receiver_that_never_reads_loses_nothing_from_the_take() {
             st.summary()
         );
     }
-    let take = Take::open(&take_path).unwrap();
-    assert_eq!(take.solved.len(), expected);
-    assert!(take.solved.windows(2).all(|w| w[1].seq == w[0].seq + 1));
     assert!(
         !take.events.iter().any(|e| e["kind"] == "dropped"),
         "{:?}",
         take.events
     );
     drop(deaf);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -13,6 +13,7 @@
 pub(crate) mod checkers;
 pub(crate) mod glove;
 pub(crate) mod six_channel;
+pub(crate) mod stalled;
 pub(crate) mod suit;
 
 use std::path::PathBuf;
