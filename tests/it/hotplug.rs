@@ -8,8 +8,6 @@ mod gloves;
 use crate::support::suit::VirtualSuit;
 use mocap_drivers::exo1::{default_layout, EmulatorConfig};
 use mocap_drivers::SerialTransport;
-use mocap_solve::pipeline;
-use mocap_solve::solver::SolverConfig;
 use mocapd::capture;
 use mocapd::formats::bvh::Bvh;
 use mocapd::offline::synth::{self, SynthOptions, SynthOutput};
@@ -169,15 +167,7 @@ fn waits_for_the_suit_and_records_it(
     assert!(stats.hellos >= 1, "{stats:?}");
 
     // The take holds this suit's poses, the same as a replay of the synthesized session.
-    let synth_path = dir.join("synth.mcap");
-    synth::write_take(&s, &synth_path, "tests/hotplug.rs").unwrap();
-    let replayed = pipeline::replay(
-        &Take::open(&synth_path).unwrap(),
-        "exo",
-        SolverConfig::default(),
-        |_, _| {},
-    )
-    .unwrap();
+    let replayed = crate::support::replay_synthesized(&s, dir, "tests/hotplug.rs");
     let take = Take::open(&take_path).unwrap();
     assert_eq!(take.solved.len(), replayed.poses.len(), "{stderr}");
     assert!(replayed.poses.len() > 500);

@@ -116,15 +116,7 @@ fn live_capture_over_a_pty_gives_the_poses_of_replay() {
     assert_eq!(report.path(), Some(take_path.as_path()));
 
     // Replay of the synthesized bytes themselves.
-    let synth_path = dir.join("synth.mcap");
-    synth::write_take(&s, &synth_path, "tests/live.rs").unwrap();
-    let replayed = pipeline::replay(
-        &Take::open(&synth_path).unwrap(),
-        "exo",
-        SolverConfig::default(),
-        |_, _| {},
-    )
-    .unwrap();
+    let replayed = crate::support::replay_synthesized(&s, &dir, "tests/live.rs");
     assert!(replayed.poses.len() > 500, "{} poses", replayed.poses.len());
     let live_rows: Vec<_> = live_poses
         .iter()
@@ -474,15 +466,7 @@ fn unplugging_the_suit_keeps_the_calibration() {
 
     // The calibration is the first connection's (the second starts mid-motion, no T-pose to calibrate from), and
     // the second connection's poses come out with the same rotations as a replay of the whole session.
-    let synth_path = dir.join("synth.mcap");
-    synth::write_take(&s, &synth_path, "tests/live.rs").unwrap();
-    let replayed = pipeline::replay(
-        &Take::open(&synth_path).unwrap(),
-        "exo",
-        SolverConfig::default(),
-        |_, _| {},
-    )
-    .unwrap();
+    let replayed = crate::support::replay_synthesized(&s, &dir, "tests/live.rs");
     assert_eq!(report.calibration, replayed.calibration);
     for (k, (l, r)) in poses.iter().zip(&replayed.poses).enumerate() {
         for (b, (q, w)) in l.local.iter().zip(&r.local).enumerate() {

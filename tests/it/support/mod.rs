@@ -82,6 +82,19 @@ impl Drop for TempDir {
     }
 }
 
+/// The reference a live capture is compared with: the synthesized session `s` written as a take in `dir`
+/// (`synth.mcap`, its writer named `command`) and replayed with the default solver.
+pub(crate) fn replay_synthesized(
+    s: &mocapd::offline::synth::SynthOutput,
+    dir: &std::path::Path,
+    command: &str,
+) -> mocap_solve::pipeline::Replayed {
+    let path = dir.join("synth.mcap");
+    mocapd::offline::synth::write_take(s, &path, command).unwrap();
+    let take = mocapd::recording::Take::open(&path).unwrap();
+    mocap_solve::pipeline::replay(&take, "exo", Default::default(), |_, _| {}).unwrap()
+}
+
 /// Who holds the pty/fork lock: tests with ptys whose unplug matters, tests spawning children, or one test alone.
 #[derive(Default)]
 struct Holders {
