@@ -36,21 +36,23 @@ pub fn character_bvh(
     Ok((bvh, info))
 }
 
-/// The character's BVH skeleton (see [`character_bvh`]) and the rows of its frames, one pose at a time.
-struct CharacterRows {
+/// The character's BVH skeleton (see [`character_bvh`]) and the rows of its frames, one pose at a time (also
+/// what [`crate::formats::fbx::CharacterFbxStream`] writes).
+pub(crate) struct CharacterRows {
     /// The joints as written (no frames).
-    header: Bvh,
+    pub(crate) header: Bvh,
     root: usize,
     /// `order[k]`: the character joint written k-th.
     order: Vec<usize>,
-    dropped: Vec<String>,
+    pub(crate) dropped: Vec<String>,
     fk: Vec<glam::Mat4>,
     /// The previous frame's row (Euler angles stay continuous).
     prev_row: Option<Vec<f32>>,
 }
 
 impl CharacterRows {
-    fn new(
+    /// The skeleton rooted at `root` (the joint that carries the translation).
+    pub(crate) fn new(
         c: &crate::formats::character::Character,
         root: usize,
         frame_time: f64,
@@ -136,7 +138,7 @@ impl CharacterRows {
     }
 
     /// Pose `p` as frame `f` of `bvh` (a frame buffer on the header's joints).
-    fn row(
+    pub(crate) fn row(
         &mut self,
         c: &crate::formats::character::Character,
         p: &crate::formats::character::CharacterPose,

@@ -25,8 +25,10 @@ use fbxcel::writer::v7400::binary::{FbxFooter, Writer};
 use std::io::{Read, Seek, Write};
 use std::path::Path;
 
+mod character;
 mod mesh;
 mod stream;
+pub use character::{CharacterFbxInfo, CharacterFbxStream};
 use mesh::{cluster_id, gltf_meshes, write_mesh};
 pub use stream::FbxStream;
 

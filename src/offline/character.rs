@@ -99,12 +99,12 @@ pub fn retarget_and_write(
     Ok(())
 }
 
-/// Where streamed character frames go: a glTF/GLB or BVH written as they come, or, for FBX (written from a
-/// whole take), the poses in memory; none for `eval --character`.
-enum CharacterOut<'a> {
+/// Where streamed character frames go: a glTF/GLB, BVH or FBX written as they come; none for `eval
+/// --character`.
+enum CharacterOut {
     Gltf(crate::formats::gltf_export::GltfStream),
     Bvh(crate::formats::character_bvh::CharacterBvhStream),
-    Fbx(Vec<CharacterPose>, &'a Path, &'a str),
+    Fbx(crate::formats::fbx::CharacterFbxStream),
     None,
 }
 
@@ -121,8 +121,8 @@ pub struct StreamedFrames<'a> {
     pub each: &'a mut EachFrame<'a>,
 }
 
-/// As [`retarget_and_write`], the frames streamed: each is retargeted and written (glTF/GLB, BVH) as it
-/// comes, so memory does not grow with the take (FBX is still written from the poses in memory); without
+/// As [`retarget_and_write`], the frames streamed: each is retargeted and written (glTF/GLB, BVH, FBX) as it
+/// comes, so memory does not grow with the take; without
 /// `out`, as `eval --character` does, only measured. Prints the mapping report (unless `json`, then to
 /// stderr) and returns the quality.
 pub fn retarget_streamed(
@@ -167,7 +167,9 @@ pub fn retarget_streamed(
     let mut sink = match out {
         None => CharacterOut::None,
         Some((o, name)) => match crate::retarget::check_output(o)?.as_str() {
-            "fbx" => CharacterOut::Fbx(Vec::with_capacity(frames), o, name),
+            "fbx" => CharacterOut::Fbx(crate::formats::fbx::CharacterFbxStream::create(
+                o, frames, frame_time, name,
+            )?),
             "bvh" => CharacterOut::Bvh(crate::formats::character_bvh::CharacterBvhStream::create(
                 o, frames, frame_time,
             )?),
@@ -195,10 +197,7 @@ pub fn retarget_streamed(
         match &mut sink {
             CharacterOut::Gltf(g) => g.push(&p),
             CharacterOut::Bvh(b) => b.push(c, &p),
-            CharacterOut::Fbx(v, _, _) => {
-                v.push(p);
-                Ok(())
-            }
+            CharacterOut::Fbx(x) => x.push(c, &p),
             CharacterOut::None => Ok(()),
         }
     })?;
@@ -220,8 +219,17 @@ pub fn retarget_streamed(
                 }
             }
         }
-        CharacterOut::Fbx(poses, o, name) => {
-            crate::retarget::write_character_take(c, &poses, frame_time, name, o)?
+        CharacterOut::Fbx(x) => {
+            let info = x.finish()?;
+            if let Some((o, _)) = out {
+                if !info.unbound.is_empty() {
+                    eprintln!(
+                        "{}: skin weights on joints outside the exported skeleton left out: {}",
+                        o.display(),
+                        info.unbound.join(", ")
+                    );
+                }
+            }
         }
         CharacterOut::None => {}
     }

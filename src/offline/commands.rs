@@ -5,21 +5,20 @@
 //! frames are written), so memory does not grow with the take. `export` reads the recorded poses twice from
 //! the take; a re-solve sets its poses aside in a temporary file ([`Spill`]) between the passes. Streamed:
 //! `replay` with `--export OUT.bvh` ([`BvhStream`]) or `OUT.fbx` ([`FbxStream`]), with `--character C
-//! --export` (GLB/glTF through [`GltfStream`], BVH through [`CharacterBvhStream`]; the retarget frame by
-//! frame), with `--out` (the copy written from a pass per device, the truth and the spill: [`super::copy`]);
+//! --export` (GLB/glTF through [`GltfStream`], BVH through [`CharacterBvhStream`], FBX through
+//! [`CharacterFbxStream`]; the retarget frame by frame), with `--out` (the copy written from a pass per device, the truth and the spill: [`super::copy`]);
 //! `export` to BVH and FBX; `eval` ([`super::eval::take`]) and `eval --character`; `replay` and `replay
 //! --export OUT.bvh` of a take with gloves (the suit, then the gloves, solved into temporary files, the hands
 //! joined as the frames are written on the suit's final clock, as [`pipeline::join_hands`] joins them:
 //! [`super::glove_stream`]). What still reads the whole take into memory: the other commands on takes with
 //! gloves (each glove is solved whole, then joined to the body: [`pipeline::join_hands`] maps every pose
-//! through the last segment's clock, so the join needs the whole suit first) and `--character` FBX (written
-//! from a whole [`Bvh`] of the retargeted poses). The retarget's quality figures wait on disk
+//! through the last segment's clock, so the join needs the whole suit first). The retarget's quality figures wait on disk
 //! ([`super::sorted_spill`]) for their exact p95s.
 //!
-//! [`Bvh`]: crate::formats::bvh::Bvh
 //! [`GltfStream`]: crate::formats::gltf_export::GltfStream
 //! [`FbxStream`]: crate::formats::fbx::FbxStream
 //! [`CharacterBvhStream`]: crate::formats::character_bvh::CharacterBvhStream
+//! [`CharacterFbxStream`]: crate::formats::fbx::CharacterFbxStream
 
 use super::bvh_out::BvhStream;
 use super::character::{

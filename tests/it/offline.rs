@@ -1,5 +1,5 @@
 //! The offline commands stream: `replay`, `replay --export OUT.bvh`, `export`, `replay --character C
-//! --export` (GLB and BVH), `eval`, and `replay` (with and without `--export`) of a take with gloves, of a
+//! --export` (GLB, BVH and FBX), `eval`, and `replay` (with and without `--export`) of a take with gloves, of a
 //! 10-minute take peak at about the memory of a 10-second one (the `mocapd` process's VmHWM, read from /proc
 //! while it runs; the bound is generous, the whole-take path needed some 1.4 MB per second of take), and the streamed files say what the take holds: its real length in
 //! frames, the same bytes from the recorded poses as from the re-solve, a character animation of as many
@@ -107,6 +107,37 @@ fn glb_frames(glb: &Path, rate: f64) -> usize {
     n
 }
 
+/// An FBX's key count per curve (its `KeyTime` arrays, decoded), after reading it to its footer.
+fn fbx_key_counts(fbx: &Path) -> Vec<usize> {
+    use fbxcel::low::v7400::AttributeValue;
+    use fbxcel::pull_parser::v7400::attribute::loaders::DirectLoader;
+    use fbxcel::pull_parser::v7400::Event;
+    let file = std::io::BufReader::new(std::fs::File::open(fbx).unwrap());
+    let mut parser = match fbxcel::pull_parser::any::AnyParser::from_seekable_reader(file) {
+        Ok(fbxcel::pull_parser::any::AnyParser::V7400(p)) => p,
+        _ => panic!("{}: not a 7.4 FBX", fbx.display()),
+    };
+    let mut counts = Vec::new();
+    loop {
+        match parser.next_event().unwrap() {
+            Event::StartNode(node) => {
+                if node.name() == "KeyTime" {
+                    match node.attributes().load_next(DirectLoader).unwrap() {
+                        Some(AttributeValue::ArrI64(t)) => counts.push(t.len()),
+                        v => panic!("{}: KeyTime holds {v:?}", fbx.display()),
+                    }
+                }
+            }
+            Event::EndNode => {}
+            Event::EndFbx(f) => {
+                f.unwrap();
+                break;
+            }
+        }
+    }
+    counts
+}
+
 /// The sample count an `eval` report states.
 fn eval_samples(text: &str) -> usize {
     text.lines()
@@ -148,6 +179,7 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
         "replay --out COPY",
         "replay (gloves)",
         "replay --export (gloves)",
+        "replay --character --export OUT.fbx",
     ];
     let mut peaks: Vec<(f64, Vec<u64>)> = Vec::new();
     for secs in [10.0, 600.0] {
@@ -176,10 +208,11 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
         let exported = dir.join(format!("exported-{secs}.bvh"));
         let glb = dir.join(format!("character-{secs}.glb"));
         let char_bvh = dir.join(format!("character-{secs}.bvh"));
+        let char_fbx = dir.join(format!("character-{secs}.fbx"));
         let copy = dir.join(format!("copy-{secs}.mcap"));
         let copied = dir.join(format!("copied-{secs}.bvh"));
         let c = CHARACTER.as_ref();
-        let cases: [Vec<&std::ffi::OsStr>; 9] = [
+        let cases: [Vec<&std::ffi::OsStr>; 10] = [
             vec!["replay".as_ref(), raw.as_os_str()],
             vec![
                 "replay".as_ref(),
@@ -223,6 +256,14 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
                 "--export".as_ref(),
                 gloved_bvh.as_os_str(),
             ],
+            vec![
+                "replay".as_ref(),
+                raw.as_os_str(),
+                "--character".as_ref(),
+                c,
+                "--export".as_ref(),
+                char_fbx.as_os_str(),
+            ],
         ];
         let mut texts = Vec::new();
         let mut peak = Vec::new();
@@ -261,6 +302,11 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
             texts[3].contains(&format!("{frames} frames at 240.0 Hz on CesiumMan")),
             "{}",
             texts[3]
+        );
+        let keys = fbx_key_counts(&char_fbx);
+        assert!(
+            !keys.is_empty() && keys.iter().all(|&k| k == frames),
+            "{secs} s take: character FBX keys {keys:?} for {frames} frames"
         );
         // eval: every truth sample from the clip's start on that has a solved pose, within the hold.
         let samples = eval_samples(&texts[5]) as f64;
@@ -313,6 +359,7 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
             &exported,
             &glb,
             &char_bvh,
+            &char_fbx,
             &copy,
             &copied,
             &gloved,

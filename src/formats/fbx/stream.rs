@@ -86,6 +86,18 @@ impl FbxStream {
         out: &Path,
     ) -> anyhow::Result<FbxStream> {
         let f = std::fs::File::create(out).with_context(|| format!("writing {}", out.display()))?;
+        FbxStream::into_file(header, frames, opts, name, f)
+            .with_context(|| format!("encoding {}", out.display()))
+    }
+
+    /// As [`FbxStream::create`], into a file already open.
+    pub(crate) fn into_file(
+        header: &Bvh,
+        frames: usize,
+        opts: FbxOptions,
+        name: &str,
+        f: std::fs::File,
+    ) -> anyhow::Result<FbxStream> {
         let (t, temp) = Scratch::create("fbx-curves")?;
         let mut s = FbxStream::new(
             header,
@@ -94,8 +106,7 @@ impl FbxStream {
             name,
             Box::new(std::io::BufWriter::with_capacity(1 << 16, f)),
             Box::new(t),
-        )
-        .with_context(|| format!("encoding {}", out.display()))?;
+        )?;
         s._temp = Some(temp);
         Ok(s)
     }
