@@ -14,8 +14,9 @@
 //! translation, the skeleton's joints carrying no scale; `Transform` its inverse).
 //!
 //! Written frame by frame ([`FbxStream`], the frame count known up front): the curves' values wait
-//! channel-major in a temporary file and are read back curve by curve as the scene is written, so memory
-//! does not grow with the take; a whole [`Bvh`] goes through the same stream.
+//! channel-major in a temporary file and are read back curve by curve as the scene is written, and a key
+//! array of 32 KiB and more is compressed as it is written (see [`array`]), so memory does not grow with the
+//! take; a whole [`Bvh`] goes through the same stream.
 
 use crate::formats::bvh::{Bvh, Channel};
 use anyhow::Context;
@@ -25,6 +26,7 @@ use fbxcel::writer::v7400::binary::{FbxFooter, Writer};
 use std::io::{Read, Seek, Write};
 use std::path::Path;
 
+mod array;
 mod character;
 mod mesh;
 mod stream;
@@ -212,7 +214,7 @@ fn fbx_name(name: &str, class: &str) -> String {
 
 /// `bvh` as binary FBX 7.4 bytes.
 pub fn encode(bvh: &Bvh, opts: &FbxOptions, name: &str) -> anyhow::Result<Vec<u8>> {
-    let out = stream::SharedBytes::default();
+    let out = array::Shared::new(std::io::Cursor::new(Vec::new()));
     let mut s = FbxStream::new(
         &header_of(bvh),
         bvh.num_frames(),
@@ -225,7 +227,10 @@ pub fn encode(bvh: &Bvh, opts: &FbxOptions, name: &str) -> anyhow::Result<Vec<u8
         s.push(bvh.frame(f))?;
     }
     s.finish()?;
-    Ok(out.take())
+    Ok(out
+        .into_inner()
+        .context("the FBX writer kept its output")?
+        .into_inner())
 }
 
 /// What the scene is written from: the skeleton, and per animated channel group its curves' first values
@@ -241,6 +246,8 @@ pub(super) struct Scene<'a> {
     pub groups: &'a [(usize, bool)],
     /// Per group, the first frame's values (x, y, z).
     pub first: &'a [[f32; 3]],
+    /// Key arrays under this many bytes go through fbxcel's encoder, larger ones are streamed ([`array`]).
+    pub small_array_bytes: usize,
 }
 
 // Object ids: fixed bases so every id is unique and non-zero (0 is the scene's root node).
@@ -265,7 +272,8 @@ fn write_scene(
     let rate = 1.0 / bvh.frame_time;
     let stop = ktime((n - 1) as f64 * bvh.frame_time);
     let times = || (0..n).map(|f| ktime(f as f64 * bvh.frame_time));
-    let mut w = Writer::new(out, FbxVersion::V7_4)?;
+    let mut raw = array::Shared::new(out);
+    let mut w: W = Writer::new(Box::new(raw.clone()) as Box<dyn Sink>, FbxVersion::V7_4)?;
     let nj = bvh.joints.len();
     let zlib = Some(ArrayAttributeEncoding::Zlib);
 
@@ -493,21 +501,44 @@ fn write_scene(
             }
             leaf(&mut w, "Default", |a| a.append_f64(value as f64))?;
             leaf(&mut w, "KeyVer", |a| a.append_i32(4008))?;
-            leaf(&mut w, "KeyTime", |a| {
-                a.append_arr_i64_from_iter(zlib, times())
-            })?;
+            if n * 8 < sc.small_array_bytes {
+                leaf(&mut w, "KeyTime", |a| {
+                    a.append_arr_i64_from_iter(zlib, times())
+                })?;
+            } else {
+                w.new_node("KeyTime")?
+                    .append_arr_i64_from_iter(None, std::iter::empty())?;
+                array::stream_into_empty_array(&mut raw, n, |z| {
+                    times().try_for_each(|t| z.write_all(&t.to_le_bytes()))
+                })?;
+                w.close_node()?;
+            }
             let c = (g * 3 + axis) as u64;
             store.seek(std::io::SeekFrom::Start(c * n as u64 * 4))?;
             let mut values = std::io::BufReader::with_capacity(1 << 16, &mut *store);
-            leaf(&mut w, "KeyValueFloat", |a| {
-                a.append_arr_f32_from_result_iter(
-                    zlib,
-                    (0..n).map(|_| {
-                        let mut b = [0u8; 4];
-                        values.read_exact(&mut b).map(|()| f32::from_le_bytes(b))
-                    }),
-                )
-            })?;
+            if n * 4 < sc.small_array_bytes {
+                leaf(&mut w, "KeyValueFloat", |a| {
+                    a.append_arr_f32_from_result_iter(
+                        zlib,
+                        (0..n).map(|_| {
+                            let mut b = [0u8; 4];
+                            values.read_exact(&mut b).map(|()| f32::from_le_bytes(b))
+                        }),
+                    )
+                })?;
+            } else {
+                // The values are the store's bytes as they are (little-endian f32).
+                w.new_node("KeyValueFloat")?
+                    .append_arr_f32_from_iter(None, std::iter::empty())?;
+                array::stream_into_empty_array(&mut raw, n, |z| {
+                    std::io::copy(&mut (&mut values).take(n as u64 * 4), z).and_then(|k| {
+                        (k == n as u64 * 4).then_some(()).ok_or_else(|| {
+                            std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "short curve")
+                        })
+                    })
+                })?;
+                w.close_node()?;
+            }
             // One attribute set for every key: linear interpolation (eInterpolationLinear = 0x4); its data:
             // right slope, next left slope, weights (two 1/3 in 16 bits each), velocity.
             leaf(&mut w, "KeyAttrFlags", |a| {

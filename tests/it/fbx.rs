@@ -244,6 +244,34 @@ fn export_and_replay_fbx_open_in_blender_and_ufbx() {
     let _ = std::fs::remove_dir_all(d);
 }
 
+/// A take long enough that its key arrays are compressed as they are written (40 s: over 32 KiB a curve)
+/// opens as the short ones do.
+#[test]
+fn a_long_take_fbx_opens_in_blender_and_ufbx() {
+    use mocapd::offline::synth::{write_long_take, LongTake, SynthOptions};
+    let _forks = crate::support::forks(); // it spawns processes: not while a pty test runs
+    let Some(dir) = checkers() else { return };
+    let d = temp_dir("fbx", "long");
+    let p = |f: &str| d.join(f).to_string_lossy().into_owned();
+    let clip = Bvh::from_path(Path::new(&repo(
+        "tests/data/motion/cmu_max_131_01_mj_walk.bvh",
+    )))
+    .unwrap();
+    let take = d.join("long.mcap");
+    let solved = LongTake {
+        solved: true,
+        truth: false,
+    };
+    write_long_take(&clip, "walk", &SynthOptions::default(), 40.0, solved, &take).unwrap();
+    let take = take.to_string_lossy().into_owned();
+    ok(&["export", &take, "--out", &p("long.fbx")]);
+    ok(&["export", &take, "--out", &p("long.bvh")]);
+    let n = Bvh::from_path(&d.join("long.bvh")).unwrap().num_frames();
+    assert!(n * 4 > 32 * 1024, "{n} frames: not a long take");
+    check_fbx(&dir, &d.join("long.fbx"), &d.join("long.bvh"));
+    let _ = std::fs::remove_dir_all(d);
+}
+
 /// The character's skinned mesh in Blender: its vertices and faces, a vertex group per weighted joint, an
 /// armature modifier, and every 25th vertex as Blender's armature deforms it at the sampled frames against glTF
 /// skinning of the original GLB (its vertices, joints, weights and inverse bind matrices, read here with the

@@ -6,7 +6,7 @@ use super::{rotation_order, write_scene, FbxOptions, Scene, Sink, Store, DEFAULT
 use crate::formats::bvh::{Bvh, Channel};
 use crate::formats::scratch::Scratch;
 use anyhow::Context;
-use std::io::{Seek, SeekFrom, Write};
+use std::io::SeekFrom;
 use std::path::Path;
 
 /// Values a curve collects before they are written at its place in the store.
@@ -30,31 +30,6 @@ impl CurveBuf {
     }
 }
 
-/// Bytes in memory shared with the writer that fills them.
-#[derive(Clone, Default)]
-pub(super) struct SharedBytes(std::rc::Rc<std::cell::RefCell<std::io::Cursor<Vec<u8>>>>);
-
-impl SharedBytes {
-    pub(super) fn take(&self) -> Vec<u8> {
-        std::mem::take(self.0.borrow_mut().get_mut())
-    }
-}
-
-impl Write for SharedBytes {
-    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-        self.0.borrow_mut().write(b)
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-
-impl Seek for SharedBytes {
-    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
-        self.0.borrow_mut().seek(pos)
-    }
-}
-
 /// A BVH-shaped take written as binary FBX frame by frame (the frame count known up front): the same bytes
 /// as [`super::encode`] of the whole take.
 pub struct FbxStream {
@@ -74,6 +49,8 @@ pub struct FbxStream {
     out: Option<Box<dyn Sink>>,
     store: Box<dyn Store>,
     _temp: Option<Scratch>,
+    /// Key arrays under this many bytes go through fbxcel's encoder ([`super::array`]).
+    pub(super) small_array_bytes: usize,
 }
 
 impl FbxStream {
@@ -175,6 +152,7 @@ impl FbxStream {
             out: Some(out),
             store,
             _temp: None,
+            small_array_bytes: super::array::SMALL_ARRAY_BYTES,
         })
     }
 
@@ -260,6 +238,7 @@ impl FbxStream {
             orders: &self.orders,
             groups: &self.groups,
             first: &self.first,
+            small_array_bytes: self.small_array_bytes,
         };
         let out = self.out.take().context("finished twice")?;
         write_scene(&scene, out, &mut *self.store).map_err(|e| anyhow::anyhow!("FBX writer: {e}"))

@@ -159,3 +159,125 @@ fn a_character_streamed_is_the_whole_take_to_the_byte() {
         .iter()
         .all(|n| c.joints.iter().any(|j| &j.name == n)));
 }
+
+/// `bvh` as FBX, key arrays of `small` bytes and more streamed (`usize::MAX`: every array through fbxcel).
+fn encode_with(bvh: &Bvh, small: usize) -> Vec<u8> {
+    let out = array::Shared::new(Cursor::new(Vec::new()));
+    let mut s = FbxStream::new(
+        &header_of(bvh),
+        bvh.num_frames(),
+        FbxOptions::metres(),
+        "t",
+        Box::new(out.clone()),
+        Box::new(Cursor::new(Vec::new())),
+    )
+    .unwrap();
+    s.small_array_bytes = small;
+    for f in 0..bvh.num_frames() {
+        s.push(bvh.frame(f)).unwrap();
+    }
+    s.finish().unwrap();
+    out.into_inner().unwrap().into_inner()
+}
+
+/// Every node of an FBX in file order: its depth, name and decoded attributes.
+type Nodes = Vec<(usize, String, Vec<fbxcel::low::v7400::AttributeValue>)>;
+
+fn decoded(bytes: &[u8]) -> Nodes {
+    use fbxcel::pull_parser::v7400::attribute::loaders::DirectLoader;
+    use fbxcel::pull_parser::v7400::Event;
+    let mut parser =
+        match fbxcel::pull_parser::any::AnyParser::from_seekable_reader(Cursor::new(bytes)) {
+            Ok(fbxcel::pull_parser::any::AnyParser::V7400(p)) => p,
+            Ok(_) | Err(_) => panic!("not a 7.4 FBX"),
+        };
+    let (mut nodes, mut depth) = (Vec::new(), 0);
+    loop {
+        match parser.next_event().unwrap() {
+            Event::StartNode(node) => {
+                let name = node.name().to_owned();
+                let mut attrs = node.attributes();
+                let mut values = Vec::new();
+                while let Some(v) = attrs.load_next(DirectLoader).unwrap() {
+                    values.push(v);
+                }
+                nodes.push((depth, name, values));
+                depth += 1;
+            }
+            Event::EndNode => depth -= 1,
+            Event::EndFbx(f) => {
+                f.unwrap();
+                return nodes;
+            }
+        }
+    }
+}
+
+#[test]
+fn long_curves_stream_to_the_same_nodes_and_keys() {
+    use fbxcel::low::v7400::AttributeValue;
+    use Channel::*;
+    let frames = 9000; // 72 kB of times, 36 kB of values per curve: both streamed
+    let joints = vec![
+        BvhJoint {
+            name: "Hips".into(),
+            parent: None,
+            offset: glam::Vec3::ZERO,
+            channels: vec![
+                Xposition, Yposition, Zposition, Zrotation, Xrotation, Yrotation,
+            ],
+            end_site: None,
+            channel_offset: 0,
+        },
+        BvhJoint {
+            name: "Spine".into(),
+            parent: Some(0),
+            offset: glam::Vec3::new(0.0, 0.1, 0.0),
+            channels: vec![Zrotation, Xrotation, Yrotation],
+            end_site: Some(glam::Vec3::Y),
+            channel_offset: 6,
+        },
+    ];
+    let values: Vec<f32> = (0..frames * 9)
+        .map(|i| ((i as f32 * 0.37).sin() * 40.0 * (1 + i % 9) as f32).round() / 8.0)
+        .collect();
+    let bvh = Bvh {
+        joints,
+        frame_time: 1.0 / 240.0,
+        frames: values,
+        num_channels: 9,
+    };
+    let (streamed, whole) = (
+        encode(&bvh, &FbxOptions::metres(), "t").unwrap(),
+        encode_with(&bvh, usize::MAX),
+    );
+    assert_ne!(streamed, whole, "the long curves were not streamed");
+    let (a, b) = (decoded(&streamed), decoded(&whole));
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert!(x == y, "node {} ({}) differs", x.1, x.0);
+    }
+    // The keys themselves: every frame's time, and the Spine's Z rotation (its declared order, values as
+    // they are) frame by frame.
+    let arrays = |name: &str| -> Vec<&AttributeValue> {
+        a.iter().filter(|n| n.1 == name).map(|n| &n.2[0]).collect()
+    };
+    let times = arrays("KeyTime");
+    assert_eq!(times.len(), 9);
+    let want: Vec<i64> = (0..frames).map(|f| ktime(f as f64 / 240.0)).collect();
+    assert!(times
+        .iter()
+        .all(|t| **t == AttributeValue::ArrI64(want.clone())));
+    // Curves: Hips rotation x, y, z; Hips translation x, y, z; Spine rotation x, y, z.
+    let spine_z: Vec<f32> = (0..frames).map(|f| bvh.frame(f)[6]).collect();
+    assert_eq!(*arrays("KeyValueFloat")[8], AttributeValue::ArrF32(spine_z));
+    // A short take is written as before, to the byte.
+    let short = Bvh {
+        frames: bvh.frames[..100 * 9].to_vec(),
+        ..bvh
+    };
+    assert_eq!(
+        encode(&short, &FbxOptions::metres(), "t").unwrap(),
+        encode_with(&short, usize::MAX)
+    );
+}
