@@ -15,8 +15,8 @@
 //!
 //! Written frame by frame ([`FbxStream`], the frame count known up front): the curves' values wait
 //! channel-major in a temporary file and are read back curve by curve as the scene is written, and a key
-//! array of 32 KiB and more is compressed as it is written (see [`array`]), so memory does not grow with the
-//! take; a whole [`Bvh`] goes through the same stream.
+//! array of 32 KiB and more is compressed as it is written (`fbx/array.rs`), so memory does not grow with
+//! the take; a whole [`Bvh`] goes through the same stream.
 
 use crate::formats::bvh::{Bvh, Channel};
 use anyhow::Context;
