@@ -5,8 +5,10 @@
 //! the status line can show it) and, once there is room again, a `/events` `{"kind":"dropped","count":N}` says how
 //! many went missing. Rare records (descriptor, calibration, skeleton, events) are never dropped: they wait in a
 //! small backlog on the capture side and go out first when the queue has room. Messages are fixed-size, so the
-//! per-sample path does not allocate. The writer thread flushes every [`FLUSH_EVERY`] (a killed daemon leaves
-//! recoverable chunks) and finishes the take when the capture side hangs up (Ctrl-C leaves an indexed file).
+//! per-sample path does not allocate; nor does it make a syscall: the writer thread takes what is queued every
+//! [`DRAIN_EVERY`] instead of waiting on the queue, so a push has no sleeping receiver to wake (and the writer's
+//! work comes in batches, not 3 000 wake-ups a second at 1 kHz). The writer thread flushes every [`FLUSH_EVERY`]
+//! (a killed daemon leaves recoverable chunks) and finishes the take when the capture side hangs up (Ctrl-C leaves an indexed file).
 //!
 //! Besides the take's own channels, each solved pose can go out on more channels encoded on the writer thread
 //! ([`PoseChannels`]: the ROS 2 channels of `ros2::take`, given by the capture that starts the recorder, so this
@@ -14,7 +16,7 @@
 
 use crate::recording::{self, DeviceChannels, TakeSummary, TakeWriter};
 use anyhow::Context;
-use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
+use crossbeam_channel::{Receiver, Sender, TryRecvError, TrySendError};
 use glam::{Quat, Vec3};
 use mocap_solve::solver::{SolvedPose, BONES};
 use serde_json::json;
@@ -30,6 +32,10 @@ pub const RAW_CHUNK: usize = 512;
 pub const QUEUE_CAPACITY: usize = 8192;
 /// How often the writer thread hands its open chunk to the OS.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
+/// How often the writer thread looks at the queue: it takes every record there, then sleeps this long (it never
+/// blocks on the queue, so a push never wakes it). 5 ms is about 15 records at 1 kHz with two gloves, far
+/// inside [`QUEUE_CAPACITY`].
+pub const DRAIN_EVERY: Duration = Duration::from_millis(5);
 /// How long shutdown waits to hand over the last records before counting them as dropped.
 const SHUTDOWN_WAIT: Duration = Duration::from_secs(5);
 
@@ -355,7 +361,9 @@ fn writer_main(
     // `/tf` needs the performer skeleton's offsets: from the take's `/skeleton`, else the template's.
     let mut tf = crate::formats::foxglove::TfEncoder::template();
     loop {
-        match rx.recv_deadline(next_flush) {
+        // Look at the queue every DRAIN_EVERY and take what came, rather than block on it: a blocked receiver
+        // would be woken (a syscall, and often a preemption) by the capture thread's every record.
+        match rx.try_recv() {
             Ok(rec) => {
                 if let Record::Json {
                     topic: recording::TOPIC_SKELETON,
@@ -398,8 +406,8 @@ fn writer_main(
                     write(&mut w, &dev, &mut tf, ros.as_deref_mut(), rec)?;
                 }
             }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
+            Err(TryRecvError::Empty) => std::thread::sleep(DRAIN_EVERY),
+            Err(TryRecvError::Disconnected) => break,
         }
         if Instant::now() >= next_flush {
             w.flush()?;

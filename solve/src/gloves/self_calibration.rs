@@ -63,6 +63,26 @@ pub struct SelfCalibrator {
     done: Option<GloveCalibration>,
     /// Stream time of the last analysis (the search runs every [`ANALYSE_EVERY_S`], not per sample).
     analysed_at: f64,
+    /// The plateau scan so far: each analysis goes on from where the last one stopped, so its cost is the new
+    /// samples', not the whole opening's (it runs on the capture thread; a rescan of 12 s took up to a
+    /// millisecond there, 20 times a second with two gloves).
+    scan: Scan,
+}
+
+/// Where the plateau scan of [`SelfCalibrator::analyse`] stopped: the scan of sample k depends only on the samples
+/// up to k and on where the hold ends, so resuming it gives what a scan from the start would.
+#[derive(Debug, Clone, Default)]
+struct Scan {
+    /// The hold's end the scan started from (a different one starts it again).
+    hold_end: usize,
+    /// The next sample to scan.
+    next: usize,
+    /// Start of the trailing `STEADY_S` window at `next - 1`.
+    lo: usize,
+    /// The plateau still running at `next - 1`, if any.
+    run_start: Option<usize>,
+    /// Closed plateaus, as index ranges.
+    plateaus: Vec<(usize, usize)>,
 }
 
 /// How often the calibrator looks for the opening poses, seconds of stream time.
@@ -86,6 +106,7 @@ impl SelfCalibrator {
             samples: Vec::with_capacity(cap),
             done: None,
             analysed_at: f64::NEG_INFINITY,
+            scan: Scan::default(),
         }
     }
 
@@ -134,7 +155,7 @@ impl SelfCalibrator {
     }
 
     /// Steady plateaus after the hold: index ranges where every sensor stays within a tolerance for `STEADY_S`.
-    fn analyse(&self, give_up: bool) -> Option<GloveCalibration> {
+    fn analyse(&mut self, give_up: bool) -> Option<GloveCalibration> {
         let q = quantities(self.model);
         let n = q.len();
         let sc = scale(self.model, self.full_scale);
@@ -154,21 +175,31 @@ impl SelfCalibrator {
         };
         let (flexion, spreading) = (Sensors::Flexion, Sensors::Spread);
         let tol = STEADY_TOLERANCE * span;
-        // Plateaus: maximal runs after the hold where a trailing STEADY_S window stays within `tol`.
-        let mut plateaus: Vec<(usize, usize)> = Vec::new();
-        let mut lo = hold_end;
-        let mut run_start: Option<usize> = None;
+        // Plateaus: maximal runs after the hold where a trailing STEADY_S window stays within `tol`, scanned on
+        // from where the last analysis stopped.
+        if self.scan.hold_end != hold_end || self.scan.next < hold_end {
+            self.scan = Scan {
+                hold_end,
+                next: hold_end,
+                lo: hold_end,
+                run_start: None,
+                plateaus: Vec::new(),
+            };
+        }
+        let scan = &mut self.scan;
+        let samples = &self.samples;
         let mut mins = [0u16; MAX_SENSORS];
         let mut maxs = [0u16; MAX_SENSORS];
-        for k in hold_end..self.samples.len() {
-            let tk = self.samples[k].0;
-            while self.samples[lo].0 < tk - STEADY_S {
-                lo += 1;
+        for k in scan.next..samples.len() {
+            let tk = samples[k].0;
+            while samples[scan.lo].0 < tk - STEADY_S {
+                scan.lo += 1;
             }
-            let window_ok = tk - self.samples[lo].0 >= STEADY_S * 0.9 && {
-                mins[..n].copy_from_slice(&self.samples[lo].1[..n]);
-                maxs[..n].copy_from_slice(&self.samples[lo].1[..n]);
-                for (_, v) in &self.samples[lo..=k] {
+            let lo = scan.lo;
+            let window_ok = tk - samples[lo].0 >= STEADY_S * 0.9 && {
+                mins[..n].copy_from_slice(&samples[lo].1[..n]);
+                maxs[..n].copy_from_slice(&samples[lo].1[..n]);
+                for (_, v) in &samples[lo..=k] {
                     for i in 0..n {
                         mins[i] = mins[i].min(v[i]);
                         maxs[i] = maxs[i].max(v[i]);
@@ -176,17 +207,18 @@ impl SelfCalibrator {
                 }
                 (0..n).all(|i| (maxs[i] - mins[i]) as f32 <= tol)
             };
-            match (window_ok, run_start) {
-                (true, None) => run_start = Some(lo),
+            match (window_ok, scan.run_start) {
+                (true, None) => scan.run_start = Some(lo),
                 (false, Some(s)) => {
-                    plateaus.push((s, k));
-                    run_start = None;
+                    scan.plateaus.push((s, k));
+                    scan.run_start = None;
                 }
                 _ => {}
             }
         }
-        let open_run = run_start;
-        if let Some(s) = open_run {
+        scan.next = samples.len();
+        let mut plateaus = scan.plateaus.clone();
+        if let Some(s) = scan.run_start {
             plateaus.push((s, self.samples.len()));
         }
         let mid = |(a, b): (usize, usize)| &self.samples[(a + b) / 2].1;
@@ -256,5 +288,71 @@ impl SelfCalibrator {
                 .push("no spread pose: spread gains are nominal".into());
         }
         Some(c)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    /// A CyberGlove's opening as raw words at 150 Hz, with noise: the open hand for the 1.5 s hold, then, `fist`:
+    /// a fist, the open hand again and the spread hand, each steady for a while; then `then` seconds of a slow
+    /// sine (never steady).
+    fn opening(fist: bool, then: f64) -> Vec<(f64, Vec<u16>)> {
+        let model = GloveModel::CyberGlove22;
+        let q = quantities(model);
+        let sc = scale(model, 255);
+        let span = f64::from(sc.max - sc.min);
+        let mut rng = Rng::new(7);
+        let word = |flex: f64, spread: f64, i: usize, rng: &mut Rng| {
+            let x = if q[i].is_spread() { spread } else { flex };
+            (f64::from(sc.min) + span * (0.3 + x) + rng.gauss() * 0.3).round() as u16
+        };
+        let mut phases = vec![(0.0, 0.0, 2.0)];
+        if fist {
+            phases.extend([(0.35, 0.0, 1.2), (0.0, 0.0, 1.0), (0.0, 0.2, 1.2)]);
+        }
+        let (mut out, mut t) = (Vec::new(), 0.0);
+        for (flex, spread, secs) in phases {
+            let until = t + secs;
+            while t < until {
+                out.push((t, (0..q.len()).map(|i| word(flex, spread, i, &mut rng)).collect()));
+                t += 1.0 / 150.0;
+            }
+        }
+        let until = t + then;
+        while t < until {
+            let x = 0.2 + 0.15 * (t * 8.0).sin();
+            out.push((t, (0..q.len()).map(|i| word(x, x * 0.5, i, &mut rng)).collect()));
+            t += 1.0 / 150.0;
+        }
+        out
+    }
+
+    /// The scan resumed at each analysis gives what a scan from the start gives, analysis for analysis.
+    #[test]
+    fn the_resumed_scan_finds_what_a_whole_rescan_finds() {
+        for (with_fist, then) in [(true, 1.5), (false, 14.0)] {
+            let stream = opening(with_fist, then);
+            let model = GloveModel::CyberGlove22;
+            let mut resumed = SelfCalibrator::new(model, Hand::Right, 255, 1.5);
+            let mut rescanned = SelfCalibrator::new(model, Hand::Right, 255, 1.5);
+            let mut found = None;
+            for (t, v) in &stream {
+                rescanned.scan = Scan::default();
+                let a = resumed.push(*t, v).cloned();
+                let b = rescanned.push(*t, v).cloned();
+                assert_eq!(a, b, "at t = {t}");
+                found = found.or(a);
+            }
+            let c = found.expect("calibrated from the opening");
+            assert_eq!(
+                c.warnings.iter().any(|w| w.contains("no steady fist")),
+                !with_fist,
+                "{:?}",
+                c.warnings
+            );
+        }
     }
 }
