@@ -317,14 +317,24 @@ mod tests {
         for (flex, spread, secs) in phases {
             let until = t + secs;
             while t < until {
-                out.push((t, (0..q.len()).map(|i| word(flex, spread, i, &mut rng)).collect()));
+                out.push((
+                    t,
+                    (0..q.len())
+                        .map(|i| word(flex, spread, i, &mut rng))
+                        .collect(),
+                ));
                 t += 1.0 / 150.0;
             }
         }
         let until = t + then;
         while t < until {
             let x = 0.2 + 0.15 * (t * 8.0).sin();
-            out.push((t, (0..q.len()).map(|i| word(x, x * 0.5, i, &mut rng)).collect()));
+            out.push((
+                t,
+                (0..q.len())
+                    .map(|i| word(x, x * 0.5, i, &mut rng))
+                    .collect(),
+            ));
             t += 1.0 / 150.0;
         }
         out
