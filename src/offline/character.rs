@@ -3,13 +3,12 @@
 //! --character`). One loop retargets a clip: [`crate::retarget::retarget_clip`].
 
 use super::export::TimedPose;
-use super::replay::{progress_bar, rate_of, resolve, take_frames, PROGRESS_EVERY};
+use super::replay::{progress_bar, PROGRESS_EVERY};
 use crate::formats::bvh::Bvh;
 use crate::formats::character::Character;
-use crate::recording::Take;
 use crate::retarget::bonemap::{BoneMap, MappingFile};
 use crate::retarget::{CharacterIk, CharacterPose, QualityMeter, QualityReport, Retargeter};
-use anyhow::{bail, Context};
+use anyhow::Context;
 use mocap_solve::skeleton::Skeleton;
 use std::path::Path;
 
@@ -274,8 +273,9 @@ pub fn retarget_motion(
     retarget_and_write(&m.skeleton, &frames, m.frame_time, &loaded, out, &name)
 }
 
-/// `eval --character`: the take re-solved from its raw bytes, retargeted through IK, and the quality of the
-/// character's motion beside the performer's.
+/// `eval --character`: the take re-solved from its raw bytes (streamed: see
+/// [`super::commands::eval_character_streamed`]), retargeted through IK, and the quality of the character's
+/// motion beside the performer's.
 pub fn eval_character(
     path: &Path,
     character: &Path,
@@ -284,29 +284,5 @@ pub fn eval_character(
     json: bool,
 ) -> anyhow::Result<()> {
     let loaded = load_character(character, map, partial)?;
-    if super::commands::eval_character_streamed(path, &loaded, json)?.is_some() {
-        return Ok(());
-    }
-    let (c, bm) = loaded;
-    let take = Take::open(path)?;
-    let r = resolve(&take, None).with_context(|| format!("{}", path.display()))?;
-    if r.poses.is_empty() {
-        bail!("{}: no poses to retarget", path.display());
-    }
-    let skel = r.skeleton.as_ref().context("no skeleton")?;
-    let rate = rate_of(r.descriptor.as_ref());
-    let frames = take_frames(&r, rate)?;
-    let report = bm.report(&c).to_text();
-    if json {
-        eprint!("{report}");
-    } else {
-        print!("{report}");
-    }
-    let (_, quality, _) = retarget_frames(skel, &frames, 1.0 / rate, &c, &bm)?;
-    if json {
-        println!("{}", serde_json::to_string_pretty(&quality)?);
-    } else {
-        print!("{}", quality.to_text());
-    }
-    Ok(())
+    super::commands::eval_character_streamed(path, &loaded, json)
 }

@@ -1,39 +1,36 @@
 //! `replay`, `export` and `eval`: what they read, which path they take, what they print.
 //!
-//! They stream where they can: the take is read record by record ([`crate::recording::visit_take`]) and the
-//! output written frame by frame, in two passes (the timeline is planned from the poses' times, then the
-//! frames are written), so memory does not grow with the take. `export` reads the recorded poses twice from
-//! the take; a re-solve sets its poses aside in a temporary file ([`Spill`]) between the passes. Streamed:
-//! `replay` with `--export OUT.bvh` ([`BvhStream`]) or `OUT.fbx` ([`FbxStream`]), with `--character C
-//! --export` (GLB/glTF through [`GltfStream`], BVH through [`CharacterBvhStream`]; the retarget frame by
-//! frame), with `--out` (the copy written from a pass per device, the truth and the spill: [`super::copy`]);
-//! `export` to BVH and FBX; `eval` ([`super::eval::take`]) and `eval --character`; `replay` and `replay
-//! --export OUT.bvh` of a take with gloves (the suit, then the gloves, solved into temporary files, the hands
-//! joined as the frames are written on the suit's final clock, as [`pipeline::join_hands`] joins them:
-//! [`super::glove_stream`]). What still reads the whole take into memory: the other commands on takes with
-//! gloves (each glove is solved whole, then joined to the body: [`pipeline::join_hands`] maps every pose
-//! through the last segment's clock, so the join needs the whole suit first) and `--character` FBX (written
-//! from a whole [`Bvh`] of the retargeted poses). The retarget's quality figures wait on disk
-//! ([`super::sorted_spill`]) for their exact p95s.
+//! They stream: the take is read record by record ([`crate::recording::visit_take`]) and the output written
+//! frame by frame, in two passes (the timeline is planned from the poses' times, then the frames are
+//! written), so memory does not grow with the take. A re-solve ([`solve_streamed`]) sets the suit's poses
+//! aside in a temporary file ([`Spill`]), then solves every glove into temporary files
+//! ([`super::glove_stream`]); the hands are joined to the poses as they are read back ([`Poses`]), on the
+//! suit's final clock, as [`pipeline::join_hands`] joins them. `export` reads recorded poses twice from the
+//! take. Written as they come: BVH ([`BvhStream`]), FBX ([`FbxStream`]), on a character GLB/glTF
+//! ([`GltfStream`]) and BVH ([`CharacterBvhStream`]), the retarget frame by frame; `--out` (the copy written
+//! from a pass per device, the truth and the poses: [`super::copy`]); `eval` ([`super::eval::take`], the
+//! hands measured as they are solved) and `eval --character`. What still holds the take in memory:
+//! `--character` FBX (the retargeted poses, then written whole), `export` of recorded poses without a
+//! `/skeleton`, and `eval` of a take whose sequence numbers do not increase. The retarget's quality figures
+//! and eval's errors wait on disk ([`super::sorted_spill`]) for their exact p95s.
 //!
-//! [`Bvh`]: crate::formats::bvh::Bvh
 //! [`GltfStream`]: crate::formats::gltf_export::GltfStream
 //! [`FbxStream`]: crate::formats::fbx::FbxStream
 //! [`CharacterBvhStream`]: crate::formats::character_bvh::CharacterBvhStream
 
 use super::bvh_out::BvhStream;
-use super::character::{
-    load_character, retarget_and_write, retarget_streamed, LoadedCharacter, StreamedFrames,
-};
+use super::character::{load_character, retarget_streamed, LoadedCharacter, StreamedFrames};
 use super::export::{self, BvhLayout, PlanBuilder, Resampler, TimedPose};
+use super::glove_stream::{stream_gloves, Hands};
 use super::replay::{
-    load_calibration, rate_of, recorded_rate, resolve, resolve_with, solver_config, stream_suit,
-    take_frames, timed_poses, StoredCalibration, TakeHead,
+    load_calibration, rate_of, recorded_rate, resolve, solver_config, stream_suit, timed_poses,
+    StoredCalibration, TakeHead,
 };
-use super::spill::Spill;
+use super::spill::{Spill, SpillCursor};
 use crate::recording::{self, Take, TakeMessage, TakeVisitor, Topic};
 use anyhow::{bail, Context};
-use mocap_solve::pipeline;
+use mocap_solve::gloves::GloveCalibration;
+use mocap_solve::pipeline::{self, HostClock};
 use mocap_solve::skeleton::Skeleton;
 use std::path::Path;
 
@@ -53,13 +50,8 @@ pub struct ReplayRequest<'a> {
 /// `mocapd replay TAKE ...`.
 pub fn replay(path: &Path, req: ReplayRequest<'_>) -> anyhow::Result<()> {
     // Every input is read before the replay starts, so a bad one fails with nothing else printed.
-    let mut format = None;
     if let (None, Some(e)) = (req.character, req.export) {
-        format = Some(crate::formats::outfile::check(
-            e,
-            crate::formats::outfile::TAKE_EXPORT,
-            "--export",
-        )?);
+        crate::formats::outfile::check(e, crate::formats::outfile::TAKE_EXPORT, "--export")?;
     }
     if let Some(o) = req.out {
         crate::formats::outfile::check(o, crate::formats::outfile::TAKE, "--out")?;
@@ -73,40 +65,42 @@ pub fn replay(path: &Path, req: ReplayRequest<'_>) -> anyhow::Result<()> {
         _ => None,
     };
     let head = TakeHead::read(path)?;
-    let streams = (loaded.is_some() || format.is_none_or(|f| f == "bvh" || f == "fbx"))
-        && pipeline::glove_devices(&head.take).is_empty();
-    if streams {
-        head.warn(path);
-        return replay_streamed(path, &head, calibration, &req, loaded.as_ref());
-    }
-    if loaded.is_none() && req.out.is_none() && format.is_none_or(|f| f == "bvh") {
-        head.warn(path);
-        return replay_gloves_streamed(path, &head, calibration, req.export);
-    }
-    let take = Take::open(path)?;
-    let r = resolve_with(&take, calibration).with_context(|| format!("{}", path.display()))?;
-    let d = &r.driver;
+    head.warn(path);
+    let export = req.export;
+    let keep = export.is_some() || req.out.is_some();
+    let Resolved {
+        summary,
+        mut kept,
+        gloves,
+    } = solve_streamed(path, &head, calibration, keep, &mut |_, _| Ok(()))?;
     print_replayed(
         path,
-        r.poses.len() as u64,
-        d,
-        r.calibration.as_ref().map(|c| c.source.as_str()),
+        summary.poses,
+        &summary.driver,
+        summary.calibration.as_ref().map(|c| c.source.as_str()),
     )?;
-    if let Some(e) = req.export {
-        let skel = r.skeleton.as_ref().context("no skeleton")?;
-        let rate = rate_of(r.descriptor.as_ref());
+    if let (Some(e), Some((plan, poses))) = (export, kept.as_mut()) {
+        let skel = summary.skeleton.as_ref().context("no skeleton")?;
+        let rate = rate_of(summary.descriptor.as_ref());
         if let Some(loaded) = &loaded {
-            let frames = take_frames(&r, rate)?;
             let name = path
                 .file_stem()
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default();
-            return retarget_and_write(skel, &frames, 1.0 / rate, loaded, e, &name);
+            retarget_spilled(skel, plan, poses, rate, loaded, Some((e, &name)), false)?;
+        } else {
+            write_streamed(skel, plan, rate, e, &mut |each| poses.read(each))?;
         }
-        write_poses(skel, &timed_poses(&r), rate, e)?;
     }
-    if let Some(o) = req.out {
-        super::copy::copy_with_poses(&take, &r, o)?;
+    if let (Some(o), Some((_, poses))) = (req.out, kept.as_mut()) {
+        // A take with gloves: its calibration holds theirs, as the whole-take re-solve's does.
+        let mut summary = summary;
+        if !gloves.is_empty() {
+            if let Some(c) = summary.calibration.as_mut() {
+                c.gloves = gloves.iter().filter_map(|g| g.1.clone()).collect();
+            }
+        }
+        super::copy::copy_streamed(path, &head, &summary, &mut |each| poses.read(each), o)?;
         eprintln!("wrote {}", o.display());
     }
     Ok(())
@@ -137,97 +131,25 @@ fn print_replayed(
     Ok(())
 }
 
-/// `replay` of a suit-only take, streamed (see the module docs): with `character`, the export is written
-/// on it.
-fn replay_streamed(
-    path: &Path,
-    head: &TakeHead,
-    calibration: StoredCalibration,
-    req: &ReplayRequest<'_>,
-    character: Option<&LoadedCharacter>,
-) -> anyhow::Result<()> {
-    let export = req.export;
-    let keep = export.is_some() || req.out.is_some();
-    let (summary, mut solved) = solve_streamed(path, head, calibration, keep)?;
-    print_replayed(
-        path,
-        summary.poses,
-        &summary.driver,
-        summary.calibration.as_ref().map(|c| c.source.as_str()),
-    )?;
-    if let (Some(e), Some((plan, spill))) = (export, solved.as_mut()) {
-        let skel = summary.skeleton.as_ref().context("no skeleton")?;
-        let rate = rate_of(summary.descriptor.as_ref());
-        if let Some(loaded) = character {
-            let name = path
-                .file_stem()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            retarget_spilled(skel, plan, spill, rate, loaded, Some((e, &name)), false)?;
-        } else {
-            write_streamed(skel, plan, rate, e, &mut |each| spill.read(each))?;
-        }
-    }
-    if let (Some(o), Some((_, spill))) = (req.out, solved.as_mut()) {
-        super::copy::copy_streamed(path, head, &summary, spill, o)?;
-        eprintln!("wrote {}", o.display());
-    }
-    Ok(())
-}
-
-/// `replay` (with `--export OUT.bvh` or none) of a take with gloves, streamed: the suit, then the gloves,
-/// solved into temporary files; the hands are joined to the body on the suit's final clock as the frames are
-/// written (see [`super::glove_stream`]).
-fn replay_gloves_streamed(
-    path: &Path,
-    head: &TakeHead,
-    calibration: StoredCalibration,
-    export: Option<&Path>,
-) -> anyhow::Result<()> {
-    let cfg = solver_config(&head.take, calibration.clone());
-    let (summary, mut solved) = solve_streamed(path, head, calibration, export.is_some())?;
-    let mut hands =
-        super::glove_stream::stream_gloves(path, pipeline::glove_devices(&head.take), &cfg)
-            .with_context(|| format!("{}", path.display()))?;
-    print_replayed(
-        path,
-        summary.poses,
-        &summary.driver,
-        summary.calibration.as_ref().map(|c| c.source.as_str()),
-    )?;
-    if let (Some(e), Some((plan, spill))) = (export, solved.as_mut()) {
-        let skel = summary.skeleton.as_ref().context("no skeleton")?;
-        let rate = rate_of(summary.descriptor.as_ref());
-        let clock = summary.clock;
-        write_streamed(skel, plan, rate, e, &mut |each| {
-            spill.read(&mut |mut p| {
-                hands.join(&clock, &mut p)?;
-                each(p)
-            })
-        })?;
-    }
-    Ok(())
-}
-
-/// The frames of a planned re-solve set aside in `spill`, in order, to `each`.
+/// The frames of a planned re-solve set aside in `poses`, in order, to `each`.
 fn spilled_frames(
     plan: &export::Plan,
-    spill: &mut Spill,
+    poses: &mut Poses,
     each: &mut dyn FnMut(&TimedPose) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
     let mut resampler = Resampler::new(plan);
     let mut out = |f: &TimedPose, _| each(f);
-    spill.read(&mut |p| resampler.push(p, &mut out))?;
+    poses.read(&mut |p| resampler.push(p, &mut out))?;
     resampler.finish(&mut out)?;
     Ok(())
 }
 
-/// A re-solve set aside in `spill` retargeted onto a character frame by frame ([`retarget_streamed`]):
+/// A re-solve set aside in `poses` retargeted onto a character frame by frame ([`retarget_streamed`]):
 /// a first pass over the frames says whether the suit reported foot switches, the second retargets them.
 fn retarget_spilled(
     skel: &Skeleton,
     plan: &PlanBuilder,
-    spill: &mut Spill,
+    poses: &mut Poses,
     rate: f64,
     loaded: &LoadedCharacter,
     out: Option<(&Path, &str)>,
@@ -235,7 +157,7 @@ fn retarget_spilled(
 ) -> anyhow::Result<crate::retarget::QualityReport> {
     let plan = plan.finish(rate)?;
     let mut feet = false;
-    spilled_frames(&plan, spill, &mut |f| {
+    spilled_frames(&plan, poses, &mut |f| {
         feet |= f.feet != 0;
         Ok(())
     })?;
@@ -243,54 +165,126 @@ fn retarget_spilled(
         frames: plan.frames(),
         frame_time: 1.0 / rate,
         feet,
-        each: &mut |each| spilled_frames(&plan, spill, each),
+        each: &mut |each| spilled_frames(&plan, poses, each),
     };
     retarget_streamed(skel, input, loaded, out, json)
 }
 
-/// `eval --character` of a suit-only take, streamed: the re-solve set aside, then retargeted frame by frame;
-/// `None` for a take with gloves (joined to the body whole: see [`super::character::eval_character`]).
+/// `eval --character`, streamed: the re-solve (the suit, then the gloves joined to it) set aside, then
+/// retargeted frame by frame.
 pub fn eval_character_streamed(
     path: &Path,
     loaded: &LoadedCharacter,
     json: bool,
-) -> anyhow::Result<Option<()>> {
+) -> anyhow::Result<()> {
     let head = TakeHead::read(path)?;
-    if !pipeline::glove_devices(&head.take).is_empty() {
-        return Ok(None);
-    }
     head.warn(path);
-    let (summary, kept) = solve_streamed(path, &head, StoredCalibration::default(), true)?;
-    let Some((plan, mut spill)) = kept.filter(|(_, s)| !s.is_empty()) else {
+    let r = solve_streamed(
+        path,
+        &head,
+        StoredCalibration::default(),
+        true,
+        &mut |_, _| Ok(()),
+    )?;
+    let Some((plan, mut poses)) = r.kept.filter(|(_, s)| !s.is_empty()) else {
         bail!("{}: no poses to retarget", path.display());
     };
-    let skel = summary.skeleton.as_ref().context("no skeleton")?;
-    let rate = rate_of(summary.descriptor.as_ref());
-    let quality = retarget_spilled(skel, &plan, &mut spill, rate, loaded, None, json)?;
+    let skel = r.summary.skeleton.as_ref().context("no skeleton")?;
+    let rate = rate_of(r.summary.descriptor.as_ref());
+    let quality = retarget_spilled(skel, &plan, &mut poses, rate, loaded, None, json)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&quality)?);
     } else {
         print!("{}", quality.to_text());
     }
-    Ok(Some(()))
+    Ok(())
+}
+
+/// A streamed re-solve's poses set aside, read back with the gloves' hands joined to them (on the suit's
+/// clock at the end of the take, as [`pipeline::join_hands`] joins them); or recorded poses, as they are.
+pub(super) struct Poses {
+    spill: Spill,
+    hands: Hands,
+    clock: HostClock,
+}
+
+impl Poses {
+    /// Poses set aside as they are (no hands to join).
+    pub(super) fn recorded(spill: Spill) -> Poses {
+        Poses {
+            spill,
+            hands: Hands::default(),
+            clock: HostClock::default(),
+        }
+    }
+
+    pub(super) fn is_empty(&self) -> bool {
+        self.spill.is_empty()
+    }
+
+    /// Every pose, in order, to `each`.
+    pub(super) fn read(&mut self, each: &mut EachPose<'_>) -> anyhow::Result<()> {
+        let (hands, clock) = (&mut self.hands, self.clock);
+        self.spill.read(&mut |mut p| {
+            hands.join(&clock, &mut p)?;
+            each(p)
+        })
+    }
+
+    /// The poses, from the first, one at a time.
+    pub(super) fn cursor(&mut self) -> anyhow::Result<PoseCursor<'_>> {
+        Ok(PoseCursor {
+            poses: self.spill.cursor()?,
+            hands: &mut self.hands,
+            clock: self.clock,
+        })
+    }
+}
+
+/// Reads [`Poses`] in order.
+pub(super) struct PoseCursor<'a> {
+    poses: SpillCursor<'a>,
+    hands: &'a mut Hands,
+    clock: HostClock,
+}
+
+impl PoseCursor<'_> {
+    /// The next pose, or `None` after the last.
+    pub(super) fn next(&mut self) -> anyhow::Result<Option<TimedPose>> {
+        let Some(mut p) = self.poses.next()? else {
+            return Ok(None);
+        };
+        self.hands.join(&self.clock, &mut p)?;
+        Ok(Some(p))
+    }
 }
 
 /// A streamed re-solve's poses, set aside, and their timeline being planned.
-type Kept = (PlanBuilder, Spill);
+pub(super) type Kept = (PlanBuilder, Poses);
 
-/// Re-solves the suit of a take streamed; with `keep`, its poses go to a spill file and its timeline is
-/// planned.
+/// What [`solve_streamed`] ends with: the suit's summary, the poses (when kept) and each glove's device and
+/// calibration (none for a suit-only take).
+pub(super) struct Resolved {
+    pub summary: super::replay::SuitSummary,
+    pub kept: Option<Kept>,
+    pub gloves: Vec<(pipeline::GloveDevice, Option<GloveCalibration>)>,
+}
+
+/// Re-solves a take streamed: the suit, then its gloves (see [`super::glove_stream`]), each hand solved
+/// handed to `on_hand` with its glove's index; with `keep`, the suit's poses go to a spill file, its
+/// timeline is planned and the hands are kept to be joined as the poses are read back.
 pub(super) fn solve_streamed(
     path: &Path,
     head: &TakeHead,
     calibration: StoredCalibration,
     keep: bool,
-) -> anyhow::Result<(super::replay::SuitSummary, Option<Kept>)> {
+    on_hand: &mut dyn FnMut(usize, &pipeline::HandSolved) -> anyhow::Result<()>,
+) -> anyhow::Result<Resolved> {
     let cfg = solver_config(&head.take, calibration);
     let mut kept = keep
         .then(|| Spill::new().map(|s| (PlanBuilder::new(), s)))
         .transpose()?;
-    let summary = stream_suit(path, head, cfg, &mut |p, host_ns| {
+    let summary = stream_suit(path, head, cfg.clone(), &mut |p, host_ns| {
         if let Some((plan, spill)) = kept.as_mut() {
             let t = TimedPose::from_solved(p, host_ns);
             plan.push(t.t_us, t.host_ns, t.restart());
@@ -299,11 +293,37 @@ pub(super) fn solve_streamed(
         Ok(())
     })
     .with_context(|| format!("{}", path.display()))?;
-    Ok((summary, kept))
+    let devices = pipeline::glove_devices(&head.take);
+    let hands = if devices.is_empty() {
+        Hands::default()
+    } else {
+        stream_gloves(path, devices, &cfg, on_hand)
+            .with_context(|| format!("{}", path.display()))?
+    };
+    let gloves = hands
+        .gloves()
+        .iter()
+        .map(|g| (g.device.clone(), g.calibration.clone()))
+        .collect();
+    let clock = summary.clock;
+    Ok(Resolved {
+        summary,
+        kept: kept.map(|(plan, spill)| {
+            (
+                plan,
+                Poses {
+                    spill,
+                    hands,
+                    clock,
+                },
+            )
+        }),
+        gloves,
+    })
 }
 
 /// What a streamed pass hands each pose to.
-type EachPose<'a> = dyn FnMut(TimedPose) -> anyhow::Result<()> + 'a;
+pub(super) type EachPose<'a> = dyn FnMut(TimedPose) -> anyhow::Result<()> + 'a;
 
 /// Writes frames streamed to BVH or FBX (by the extension of `out`): `poses` hands the take's poses (the
 /// same as the plan was built from) in order to the function it is given.
@@ -366,22 +386,7 @@ pub fn write_poses(
     out: &Path,
 ) -> anyhow::Result<()> {
     anyhow::ensure!(!poses.is_empty(), "no poses to export");
-    if crate::formats::outfile::check(out, crate::formats::outfile::TAKE_EXPORT, "the export")?
-        == "fbx"
-    {
-        let bvh = export::to_bvh(skel, poses, rate)?;
-        let name = out
-            .file_stem()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        crate::formats::fbx::write(&bvh, &crate::formats::fbx::FbxOptions::metres(), &name, out)?;
-        eprintln!(
-            "{}: {} frames at {rate} Hz",
-            out.display(),
-            bvh.num_frames()
-        );
-        return Ok(());
-    }
+    crate::formats::outfile::check(out, crate::formats::outfile::TAKE_EXPORT, "the export")?;
     let mut plan = PlanBuilder::new();
     for p in poses {
         plan.push(p.t_us, p.host_ns, p.restart());
@@ -464,12 +469,10 @@ pub fn take_poses(
 
 /// `mocapd export TAKE --out OUT`: the recorded poses (or, without them, the re-solved ones) as BVH or FBX.
 pub fn export_take(path: &Path, out: &Path) -> anyhow::Result<()> {
-    let format =
-        crate::formats::outfile::check(out, crate::formats::outfile::TAKE_EXPORT, "--out")?;
+    crate::formats::outfile::check(out, crate::formats::outfile::TAKE_EXPORT, "--out")?;
     let head = TakeHead::read(path)?;
     let skeleton = head.take.skeleton.as_ref();
-    let streams = format == "bvh" || format == "fbx";
-    if streams && head.solved > 0 && skeleton.is_some() {
+    if head.solved > 0 && skeleton.is_some() {
         head.warn(path);
         let skel: Skeleton = serde_json::from_value(skeleton.cloned().expect("a skeleton"))
             .with_context(|| format!("{}: bad /skeleton", path.display()))?;
@@ -483,22 +486,29 @@ pub fn export_take(path: &Path, out: &Path) -> anyhow::Result<()> {
             recorded_poses(path, each)
         });
     }
-    if streams && head.solved == 0 && pipeline::glove_devices(&head.take).is_empty() {
+    if head.solved == 0 {
         head.warn(path);
         eprintln!(
             "{}: no recorded poses; re-solving from the raw bytes",
             path.display()
         );
-        let (summary, kept) = solve_streamed(path, &head, StoredCalibration::default(), true)?;
-        let skel = summary
+        let r = solve_streamed(
+            path,
+            &head,
+            StoredCalibration::default(),
+            true,
+            &mut |_, _| Ok(()),
+        )?;
+        let skel = r
+            .summary
             .skeleton
             .as_ref()
             .context("no skeleton: the take has no complete descriptor")?;
-        let Some((plan, mut spill)) = kept.filter(|(_, s)| !s.is_empty()) else {
+        let Some((plan, mut poses)) = r.kept.filter(|(_, s)| !s.is_empty()) else {
             bail!("{}: no poses to export", path.display());
         };
-        let rate = rate_of(summary.descriptor.as_ref());
-        return write_streamed(skel, &plan, rate, out, &mut |each| spill.read(each));
+        let rate = rate_of(r.summary.descriptor.as_ref());
+        return write_streamed(skel, &plan, rate, out, &mut |each| poses.read(each));
     }
     let take = Take::open(path)?;
     let (poses, skel, rate, _) = take_poses(&take, path)?;
@@ -509,7 +519,7 @@ pub fn export_take(path: &Path, out: &Path) -> anyhow::Result<()> {
 }
 
 /// `mocapd eval TAKE`: the solved poses (recorded, or re-solved) against the take's ground truth; streamed
-/// for a suit-only take ([`super::eval::take`]).
+/// ([`super::eval::take`]) unless the sequence numbers do not increase.
 pub fn eval_take(path: &Path, json: bool) -> anyhow::Result<()> {
     if let Some(report) = super::eval::take::eval_streamed(path)? {
         return print_eval(&report, json);

@@ -15,6 +15,7 @@ use mocap_solve::solver::BONES;
 use mocap_solve::stages;
 use serde::Serialize;
 
+mod hand_truth;
 mod hands;
 pub mod take;
 pub use hands::{evaluate_hands, hand_text, FingerReport, HandReport, QuantityReport};

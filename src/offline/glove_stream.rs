@@ -1,6 +1,7 @@
 //! The gloves of a take solved as [`crate::recording::visit_take`] hands their reads on, each solved hand set
 //! aside in a temporary file, then joined to the streamed body poses as [`pipeline::join_hands`] joins them
 //! (each pose gets the newest hand sample received at or before its host time on the suit's final clock).
+//! Each solved hand can also be handed on as it is solved (`eval` measures it against the take's truth).
 
 use super::export::TimedPose;
 use super::replay::SUIT_DEVICE;
@@ -9,8 +10,9 @@ use crate::recording::{TakeMessage, TakeVisitor, Topic};
 use anyhow::Context;
 use glam::Quat;
 use mocap_drivers::{GloveDriver, GloveError, GloveEvent, Hand, Transport, TransportError};
+use mocap_solve::gloves::GloveCalibration;
 use mocap_solve::hand::finger_bone;
-use mocap_solve::pipeline::{self, GloveDevice, GlovePipeline, HostClock};
+use mocap_solve::pipeline::{self, GloveDevice, GlovePipeline, HandSolved, HostClock};
 use mocap_solve::solver::{SolverConfig, BONES};
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -183,10 +185,24 @@ impl HandSpill {
     }
 }
 
-/// The gloves of a take, solved and set aside.
-pub(super) struct Hands(Vec<HandSpill>);
+/// One glove of a take, solved: its device, its calibration at the end of the take (with the glove's serial,
+/// as [`pipeline::replay_glove`] gives it) and its hands set aside.
+pub(super) struct SolvedGlove {
+    pub device: GloveDevice,
+    pub calibration: Option<GloveCalibration>,
+    spill: HandSpill,
+}
+
+/// The gloves of a take, solved and set aside (none for a suit-only take).
+#[derive(Default)]
+pub(super) struct Hands(Vec<SolvedGlove>);
 
 impl Hands {
+    /// The gloves, in the take's device order.
+    pub(super) fn gloves(&self) -> &[SolvedGlove] {
+        &self.0
+    }
+
     /// Puts each glove's hand on a body pose (`clock`: the suit's clock at the end of the take, as
     /// [`pipeline::join_hands`] maps poses; gloves in the take's device order).
     pub(super) fn join(&mut self, clock: &HostClock, p: &mut TimedPose) -> anyhow::Result<()> {
@@ -194,7 +210,7 @@ impl Hands {
             return Ok(());
         };
         for g in &mut self.0 {
-            g.apply(host, p)?;
+            g.spill.apply(host, p)?;
         }
         Ok(())
     }
@@ -211,8 +227,9 @@ struct Glove {
 }
 
 impl Glove {
-    /// Polls the driver until the fed read is used up (or, once `done`, until the reads are over).
-    fn drain(&mut self) -> anyhow::Result<()> {
+    /// Polls the driver until the fed read is used up (or, once `done`, until the reads are over); each hand
+    /// solved is set aside and handed to `on_hand`.
+    fn drain(&mut self, on_hand: &mut OnHand<'_>) -> anyhow::Result<()> {
         loop {
             let left = {
                 let f = self
@@ -239,7 +256,7 @@ impl Glove {
                 {
                     pipe.on_sample(rx_time_ns, sample, &mut |h| {
                         if failed.is_ok() {
-                            failed = spill.push(h);
+                            failed = spill.push(h).and_then(|()| on_hand(h));
                         }
                     });
                 }
@@ -257,15 +274,23 @@ impl Glove {
     }
 }
 
+/// What each solved hand of a glove is handed to.
+pub(super) type OnHand<'a> = dyn FnMut(&HandSolved) -> anyhow::Result<()> + 'a;
+
 /// Solves every glove of the take at `path` (`devices`: its glove devices) in one streaming pass, with a
-/// stored calibration's gloves where they match, as [`pipeline::replay_take`] does.
+/// stored calibration's gloves where they match, as [`pipeline::replay_take`] does; each hand solved goes to
+/// `on_hand` with its glove's index in `devices`.
 pub(super) fn stream_gloves(
     path: &Path,
     devices: Vec<GloveDevice>,
     cfg: &SolverConfig,
+    on_hand: &mut dyn FnMut(usize, &HandSolved) -> anyhow::Result<()>,
 ) -> anyhow::Result<Hands> {
-    struct Pass(Vec<Glove>);
-    impl TakeVisitor for Pass {
+    struct Pass<'a>(
+        Vec<Glove>,
+        &'a mut dyn FnMut(usize, &HandSolved) -> anyhow::Result<()>,
+    );
+    impl TakeVisitor for Pass<'_> {
         fn wants(&self, topic: Topic) -> bool {
             topic == Topic::Raw
         }
@@ -281,7 +306,11 @@ pub(super) fn stream_gloves(
                     log_ns,
                     data,
                 } => {
-                    for g in self.0.iter_mut().filter(|g| g.index == Some(device)) {
+                    let on_hand = &mut *self.1;
+                    for (i, g) in self.0.iter_mut().enumerate() {
+                        if g.index != Some(device) {
+                            continue;
+                        }
                         {
                             let mut f = g
                                 .feed
@@ -293,7 +322,7 @@ pub(super) fn stream_gloves(
                             f.offset = 0;
                             f.rx_ns = log_ns;
                         }
-                        g.drain()?;
+                        g.drain(&mut |h| on_hand(i, h))?;
                     }
                 }
                 _ => {}
@@ -328,17 +357,25 @@ pub(super) fn stream_gloves(
             device: dev,
         });
     }
-    let mut pass = Pass(gloves);
+    let mut pass = Pass(gloves, on_hand);
     crate::recording::visit_take(path, &mut pass)?;
     let mut out = Vec::new();
-    for mut g in pass.0 {
+    for (i, mut g) in pass.0.into_iter().enumerate() {
         g.feed
             .0
             .lock()
             .map_err(|_| anyhow::anyhow!("feed poisoned"))?
             .done = true;
-        g.drain()?;
-        out.push(g.spill);
+        g.drain(&mut |h| (pass.1)(i, h))?;
+        let mut calibration = g.pipe.calibration().cloned();
+        if let Some(c) = calibration.as_mut() {
+            c.serial = g.device.serial.clone();
+        }
+        out.push(SolvedGlove {
+            device: g.device,
+            calibration,
+            spill: g.spill,
+        });
     }
     Ok(Hands(out))
 }

@@ -1,5 +1,6 @@
 //! The offline commands stream: `replay`, `replay --export OUT.bvh`, `export`, `replay --character C
-//! --export` (GLB and BVH), `eval`, and `replay` (with and without `--export`) of a take with gloves, of a
+//! --export` (GLB and BVH), `eval`, and `replay` (with `--export`, `--character`, `--out`), `export` and
+//! `eval` of a take with gloves, of a
 //! 10-minute take peak at about the memory of a 10-second one (the `mocapd` process's VmHWM, read from /proc
 //! while it runs; the bound is generous, the whole-take path needed some 1.4 MB per second of take), and the streamed files say what the take holds: its real length in
 //! frames, the same bytes from the recorded poses as from the re-solve, a character animation of as many
@@ -148,6 +149,9 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
         "replay --out COPY",
         "replay (gloves)",
         "replay --export (gloves)",
+        "replay --character --export OUT.glb --out COPY (gloves)",
+        "export (gloves, re-solved)",
+        "eval (gloves)",
     ];
     let mut peaks: Vec<(f64, Vec<u64>)> = Vec::new();
     for secs in [10.0, 600.0] {
@@ -162,15 +166,11 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
             write_long_take(&clip, "walk", &opts, secs, LongTake { solved, truth }, path).unwrap();
         }
         let gloved = dir.join(format!("gloves-{secs}.mcap"));
-        write_long_take(
-            &clip,
-            "walk",
-            &glove_opts,
-            secs,
-            LongTake::default(),
-            &gloved,
-        )
-        .unwrap();
+        let with_truth = LongTake {
+            truth: true,
+            ..LongTake::default()
+        };
+        write_long_take(&clip, "walk", &glove_opts, secs, with_truth, &gloved).unwrap();
         let gloved_bvh = dir.join(format!("gloves-{secs}.bvh"));
         let replayed = dir.join(format!("replayed-{secs}.bvh"));
         let exported = dir.join(format!("exported-{secs}.bvh"));
@@ -178,8 +178,12 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
         let char_bvh = dir.join(format!("character-{secs}.bvh"));
         let copy = dir.join(format!("copy-{secs}.mcap"));
         let copied = dir.join(format!("copied-{secs}.bvh"));
+        let gloved_glb = dir.join(format!("gloves-character-{secs}.glb"));
+        let gloved_copy = dir.join(format!("gloves-copy-{secs}.mcap"));
+        let gloved_copied = dir.join(format!("gloves-copied-{secs}.bvh"));
+        let gloved_exported = dir.join(format!("gloves-exported-{secs}.bvh"));
         let c = CHARACTER.as_ref();
-        let cases: [Vec<&std::ffi::OsStr>; 9] = [
+        let cases: [Vec<&std::ffi::OsStr>; 12] = [
             vec!["replay".as_ref(), raw.as_os_str()],
             vec![
                 "replay".as_ref(),
@@ -223,6 +227,23 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
                 "--export".as_ref(),
                 gloved_bvh.as_os_str(),
             ],
+            vec![
+                "replay".as_ref(),
+                gloved.as_os_str(),
+                "--character".as_ref(),
+                c,
+                "--export".as_ref(),
+                gloved_glb.as_os_str(),
+                "--out".as_ref(),
+                gloved_copy.as_os_str(),
+            ],
+            vec![
+                "export".as_ref(),
+                gloved.as_os_str(),
+                "--out".as_ref(),
+                gloved_exported.as_os_str(),
+            ],
+            vec!["eval".as_ref(), gloved.as_os_str()],
         ];
         let mut texts = Vec::new();
         let mut peak = Vec::new();
@@ -304,6 +325,36 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
             );
         }
         drop(g);
+        // The glove take on the character, a frame per frame; its copy and its re-solved export hold the
+        // poses with the hands joined: the same frames to the byte.
+        assert_eq!(glb_frames(&gloved_glb, rate), n, "{secs} s glove take: GLB");
+        let (text, _) = run(&[
+            "export".as_ref(),
+            gloved_copy.as_os_str(),
+            "--out".as_ref(),
+            gloved_copied.as_os_str(),
+        ]);
+        assert!(!text.contains("re-solving"), "{text}");
+        let gloved_frames = std::fs::read(&gloved_bvh).unwrap();
+        for (what, f) in [
+            ("the copy's export", &gloved_copied),
+            ("the re-solved export", &gloved_exported),
+        ] {
+            assert!(
+                std::fs::read(f).unwrap() == gloved_frames,
+                "{secs} s glove take: {what} differs from replay --export"
+            );
+        }
+        // eval: the body over the clip (after the gloves' calibration poses too), and a report per glove.
+        let samples = eval_samples(&texts[11]) as f64;
+        assert!(
+            samples <= secs * rate && samples >= (secs - hold - 6.0) * rate,
+            "{secs} s glove take: eval of {samples} samples: {}",
+            texts[11]
+        );
+        for glove in ["(left, opengloves)", "(right, opengloves)"] {
+            assert!(texts[11].contains(glove), "{}", texts[11]);
+        }
         peaks.push((secs, peak));
         for f in [
             &raw,
@@ -317,6 +368,10 @@ fn a_ten_minute_take_replays_and_exports_in_the_memory_of_a_ten_second_one() {
             &copied,
             &gloved,
             &gloved_bvh,
+            &gloved_glb,
+            &gloved_copy,
+            &gloved_copied,
+            &gloved_exported,
         ] {
             let _ = std::fs::remove_file(f);
         }

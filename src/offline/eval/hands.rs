@@ -6,11 +6,12 @@
 //! sense are filled by coupling; their errors are reported too, as "all joints", but are not what the glove
 //! measures.
 
-use super::Stats;
-use mocap_solve::gloves::{measured_joints, quantities};
+use super::{ErrorSeries, InMemory, Stats};
+use mocap_drivers::GloveModel;
+use mocap_solve::gloves::{measured_joints, quantities, GloveCalibration};
 use mocap_solve::hand::{HandAngles, FINGERS, JOINTS};
-use mocap_solve::pipeline::ReplayedGlove;
-use serde::Serialize;
+use mocap_solve::pipeline::{GloveDevice, ReplayedGlove};
+use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
 #[derive(Debug, Clone, Serialize)]
@@ -50,96 +51,137 @@ pub struct HandReport {
 pub fn evaluate_hands(truth: &[serde_json::Value], gloves: &[ReplayedGlove]) -> Vec<HandReport> {
     let mut out = Vec::new();
     for g in gloves {
-        let model = g.device.model;
         let mut by_seq: HashMap<u64, HandAngles> = HashMap::new();
         for t in truth {
-            if t.get("device").and_then(|v| v.as_str()) != Some(g.device.device.as_str()) {
-                continue;
+            if let Some((seq, a)) = clip_truth(t, &g.device.device) {
+                by_seq.insert(seq, a);
             }
-            if t.get("phase").and_then(|v| v.as_str()) != Some("clip") {
-                continue;
-            }
-            let (Some(seq), Some(a)) = (
-                t.get("seq").and_then(|v| v.as_u64()),
-                t.get("angles")
-                    .and_then(|v| serde_json::from_value::<HandAngles>(v.clone()).ok()),
-            ) else {
-                continue;
-            };
-            by_seq.insert(seq, a);
         }
-        let q = quantities(model);
-        let mut qerr: Vec<Vec<f32>> = vec![Vec::new(); q.len()];
-        let mut joint_err: Vec<Vec<f32>> = vec![Vec::new(); 5];
-        let mut abd_err: Vec<Vec<f32>> = vec![Vec::new(); 5];
-        let mut samples = 0;
+        let n = HandEval::<InMemory>::series(g.device.model);
+        let mut e = HandEval::new(g.device.model, InMemory(vec![Vec::new(); n]));
         for s in &g.solved {
-            let Some(t) = by_seq.get(&s.seq) else {
-                continue;
-            };
-            samples += 1;
-            for (i, qi) in q.iter().enumerate() {
-                qerr[i].push((qi.measure(&s.angles) - qi.measure(t)).to_degrees().abs());
-            }
-            for f in 0..5 {
-                for k in 0..3 {
-                    joint_err[f].push((s.angles.flex[f][k] - t.flex[f][k]).to_degrees().abs());
-                }
-                abd_err[f].push((s.angles.abd[f] - t.abd[f]).to_degrees().abs());
+            if let Some(t) = by_seq.get(&s.seq) {
+                e.push(&s.angles, t).expect("in memory");
             }
         }
-        let sensed = measured_joints(model);
-        let senses_spread = q.iter().any(|x| x.is_spread());
-        let fingers = (0..5)
-            .map(|f| {
-                let v: Vec<f32> = q
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, x)| x.is_flexion() && x.finger() == Some(f))
-                    .flat_map(|(i, _)| qerr[i].iter().copied())
-                    .collect();
-                FingerReport {
-                    finger: FINGERS[f].into(),
-                    measured_flexion_deg: Stats::of(v),
-                    all_joints_deg: Stats::of(joint_err[f].clone()),
-                    sensed_joints: (0..3)
-                        .filter(|&k| sensed[f][k])
-                        .map(|k| JOINTS[f][k].to_string())
-                        .collect(),
-                    abduction_deg: senses_spread.then(|| Stats::of(abd_err[f].clone())),
-                }
-            })
-            .collect();
-        let pooled: Vec<f32> = q
-            .iter()
-            .enumerate()
-            .filter(|(_, x)| x.is_flexion())
-            .flat_map(|(i, _)| qerr[i].iter().copied())
-            .collect();
-        out.push(HandReport {
-            device: g.device.device.clone(),
-            hand: g.device.hand.as_str().into(),
-            model: model.as_str().into(),
-            samples,
-            calibration: g
-                .calibration
-                .as_ref()
-                .map(|c| c.source.clone())
-                .unwrap_or_else(|| "none".into()),
-            measured_flexion_deg: Stats::of(pooled),
-            fingers,
-            quantities: q
-                .iter()
-                .enumerate()
-                .map(|(i, x)| QuantityReport {
-                    quantity: x.label(),
-                    flexion: x.is_flexion(),
-                    error_deg: Stats::of(std::mem::take(&mut qerr[i])),
-                })
-                .collect(),
-        });
+        out.push(
+            e.finish(&g.device, g.calibration.as_ref())
+                .expect("in memory"),
+        );
     }
     out
+}
+
+/// A `/hand/truth` record of `device` in the clip phase: its glove sample's sequence number and angles.
+pub(super) fn clip_truth(t: &serde_json::Value, device: &str) -> Option<(u64, HandAngles)> {
+    if t.get("device").and_then(|v| v.as_str()) != Some(device)
+        || t.get("phase").and_then(|v| v.as_str()) != Some("clip")
+    {
+        return None;
+    }
+    let seq = t.get("seq").and_then(|v| v.as_u64())?;
+    let a = HandAngles::deserialize(t.get("angles")?).ok()?;
+    Some((seq, a))
+}
+
+/// One glove's errors gathered sample by sample, each in its series until the report takes their statistics
+/// (in memory, or on disk for a take of any length). Series: each of the model's quantities, then per finger
+/// its joints' flexion, its abduction and its measured flexion, then the measured flexion pooled.
+pub(super) struct HandEval<S> {
+    model: GloveModel,
+    series: S,
+    samples: usize,
+}
+
+impl<S: ErrorSeries> HandEval<S> {
+    /// How many series a glove of `model` needs.
+    pub(super) fn series(model: GloveModel) -> usize {
+        quantities(model).len() + 16
+    }
+
+    pub(super) fn new(model: GloveModel, series: S) -> Self {
+        HandEval {
+            model,
+            series,
+            samples: 0,
+        }
+    }
+
+    /// One solved sample beside its truth.
+    pub(super) fn push(&mut self, solved: &HandAngles, t: &HandAngles) -> anyhow::Result<()> {
+        let q = quantities(self.model);
+        let n = q.len();
+        self.samples += 1;
+        for (i, qi) in q.iter().enumerate() {
+            let e = (qi.measure(solved) - qi.measure(t)).to_degrees().abs();
+            self.series.push(i, e)?;
+            if qi.is_flexion() {
+                if let Some(f) = qi.finger() {
+                    self.series.push(n + 10 + f, e)?;
+                }
+                self.series.push(n + 15, e)?;
+            }
+        }
+        for f in 0..5 {
+            for k in 0..3 {
+                let e = (solved.flex[f][k] - t.flex[f][k]).to_degrees().abs();
+                self.series.push(n + f, e)?;
+            }
+            self.series
+                .push(n + 5 + f, (solved.abd[f] - t.abd[f]).to_degrees().abs())?;
+        }
+        Ok(())
+    }
+
+    /// The glove's report (`calibration`: the glove's at the end of the take).
+    pub(super) fn finish(
+        mut self,
+        device: &GloveDevice,
+        calibration: Option<&GloveCalibration>,
+    ) -> anyhow::Result<HandReport> {
+        let model = self.model;
+        let q = quantities(model);
+        let n = q.len();
+        let sensed = measured_joints(model);
+        let senses_spread = q.iter().any(|x| x.is_spread());
+        let mut fingers = Vec::with_capacity(5);
+        for f in 0..5 {
+            fingers.push(FingerReport {
+                finger: FINGERS[f].into(),
+                measured_flexion_deg: self.series.stats(n + 10 + f)?,
+                all_joints_deg: self.series.stats(n + f)?,
+                sensed_joints: (0..3)
+                    .filter(|&k| sensed[f][k])
+                    .map(|k| JOINTS[f][k].to_string())
+                    .collect(),
+                abduction_deg: if senses_spread {
+                    Some(self.series.stats(n + 5 + f)?)
+                } else {
+                    None
+                },
+            });
+        }
+        let mut quantity_reports = Vec::with_capacity(n);
+        for (i, x) in q.iter().enumerate() {
+            quantity_reports.push(QuantityReport {
+                quantity: x.label(),
+                flexion: x.is_flexion(),
+                error_deg: self.series.stats(i)?,
+            });
+        }
+        Ok(HandReport {
+            device: device.device.clone(),
+            hand: device.hand.as_str().into(),
+            model: model.as_str().into(),
+            samples: self.samples,
+            calibration: calibration
+                .map(|c| c.source.clone())
+                .unwrap_or_else(|| "none".into()),
+            measured_flexion_deg: self.series.stats(n + 15)?,
+            fingers,
+            quantities: quantity_reports,
+        })
+    }
 }
 
 /// The per-finger table of one hand.

@@ -3,10 +3,12 @@
 //! ([`SortedSpill`]) until its statistics are taken, so memory does not grow with the take and the report is
 //! the whole-take one to the bit.
 
-use super::super::commands::{recorded_poses, solve_streamed};
+use super::super::commands::{recorded_poses, solve_streamed, PoseCursor, Poses};
 use super::super::replay::{StoredCalibration, TakeHead};
 use super::super::sorted_spill::SortedSpill;
-use super::super::spill::{Spill, SpillCursor};
+use super::super::spill::Spill;
+use super::hand_truth::{HandTruth, MAX_SEQ};
+use super::hands::{clip_truth, HandEval};
 use super::{ErrorSeries, Evaluator, Stats};
 use crate::recording::{PoseRecord, TakeMessage, TakeVisitor, Topic};
 use anyhow::{bail, Context};
@@ -22,9 +24,10 @@ impl ErrorSeries for SortedSpill {
     }
 }
 
-/// The report of `eval TAKE` for a suit-only take, streamed; `None` when the take cannot be streamed (it
-/// has gloves, or its truth or solved sequence numbers do not increase, so joining them as they come
-/// would not be the whole-take join): the caller then reads it whole.
+/// The report of `eval TAKE`, streamed (the gloves' hands measured as they are solved, against their truth
+/// set aside by sample: [`super::hand_truth`]); `None` when the take cannot be streamed (its truth or solved
+/// sequence numbers do not increase, so joining them as they come would not be the whole-take join, or a
+/// glove's are out of range): the caller then reads it whole.
 pub fn eval_streamed(path: &Path) -> anyhow::Result<Option<super::EvalReport>> {
     let head = TakeHead::read(path)?;
     if head.truth == 0 {
@@ -33,10 +36,11 @@ pub fn eval_streamed(path: &Path) -> anyhow::Result<Option<super::EvalReport>> {
             path.display()
         );
     }
-    if !mocap_solve::pipeline::glove_devices(&head.take).is_empty() {
-        return Ok(None);
-    }
     head.warn(path);
+    let devices = mocap_solve::pipeline::glove_devices(&head.take);
+    let Some(mut truths) = hand_truths(path, &devices)? else {
+        return Ok(None);
+    };
     let recorded = head.solved > 0;
     if recorded {
         if let Some(v) = &head.take.skeleton {
@@ -49,13 +53,29 @@ pub fn eval_streamed(path: &Path) -> anyhow::Result<Option<super::EvalReport>> {
             path.display()
         );
     }
-    let (summary, kept) = solve_streamed(path, &head, StoredCalibration::default(), !recorded)?;
-    let mut spill = match kept {
-        Some((_, s)) => s,
+    let mut hands = Vec::with_capacity(devices.len());
+    for d in &devices {
+        let n = HandEval::<SortedSpill>::series(d.model);
+        hands.push(HandEval::new(d.model, SortedSpill::new(n)?));
+    }
+    let r = solve_streamed(
+        path,
+        &head,
+        StoredCalibration::default(),
+        !recorded,
+        &mut |i, h| match truths[i].get(h.seq)? {
+            Some(t) => hands[i].push(&h.angles, &t),
+            None => Ok(()),
+        },
+    )?;
+    drop(truths);
+    let summary = r.summary;
+    let mut poses = match r.kept {
+        Some((_, p)) => p,
         None => {
             let mut s = Spill::new()?;
             recorded_poses(path, &mut |p| s.push(&p))?;
-            s
+            Poses::recorded(s)
         }
     };
     let desc = summary.descriptor.context("no descriptor in the take")?;
@@ -69,7 +89,7 @@ pub fn eval_streamed(path: &Path) -> anyhow::Result<Option<super::EvalReport>> {
         .unwrap_or(0);
     let mut join = Join {
         eval: Evaluator::new(&layout, from, SortedSpill::new(2 * BONES)?),
-        solved: spill.cursor()?,
+        solved: poses.cursor()?,
         cur: None,
         started: false,
         last_truth: None,
@@ -79,13 +99,61 @@ pub fn eval_streamed(path: &Path) -> anyhow::Result<Option<super::EvalReport>> {
     if !join.ordered {
         return Ok(None);
     }
-    join.eval.finish().map(Some)
+    let mut report = join.eval.finish()?;
+    for (h, (device, calibration)) in hands.into_iter().zip(&r.gloves) {
+        report.hands.push(h.finish(device, calibration.as_ref())?);
+    }
+    Ok(Some(report))
+}
+
+/// Each glove's `/hand/truth` set aside by sample (see [`super::hand_truth`]); `None` if a sequence number
+/// is out of its range.
+fn hand_truths(
+    path: &Path,
+    devices: &[mocap_solve::pipeline::GloveDevice],
+) -> anyhow::Result<Option<Vec<HandTruth>>> {
+    struct Pass<'a> {
+        devices: &'a [mocap_solve::pipeline::GloveDevice],
+        truths: Vec<HandTruth>,
+        in_range: bool,
+    }
+    impl TakeVisitor for Pass<'_> {
+        fn wants(&self, topic: Topic) -> bool {
+            topic == Topic::HandTruth
+        }
+        fn message(&mut self, m: TakeMessage<'_>) -> anyhow::Result<()> {
+            if let TakeMessage::HandTruth(v) = m {
+                for (d, t) in self.devices.iter().zip(&mut self.truths) {
+                    if let Some((seq, a)) = clip_truth(&v, &d.device) {
+                        if seq > MAX_SEQ {
+                            self.in_range = false;
+                        } else {
+                            t.put(seq, &a)?;
+                        }
+                    }
+                }
+            }
+            Ok(())
+        }
+    }
+    let mut pass = Pass {
+        devices,
+        truths: devices
+            .iter()
+            .map(|_| HandTruth::new())
+            .collect::<anyhow::Result<_>>()?,
+        in_range: true,
+    };
+    if !devices.is_empty() {
+        crate::recording::visit_take(path, &mut pass)?;
+    }
+    Ok(pass.in_range.then_some(pass.truths))
 }
 
 /// The truth joined to the solved poses by sequence number, both in increasing order.
 struct Join<'a> {
     eval: Evaluator<'a, SortedSpill>,
-    solved: SpillCursor<'a>,
+    solved: PoseCursor<'a>,
     /// The solved pose at the cursor.
     cur: Option<super::super::export::TimedPose>,
     started: bool,
