@@ -117,3 +117,46 @@ impl HandTruth {
         Ok(Some(a))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn angles(x: f32) -> HandAngles {
+        let mut a = HandAngles::default();
+        for f in 0..5 {
+            for j in 0..3 {
+                a.flex[f][j] = x + (f * 3 + j) as f32 * 0.01;
+            }
+            a.abd[f] = -x - f as f32 * 0.1;
+        }
+        a.arch = x * 2.0;
+        a.wrist = [x * 3.0, -x];
+        a
+    }
+
+    #[test]
+    fn the_truth_of_each_sample_comes_back_by_sequence_number_the_latest_winning() {
+        let mut t = HandTruth::new().unwrap();
+        // In order across a block boundary, then a gap, an earlier sample again and one out of order.
+        for seq in 0..(BLOCK + 10) {
+            t.put(seq, &angles(seq as f32)).unwrap();
+        }
+        t.put(5000, &angles(5000.0)).unwrap();
+        t.put(3, &angles(-3.0)).unwrap();
+        t.put(2000, &angles(2000.0)).unwrap();
+        assert_eq!(t.get(0).unwrap(), Some(angles(0.0)));
+        assert_eq!(t.get(3).unwrap(), Some(angles(-3.0)));
+        assert_eq!(t.get(BLOCK + 9).unwrap(), Some(angles((BLOCK + 9) as f32)));
+        assert_eq!(t.get(BLOCK + 10).unwrap(), None);
+        assert_eq!(t.get(2000).unwrap(), Some(angles(2000.0)));
+        assert_eq!(t.get(5000).unwrap(), Some(angles(5000.0)));
+        assert_eq!(t.get(4999).unwrap(), None);
+        assert_eq!(t.get(1 << 20).unwrap(), None);
+        assert_eq!(t.get(MAX_SEQ + 1).unwrap(), None);
+        assert!(t.put(MAX_SEQ + 1, &angles(1.0)).is_err());
+        // Written after reading: read again.
+        t.put(4999, &angles(7.0)).unwrap();
+        assert_eq!(t.get(4999).unwrap(), Some(angles(7.0)));
+    }
+}
