@@ -7,16 +7,17 @@
 //! ([`super::glove_stream`]); the hands are joined to the poses as they are read back ([`Poses`]), on the
 //! suit's final clock, as [`pipeline::join_hands`] joins them. `export` reads recorded poses twice from the
 //! take. Written as they come: BVH ([`BvhStream`]), FBX ([`FbxStream`]), on a character GLB/glTF
-//! ([`GltfStream`]) and BVH ([`CharacterBvhStream`]), the retarget frame by frame; `--out` (the copy written
-//! from a pass per device, the truth and the poses: [`super::copy`]); `eval` ([`super::eval::take`], the
-//! hands measured as they are solved) and `eval --character`. What still holds the take in memory:
-//! `--character` FBX (the retargeted poses, then written whole), `export` of recorded poses without a
-//! `/skeleton`, and `eval` of a take whose sequence numbers do not increase. The retarget's quality figures
-//! and eval's errors wait on disk ([`super::sorted_spill`]) for their exact p95s.
+//! ([`GltfStream`]), BVH ([`CharacterBvhStream`]) and FBX ([`CharacterFbxStream`]), the retarget frame by
+//! frame; `--out` (the copy written from a pass per device, the truth and the poses: [`super::copy`]); `eval`
+//! ([`super::eval::take`], the hands measured as they are solved) and `eval --character`. What still holds
+//! the take in memory: `export` of recorded poses without a `/skeleton`, and `eval` of a take whose sequence
+//! numbers do not increase. The retarget's quality figures and eval's errors wait on disk
+//! ([`super::sorted_spill`]) for their exact p95s.
 //!
 //! [`GltfStream`]: crate::formats::gltf_export::GltfStream
 //! [`FbxStream`]: crate::formats::fbx::FbxStream
 //! [`CharacterBvhStream`]: crate::formats::character_bvh::CharacterBvhStream
+//! [`CharacterFbxStream`]: crate::formats::fbx::CharacterFbxStream
 
 use super::bvh_out::BvhStream;
 use super::character::{load_character, retarget_streamed, LoadedCharacter, StreamedFrames};
