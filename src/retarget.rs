@@ -473,3 +473,70 @@ pub fn write_character_take(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    /// The streamed character FBX (`replay --character C --export OUT.fbx`) and this whole-take writer agree.
+    #[test]
+    fn a_character_streamed_is_the_whole_take_to_the_byte() {
+        use crate::formats::character::{Character, CharacterPose};
+        let c = Character::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/data/characters/CesiumMan.glb"
+        )))
+        .unwrap();
+        let hips = (0..c.len())
+            .find(|&j| c.children(j).count() > 1)
+            .unwrap_or(0);
+        let poses: Vec<CharacterPose> = (0..40)
+            .map(|f| {
+                let a = f as f32 * 0.05;
+                CharacterPose {
+                    local: c
+                        .joints
+                        .iter()
+                        .enumerate()
+                        .map(|(j, jt)| {
+                            jt.rest.rotation * glam::Quat::from_rotation_x(a * (j % 3) as f32 * 0.3)
+                        })
+                        .collect(),
+                    translated_joint: hips,
+                    translation: glam::Vec3::new(0.01 * f as f32, 1.0, 0.0),
+                }
+            })
+            .collect();
+        let d = std::env::temp_dir().join(format!("mocapd-fbx-character-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let (whole, streamed) = (d.join("whole.fbx"), d.join("streamed.fbx"));
+        crate::retarget::write_character_take(&c, &poses, 1.0 / 60.0, "walk", &whole).unwrap();
+        let mut s = crate::formats::fbx::CharacterFbxStream::create(
+            &streamed,
+            poses.len(),
+            1.0 / 60.0,
+            "walk",
+        )
+        .unwrap();
+        for p in &poses {
+            s.push(&c, p).unwrap();
+        }
+        assert!(
+            s.push(&c, &poses[0]).is_err(),
+            "a pose past the announced count"
+        );
+        let info = s.finish().unwrap();
+        let (w, st) = (
+            std::fs::read(&whole).unwrap(),
+            std::fs::read(&streamed).unwrap(),
+        );
+        let _ = std::fs::remove_dir_all(&d);
+        assert!(w.len() > 1000);
+        assert!(
+            w == st,
+            "streamed character FBX differs from the whole take's"
+        );
+        assert!(info
+            .unbound
+            .iter()
+            .all(|n| c.joints.iter().any(|j| &j.name == n)));
+    }
+}
