@@ -189,9 +189,10 @@ impl Skeleton {
         }
     }
 
-    /// World rotations only (no translations), from local rotations: the hot path of the solver.
+    /// World rotations only (no translations), from local rotations: the hot path of the solver. Only the
+    /// first `out.len()` joints (parents come before their children, so a prefix is closed).
     pub fn world_rotations(&self, local: &[Quat], out: &mut [Quat]) {
-        for (i, j) in self.joints.iter().enumerate() {
+        for (i, j) in self.joints.iter().enumerate().take(out.len()) {
             let l = j.rest_rotation * local[i];
             out[i] = match j.parent {
                 None => l,

@@ -130,7 +130,14 @@ pub struct SolverConfig {
     /// Stored glove calibrations (from `mocapd calibrate` or an earlier take); gloves without one calibrate
     /// from the take's opening poses.
     pub gloves: Vec<crate::gloves::GloveCalibration>,
+    /// Whether poses carry the world rotations of every bone (the default) or of the body's first
+    /// [`BODY_BONES`] only (the root solver's), the rest left identity: for passes that keep only the local
+    /// rotations (the offline commands), which skip the fingers' forward kinematics.
+    pub all_world: bool,
 }
+
+/// The body's bones (hips to toes) at the head of [`BONES`]: what the root solver needs.
+pub const BODY_BONES: usize = 25;
 
 impl Default for SolverConfig {
     fn default() -> Self {
@@ -140,6 +147,7 @@ impl Default for SolverConfig {
             proportions: None,
             max_fill: 1000,
             gloves: Vec::new(),
+            all_world: true,
         }
     }
 }
@@ -496,7 +504,13 @@ impl Solver {
                 pose.encoders[l.channel] = l.length(self.last_word[l.channel]);
             }
         }
-        self.skeleton.world_rotations(&pose.local, &mut pose.world);
+        let world = if self.cfg.all_world {
+            BONES
+        } else {
+            BODY_BONES
+        };
+        self.skeleton
+            .world_rotations(&pose.local, &mut pose.world[..world]);
         pose.seq = seq;
         pose.t_us = t_us;
         pose.flags = if std::mem::take(&mut self.gap) {
@@ -524,7 +538,8 @@ impl Solver {
                     }
                     f.feet = prev.feet;
                     f.encoders = prev.encoders;
-                    self.skeleton.world_rotations(&f.local, &mut f.world);
+                    self.skeleton
+                        .world_rotations(&f.local, &mut f.world[..world]);
                     self.stats.filled += 1;
                     emit(&self.fill);
                 }

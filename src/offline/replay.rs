@@ -343,10 +343,15 @@ pub struct SuitSummary {
 }
 
 impl SuitStream {
+    /// A stream solving with `cfg`; its poses carry the body's world rotations only (the offline passes keep
+    /// the local ones: see [`SolverConfig::all_world`]).
     pub fn new(cfg: SolverConfig) -> Self {
         SuitStream {
             driver: ExoDriver::new(FeedTransport::default(), DriverConfig::default()),
-            pipe: SuitPipeline::new(cfg),
+            pipe: SuitPipeline::new(SolverConfig {
+                all_world: false,
+                ..cfg
+            }),
             clock: HostClock::default(),
             last_rx: 0,
             poses: 0,

@@ -2,8 +2,10 @@
 
 use super::messages::*;
 
-/// CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0), over `type ‖ payload`.
-pub const CRC16: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_3740);
+/// CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0), over `type ‖ payload`; sliced by
+/// 16 (a 8 KiB table): a suit's samples are ~100 bytes each, and byte-at-a-time was a tenth of a replay.
+pub const CRC16: crc::Crc<u16, crc::Table<16>> =
+    crc::Crc::<u16, crc::Table<16>>::new(&crc::CRC_16_IBM_3740);
 
 /// Longest COBS encoding of a [`MAX_MESSAGE`]-byte message, without the delimiter.
 pub const MAX_ENCODED: usize = MAX_MESSAGE + MAX_MESSAGE.div_ceil(254);
