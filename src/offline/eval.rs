@@ -163,8 +163,10 @@ impl<'l, S: ErrorSeries> Evaluator<'l, S> {
             let (sw, tw, fw) = (self.sw[b], self.tw[b], self.fw[b]);
             self.series
                 .push(b, angle_between(sw * d, tw * d).to_degrees())?;
-            self.series
-                .push(BONES + b, angle_between(fw * d, tw * d).to_degrees())?;
+            if has_floor(self.layout, b) {
+                self.series
+                    .push(BONES + b, angle_between(fw * d, tw * d).to_degrees())?;
+            }
         }
         self.roots.push(root, t.root);
         Ok(())
@@ -177,7 +179,7 @@ impl<'l, S: ErrorSeries> Evaluator<'l, S> {
                 bone: humanoid::BONES[b].to_string(),
                 stages: self.layout.stage_count[b],
                 error_deg: self.series.stats(b)?,
-                floor_deg: if self.layout.stage_count[b] < 3 && b != 0 {
+                floor_deg: if has_floor(self.layout, b) {
                     Some(self.series.stats(BONES + b)?)
                 } else {
                     None
@@ -192,6 +194,12 @@ impl<'l, S: ErrorSeries> Evaluator<'l, S> {
             hands: Vec::new(),
         })
     }
+}
+
+/// Whether bone `b`'s floor is reported (bones the suit measures with fewer than three stages; not the root):
+/// only those floors' errors are kept.
+fn has_floor(layout: &SuitLayout, b: usize) -> bool {
+    layout.stage_count[b] < 3 && b != 0
 }
 
 fn to_array(v: &[Quat]) -> [Quat; BONES] {

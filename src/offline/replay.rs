@@ -440,22 +440,49 @@ impl SuitStream {
     }
 }
 
+/// The suit's reads handed from the reading thread to the solving one, in batches: their bytes back to back,
+/// and each read's host time and end in `bytes`.
+#[derive(Default)]
+struct Reads {
+    bytes: Vec<u8>,
+    ends: Vec<(u64, usize)>,
+}
+
+/// A batch is sent once it holds this many bytes.
+const BATCH_BYTES: usize = 32 << 10;
+/// Batches waiting for the solver: while that many wait, the reading thread waits (a bounded queue). Used
+/// batches come back for reuse, so at most `BATCHES + 2` exist (two more than the queue: the one being
+/// filled and the one being solved).
+const BATCHES: usize = 4;
+
 /// Streams the suit of the take at `path` through a [`SuitStream`] (`head`: the take read by
-/// [`TakeHead::read`]), each pose to `on_pose`.
+/// [`TakeHead::read`]), each pose to `on_pose`. The take is read, decompressed and parsed on a second thread
+/// while this one solves: the suit's reads come in order through a bounded queue of batches ([`BATCHES`] of
+/// [`BATCH_BYTES`]), so memory stays flat and the poses are the one-thread ones. A reading error comes after
+/// the poses of every read before it (as in one thread); should solving fail, the reading stops at its next
+/// batch and the solving error is returned.
 pub fn stream_suit(
     path: &Path,
     head: &TakeHead,
     cfg: SolverConfig,
     on_pose: &mut dyn FnMut(&SolvedPose, u64) -> anyhow::Result<()>,
 ) -> anyhow::Result<SuitSummary> {
-    struct Feed<'a> {
+    struct Forward {
         suit: Option<usize>,
-        stream: SuitStream,
-        on_pose: &'a mut dyn FnMut(&SolvedPose, u64) -> anyhow::Result<()>,
-        bar: indicatif::ProgressBar,
-        reads: u64,
+        batch: Reads,
+        full: crossbeam_channel::Sender<Reads>,
+        free: crossbeam_channel::Receiver<Reads>,
     }
-    impl TakeVisitor for Feed<'_> {
+    impl Forward {
+        fn send(&mut self) -> anyhow::Result<()> {
+            let next = self.free.try_recv().unwrap_or_default();
+            let batch = std::mem::replace(&mut self.batch, next);
+            self.full
+                .send(batch)
+                .map_err(|_| anyhow::anyhow!("the solver stopped"))
+        }
+    }
+    impl TakeVisitor for Forward {
         fn wants(&self, topic: Topic) -> bool {
             topic == Topic::Raw
         }
@@ -469,11 +496,11 @@ pub fn stream_suit(
                     log_ns,
                     data,
                 } if Some(device) == self.suit => {
-                    self.reads += 1;
-                    if self.reads % 4096 == 0 {
-                        self.bar.set_position(self.reads);
+                    self.batch.bytes.extend_from_slice(data);
+                    self.batch.ends.push((log_ns, self.batch.bytes.len()));
+                    if self.batch.bytes.len() >= BATCH_BYTES {
+                        self.send()?;
                     }
-                    self.stream.push(log_ns, data, self.on_pose)?;
                 }
                 _ => {}
             }
@@ -484,14 +511,53 @@ pub fn stream_suit(
         head.take.devices.iter().any(|d| d.name == SUIT_DEVICE),
         "the take has no device {SUIT_DEVICE:?}"
     );
-    let mut feed = Feed {
-        suit: None,
-        stream: SuitStream::new(cfg),
-        on_pose,
-        bar: progress_bar(head.suit_reads(), "solving"),
-        reads: 0,
-    };
-    crate::recording::visit_take(path, &mut feed)?;
-    feed.bar.finish_and_clear();
-    feed.stream.finish(feed.on_pose)
+    let mut stream = SuitStream::new(cfg);
+    let bar = progress_bar(head.suit_reads(), "solving");
+    let (full, batches) = crossbeam_channel::bounded::<Reads>(BATCHES);
+    let (give_back, free) = crossbeam_channel::bounded::<Reads>(BATCHES + 2);
+    let (solved, read) = std::thread::scope(|scope| {
+        let reader = scope.spawn(move || {
+            let mut fwd = Forward {
+                suit: None,
+                batch: Reads::default(),
+                full,
+                free,
+            };
+            crate::recording::visit_take(path, &mut fwd)?;
+            if !fwd.batch.ends.is_empty() {
+                fwd.send()?;
+            }
+            anyhow::Ok(())
+        });
+        let mut reads = 0u64;
+        let mut solve = || -> anyhow::Result<()> {
+            for mut batch in batches.iter() {
+                let mut start = 0;
+                for &(log_ns, end) in &batch.ends {
+                    reads += 1;
+                    if reads % 4096 == 0 {
+                        bar.set_position(reads);
+                    }
+                    stream.push(log_ns, &batch.bytes[start..end], on_pose)?;
+                    start = end;
+                }
+                batch.bytes.clear();
+                batch.ends.clear();
+                let _ = give_back.try_send(batch);
+            }
+            Ok(())
+        };
+        let solved = solve();
+        // The reader, blocked on a full queue, sees it closed and stops.
+        drop(batches);
+        let read = match reader.join() {
+            Ok(r) => r,
+            Err(panic) => std::panic::resume_unwind(panic),
+        };
+        (solved, read)
+    });
+    solved?;
+    read?;
+    bar.finish_and_clear();
+    stream.finish(on_pose)
 }

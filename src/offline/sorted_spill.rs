@@ -14,10 +14,13 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::os::unix::fs::FileExt;
 
-/// Values a series holds in memory before it writes them as a sorted run.
-const RUN: usize = 8192;
+/// Values a series holds in memory before it writes them as a sorted run: small enough that a 10 s take
+/// fills every series' buffer, so an hour-long one holds no more.
+const RUN: usize = 2048;
+/// Runs merged at once; more runs are first merged in groups into longer runs (written to the file too).
+const FAN_IN: usize = 64;
 /// Values read from a run at a time while merging.
-const READ: usize = 1024;
+const READ: usize = 256;
 
 /// A value ordered as [`f32::total_cmp`] orders it.
 #[derive(Clone, Copy, PartialEq)]
@@ -46,18 +49,109 @@ struct Series {
 /// Series of values on disk (see the module docs).
 pub(super) struct SortedSpill {
     out: BufWriter<File>,
+    /// The same file, read while merging.
+    file: File,
     at: u64,
     series: Vec<Series>,
     /// Last: the file is removed after its handle is closed.
     scratch: Scratch,
 }
 
+/// One run being merged: its read buffer, the place in it, where its next read starts and what is left.
+struct Run {
+    buf: Vec<f32>,
+    pos: usize,
+    next: u64,
+    left: usize,
+}
+
+/// Sorted runs merged into one sorted sequence (a heap of each run's next value).
+struct Merge<'f> {
+    file: &'f File,
+    runs: Vec<Run>,
+    heap: BinaryHeap<Reverse<(Total, usize)>>,
+    bytes: Vec<u8>,
+}
+
+impl<'f> Merge<'f> {
+    /// The runs `(offset, values)` of `file`, and `rest` (sorted, in memory).
+    fn new(file: &'f File, runs: &[(u64, usize)], rest: Vec<f32>) -> anyhow::Result<Merge<'f>> {
+        let mut m = Merge {
+            file,
+            runs: runs
+                .iter()
+                .map(|&(at, n)| Run {
+                    buf: Vec::with_capacity(READ),
+                    pos: 0,
+                    next: at,
+                    left: n,
+                })
+                .collect(),
+            heap: BinaryHeap::with_capacity(runs.len() + 1),
+            bytes: vec![0u8; READ * 4],
+        };
+        m.runs.push(Run {
+            buf: rest,
+            pos: 0,
+            next: 0,
+            left: 0,
+        });
+        for i in 0..m.runs.len() {
+            if let Some(v) = m.refill(i)? {
+                m.heap.push(Reverse((Total(v), i)));
+            }
+        }
+        Ok(m)
+    }
+
+    /// Run `i`'s next value.
+    fn refill(&mut self, i: usize) -> anyhow::Result<Option<f32>> {
+        let r = &mut self.runs[i];
+        if r.pos == r.buf.len() {
+            if r.left == 0 {
+                return Ok(None);
+            }
+            let n = r.left.min(READ);
+            self.file
+                .read_exact_at(&mut self.bytes[..n * 4], r.next)
+                .context("reading the errors' temporary file")?;
+            r.buf.clear();
+            r.buf.extend(
+                self.bytes[..n * 4]
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes(c.try_into().expect("4"))),
+            );
+            r.pos = 0;
+            r.next += (n * 4) as u64;
+            r.left -= n;
+        }
+        let v = r.buf[r.pos];
+        r.pos += 1;
+        Ok(Some(v))
+    }
+
+    /// The next value in order.
+    fn next(&mut self) -> anyhow::Result<Option<f32>> {
+        let Some(Reverse((Total(v), i))) = self.heap.pop() else {
+            return Ok(None);
+        };
+        if let Some(n) = self.refill(i)? {
+            self.heap.push(Reverse((Total(n), i)));
+        }
+        Ok(Some(v))
+    }
+}
+
 impl SortedSpill {
     /// `n` empty series in a new temporary file.
     pub(super) fn new(n: usize) -> anyhow::Result<SortedSpill> {
         let (f, scratch) = Scratch::create("errors")?;
+        let file = f
+            .try_clone()
+            .context("opening the errors' temporary file")?;
         Ok(SortedSpill {
             out: BufWriter::with_capacity(1 << 16, f),
+            file,
             at: 0,
             series: (0..n).map(|_| Series::default()).collect(),
             scratch,
@@ -66,6 +160,9 @@ impl SortedSpill {
 
     pub(super) fn push(&mut self, series: usize, v: f32) -> anyhow::Result<()> {
         let s = &mut self.series[series];
+        if s.buf.capacity() == 0 {
+            s.buf.reserve_exact(RUN);
+        }
         s.buf.push(v);
         s.len += 1;
         if s.buf.len() == RUN {
@@ -82,79 +179,46 @@ impl SortedSpill {
 
     /// [`Stats::of`] the series' values so far, exactly.
     pub(super) fn stats(&mut self, series: usize) -> anyhow::Result<Stats> {
+        let len = self.series[series].len;
+        if len == 0 {
+            return Ok(Stats::default());
+        }
+        // Too many runs to merge at once: groups of them merged into longer runs first.
+        let mut runs = self.series[series].runs.clone();
+        while runs.len() > FAN_IN {
+            self.out
+                .flush()
+                .context("writing the errors' temporary file")?;
+            let mut longer = Vec::with_capacity(runs.len().div_ceil(FAN_IN));
+            for group in runs.chunks(FAN_IN) {
+                let mut m = Merge::new(&self.file, group, Vec::new())?;
+                let (at, mut n) = (self.at, 0usize);
+                while let Some(v) = m.next()? {
+                    self.out
+                        .write_all(&v.to_le_bytes())
+                        .context("writing the errors' temporary file")?;
+                    n += 1;
+                }
+                self.at += (n * 4) as u64;
+                longer.push((at, n));
+            }
+            runs = longer;
+        }
         self.out
             .flush()
             .context("writing the errors' temporary file")?;
-        let s = &self.series[series];
-        if s.len == 0 {
-            return Ok(Stats::default());
-        }
-        let file = self.out.get_ref();
-        let mut rest = s.buf.clone();
+        let mut rest = self.series[series].buf.clone();
         rest.sort_by(f32::total_cmp);
-        // Each run's read buffer, its place in it, and where its next read starts.
-        struct Run {
-            buf: Vec<f32>,
-            pos: usize,
-            next: u64,
-            left: usize,
-        }
-        let mut runs: Vec<Run> = s
-            .runs
-            .iter()
-            .map(|&(at, n)| Run {
-                buf: Vec::new(),
-                pos: 0,
-                next: at,
-                left: n,
-            })
-            .collect();
-        runs.push(Run {
-            left: 0,
-            pos: 0,
-            next: 0,
-            buf: rest,
-        });
-        let mut bytes = vec![0u8; READ * 4];
-        let mut refill = |r: &mut Run| -> anyhow::Result<Option<f32>> {
-            if r.pos == r.buf.len() {
-                if r.left == 0 {
-                    return Ok(None);
-                }
-                let n = r.left.min(READ);
-                file.read_exact_at(&mut bytes[..n * 4], r.next)
-                    .context("reading the errors' temporary file")?;
-                r.buf.clear();
-                r.buf.extend(
-                    bytes[..n * 4]
-                        .chunks_exact(4)
-                        .map(|c| f32::from_le_bytes(c.try_into().expect("4"))),
-                );
-                r.pos = 0;
-                r.next += (n * 4) as u64;
-                r.left -= n;
-            }
-            let v = r.buf[r.pos];
-            r.pos += 1;
-            Ok(Some(v))
-        };
-        let mut heap = BinaryHeap::with_capacity(runs.len());
-        for (i, r) in runs.iter_mut().enumerate() {
-            if let Some(v) = refill(r)? {
-                heap.push(Reverse((Total(v), i)));
-            }
-        }
-        let p95_at = ((s.len - 1) as f32 * 0.95).round() as usize;
+        let mut m = Merge::new(&self.file, &runs, rest)?;
+        let p95_at = ((len - 1) as f32 * 0.95).round() as usize;
         let (mut p95, mut max, mut k) = (0.0f32, 0.0f32, 0usize);
         let mut failed = None;
-        let sorted = std::iter::from_fn(|| {
-            let Reverse((Total(v), i)) = heap.pop()?;
-            match refill(&mut runs[i]) {
-                Ok(Some(n)) => heap.push(Reverse((Total(n), i))),
-                Ok(None) => {}
-                Err(e) => failed = Some(e),
+        let sorted = std::iter::from_fn(|| match m.next() {
+            Ok(v) => v,
+            Err(e) => {
+                failed = Some(e);
+                None
             }
-            Some(v)
         });
         // Summed as Stats::of sums the sorted values.
         let sum: f32 = sorted
@@ -169,9 +233,9 @@ impl SortedSpill {
         if let Some(e) = failed {
             return Err(e);
         }
-        anyhow::ensure!(k == s.len, "the errors' temporary file is short");
+        anyhow::ensure!(k == len, "the errors' temporary file is short");
         Ok(Stats {
-            mean: sum / s.len as f32,
+            mean: sum / len as f32,
             p95,
             max,
         })
@@ -234,7 +298,18 @@ mod tests {
         // Lengths around the run size, values with ties, signed zeros and a wide range (so the summing
         // order shows in the mean's last bits).
         let mut x: u64 = 0x2545_F491_4F6C_DD1D;
-        for n in [0usize, 1, 2, 19, RUN - 1, RUN, RUN + 1, 3 * RUN + 517] {
+        for n in [
+            0usize,
+            1,
+            2,
+            19,
+            RUN - 1,
+            RUN,
+            RUN + 1,
+            3 * RUN + 517,
+            (FAN_IN + 1) * RUN + 3,
+            (FAN_IN * FAN_IN + 2) * RUN + 1,
+        ] {
             let mut spill = SortedSpill::new(2).unwrap();
             let mut vals = Vec::with_capacity(n);
             for i in 0..n {

@@ -18,6 +18,7 @@ use super::pose::PoseRecord;
 use super::MAX_TAKE_FILE_BYTES;
 
 mod records;
+mod stream;
 
 use records::Builder;
 
@@ -215,11 +216,18 @@ fn visit_file(path: &Path, visitor: &mut impl TakeVisitor) -> Result<Option<Stri
     let mut pos = MAGIC.len() as u64;
     let mut stop = None;
     let mut record = Vec::new();
+    // A finished take's zstd chunks are decompressed as they are read from the file (see `stream`).
+    let mut chunks = None;
     while pos < records_end && !b.footer_seen {
-        let step = next_record(&mut r, records_end - pos, &mut record)
-            .and_then(|()| b.record(record[0], &record[RECORD_PREFIX..], &record));
+        let step = if complete {
+            next_streamed(&mut r, records_end - pos, &mut record, &mut b, &mut chunks)
+        } else {
+            next_record(&mut r, records_end - pos, &mut record)
+                .and_then(|()| b.record(record[0], &record[RECORD_PREFIX..], &record))
+                .map(|()| record.len() as u64)
+        };
         match step {
-            Ok(()) => pos += record.len() as u64,
+            Ok(n) => pos += n,
             Err(e) => {
                 stop = Some(e.context(format!("offset {pos}")));
                 break;
@@ -249,6 +257,72 @@ fn visit_file(path: &Path, visitor: &mut impl TakeVisitor) -> Result<Option<Stri
         let reason = stop.unwrap_or_else(|| anyhow!("offset {pos}: end of file"));
         Ok(Some(format!("{reason:#}")))
     }
+}
+
+/// Reads and applies the next record, `left` bytes being left before the records end: a zstd chunk is
+/// decompressed as it is read ([`stream::ChunkStream`]), any other record is read whole into `record`.
+/// Returns the record's length.
+fn next_streamed<V: TakeVisitor>(
+    r: &mut impl std::io::BufRead,
+    left: u64,
+    record: &mut Vec<u8>,
+    b: &mut Builder<V>,
+    chunks: &mut Option<stream::ChunkStream>,
+) -> Result<u64> {
+    if left < RECORD_PREFIX as u64 {
+        bail!("record prefix cut off ({left} bytes left)");
+    }
+    record.resize(RECORD_PREFIX, 0);
+    r.read_exact(record)?;
+    let opcode = record[0];
+    let len = u64::from_le_bytes(record[1..RECORD_PREFIX].try_into().expect("8 bytes"));
+    let available = left - RECORD_PREFIX as u64;
+    ensure!(
+        len <= available,
+        "record 0x{opcode:02x} says {len} bytes but {available} are left"
+    );
+    let total = RECORD_PREFIX as u64 + len;
+    if opcode == op::CHUNK {
+        // The header: its fixed fields, then the compression's name (at most a few bytes) and the records'
+        // length; read a bounded head and parse it.
+        let head = len.min(32 + 64 + 8) as usize;
+        record.resize(RECORD_PREFIX + head, 0);
+        r.read_exact(&mut record[RECORD_PREFIX..])?;
+        if let Some((h, "zstd", at)) = stream::chunk_header(&record[RECORD_PREFIX..]) {
+            ensure!(
+                h.records <= len - at as u64,
+                "chunk record: records say {} bytes but {} are left",
+                h.records,
+                len - at as u64
+            );
+            b.begin_chunk()?;
+            let extra = (head - at) as u64;
+            let chunk = match chunks {
+                Some(c) => c,
+                None => chunks.insert(stream::ChunkStream::new()?),
+            };
+            // The bytes of the records already read with the header come first.
+            let first = (h.records).min(extra) as usize;
+            let first = &record[RECORD_PREFIX + at..RECORD_PREFIX + at + first];
+            let from_file = h.records - first.len() as u64;
+            let mut input = std::io::Read::chain(first, std::io::Read::take(&mut *r, from_file));
+            chunk.chunk(&mut input, &h, b)?;
+            // Past the records: whatever the record holds after them.
+            let rest = len - at as u64 - h.records.max(extra);
+            std::io::copy(
+                &mut std::io::Read::take(&mut *r, rest),
+                &mut std::io::sink(),
+            )?;
+            return Ok(total);
+        }
+        record.resize(RECORD_PREFIX + len as usize, 0);
+        r.read_exact(&mut record[RECORD_PREFIX + head..])?;
+    } else {
+        record.resize(RECORD_PREFIX + len as usize, 0);
+        r.read_exact(&mut record[RECORD_PREFIX..])?;
+    }
+    b.record(record[0], &record[RECORD_PREFIX..], record)?;
+    Ok(total)
 }
 
 /// Reads the next record (prefix and body) into `out`, `left` bytes being left before the records end.

@@ -134,7 +134,7 @@ impl<V: TakeVisitor> Builder<V> {
                 self.message(channel, log_time, data)?;
             }
             op::CHUNK => {
-                ensure!(!self.data_end_seen, "chunk record in the summary section");
+                self.begin_chunk()?;
                 // Records are applied as the chunk is decompressed, so memory never holds a decompressed
                 // chunk (whatever the take's length, one record at a time); where a damaged chunk must apply
                 // nothing, it is read twice, first to check its CRC and every record in it.
@@ -174,6 +174,28 @@ impl<V: TakeVisitor> Builder<V> {
             0x00 => bail!("invalid opcode 0x00"),
             // Indexes, attachments, summary offsets, private and future records.
             _ => {}
+        }
+        Ok(())
+    }
+
+    /// The checks before a chunk record is read.
+    pub(super) fn begin_chunk(&mut self) -> Result<()> {
+        if !self.header_seen {
+            bail!("first record is 0x{:02x}, not a header", op::CHUNK);
+        }
+        ensure!(!self.data_end_seen, "chunk record in the summary section");
+        Ok(())
+    }
+
+    /// Applies one record from inside a chunk (streamed: see [`super::stream`]).
+    pub(super) fn inner(&mut self, opcode: u8, data: &[u8]) -> Result<()> {
+        match inner(opcode, data)? {
+            Inner::Schema(id) => {
+                self.schemas.insert(id);
+            }
+            Inner::Channel(id, key) => self.add_channel(id, key)?,
+            Inner::Message(channel, log_time, data) => self.message(channel, log_time, data)?,
+            Inner::Skipped => {}
         }
         Ok(())
     }
@@ -396,22 +418,27 @@ fn chunk(body: &[u8], record: &[u8], each: &mut dyn FnMut(Inner<'_>) -> Result<(
                 reader.notify_read(n);
                 input = &input[n..];
             }
-            LinearReadEvent::Record { opcode, data } => each(match opcode {
-                op::SCHEMA => Inner::Schema(schema(data)?),
-                op::CHANNEL => {
-                    let (id, key) = channel(data)?;
-                    Inner::Channel(id, key)
-                }
-                op::MESSAGE => {
-                    let (channel, log_time, data) = message(data)?;
-                    Inner::Message(channel, log_time, data)
-                }
-                0x00 => bail!("invalid opcode 0x00 in chunk"),
-                _ => Inner::Skipped,
-            })?,
+            LinearReadEvent::Record { opcode, data } => each(inner(opcode, data)?)?,
         }
     }
     Ok(())
+}
+
+/// Parses one record from inside a chunk.
+fn inner(opcode: u8, data: &[u8]) -> Result<Inner<'_>> {
+    Ok(match opcode {
+        op::SCHEMA => Inner::Schema(schema(data)?),
+        op::CHANNEL => {
+            let (id, key) = channel(data)?;
+            Inner::Channel(id, key)
+        }
+        op::MESSAGE => {
+            let (channel, log_time, data) = message(data)?;
+            Inner::Message(channel, log_time, data)
+        }
+        0x00 => bail!("invalid opcode 0x00 in chunk"),
+        _ => Inner::Skipped,
+    })
 }
 
 /// Little-endian fields of one record body; every read is checked against what is left.
