@@ -38,16 +38,36 @@ struct Batch {
     rotations: Vec<Quat>,
 }
 
-/// Each joint's Euler angles into `row` at its channel (continuous with `prev`, the previous frame's row).
+/// A joint's last Euler conversion: its inputs' bits and its result. [`quat_to_euler`] is a pure function, so
+/// the same bits in give the same angles out: a joint that does not move (the fingers of a suit without
+/// gloves) is converted once, not every frame.
+#[derive(Clone, Copy, Default)]
+struct Memo {
+    input: Option<([u32; 4], Option<[u32; 3]>)>,
+    out: [f32; 3],
+}
+
+/// Each joint's Euler angles into `row` at its channel (continuous with `prev`, the previous frame's row);
+/// `memo` holds one [`Memo`] per joint.
 fn euler_into(
     joints: &[(usize, usize)],
     rotation: impl Fn(usize, usize) -> Quat,
     prev: Option<&[f32]>,
     row: &mut [f32],
+    memo: &mut [Memo],
 ) {
-    for (n, &(ji, o)) in joints.iter().enumerate() {
+    for ((n, &(ji, o)), m) in joints.iter().enumerate().zip(memo) {
         let p3 = prev.map(|p| [p[o], p[o + 1], p[o + 2]]);
-        row[o..o + 3].copy_from_slice(&quat_to_euler(rotation(n, ji), ORDER, p3));
+        let q = rotation(n, ji);
+        let input = Some((
+            q.to_array().map(f32::to_bits),
+            p3.map(|p| p.map(f32::to_bits)),
+        ));
+        if m.input != input {
+            m.out = quat_to_euler(q, ORDER, p3);
+            m.input = input;
+        }
+        row[o..o + 3].copy_from_slice(&m.out);
     }
 }
 
@@ -61,6 +81,8 @@ pub struct BvhStream {
     /// The caller's joints and the writer's: (bone, first channel).
     mine: Vec<(usize, usize)>,
     theirs: Vec<(usize, usize)>,
+    /// The caller's joints' last conversions.
+    memo: Vec<Memo>,
     batch: Batch,
     prev: Vec<f32>,
     channels: usize,
@@ -95,12 +117,13 @@ impl BvhStream {
                 let mut prev = vec![0f32; ch];
                 let mut written = 0usize;
                 let nj = joints.len();
+                let mut memo = vec![Memo::default(); nj];
                 for mut batch in rx {
                     text.clear();
                     let Batch { rows, rotations } = &mut batch;
                     for (r, row) in rows.chunks_exact_mut(ch.max(1)).enumerate() {
                         let p = (written > 0).then_some(prev.as_slice());
-                        euler_into(&joints, |n, _| rotations[r * nj + n], p, row);
+                        euler_into(&joints, |n, _| rotations[r * nj + n], p, row, &mut memo);
                         prev.copy_from_slice(row);
                         for (i, &v) in row.iter().enumerate() {
                             if i > 0 {
@@ -126,6 +149,7 @@ impl BvhStream {
                 rows: Vec::with_capacity(BATCH * ch),
                 rotations: Vec::with_capacity(BATCH * theirs.len()),
             },
+            memo: vec![Memo::default(); mine.len()],
             mine,
             theirs,
             prev: vec![0f32; ch],
@@ -151,7 +175,7 @@ impl BvhStream {
         row[1] = f.root.y;
         row[2] = f.root.z;
         let p = (self.queued > 0).then_some(self.prev.as_slice());
-        euler_into(&self.mine, |_, ji| f.local[ji], p, row);
+        euler_into(&self.mine, |_, ji| f.local[ji], p, row, &mut self.memo);
         self.prev.copy_from_slice(row);
         self.batch
             .rotations
