@@ -204,7 +204,12 @@ mod tests {
         };
         for _ in 0..2 {
             let mut back = Vec::new();
-            spill.read(&mut |p| Ok(back.push(p))).unwrap();
+            spill
+                .read(&mut |p| {
+                    back.push(p);
+                    Ok(())
+                })
+                .unwrap();
             assert_eq!(
                 back.iter().map(bits).collect::<Vec<_>>(),
                 poses.iter().map(bits).collect::<Vec<_>>()

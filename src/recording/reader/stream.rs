@@ -198,3 +198,61 @@ fn skip(r: &mut impl BufRead, mut n: u64) -> Result<()> {
 fn zstd_error(code: usize) -> anyhow::Error {
     anyhow!("chunk: zstd: {}", zstd_safe::get_error_name(code))
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::recording::{visit_take, Take, TakeWriter};
+
+    /// A finished take of several zstd chunks.
+    fn take(path: &std::path::Path) {
+        let mut w = TakeWriter::create(path).unwrap();
+        let dev = w.add_device("exo", "exo1", "/dev/null").unwrap();
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        for i in 0..40_000u64 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let bytes: Vec<u8> = (0..(x % 90) as usize)
+                .map(|k| (x >> (k % 57)) as u8)
+                .collect();
+            w.write_raw(&dev, 1_000 + i, &bytes).unwrap();
+            if i % 10_000 == 0 {
+                w.write_json("/meta", 1_000 + i, &serde_json::json!({ "i": i }))
+                    .unwrap();
+            }
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn streamed_chunks_read_as_the_whole_take_and_damage_is_an_error() {
+        let path = std::env::temp_dir().join(format!("mocapd-stream-{}.mcap", std::process::id()));
+        let _ = std::fs::remove_file(&path);
+        take(&path);
+        let whole = Take::open(&path).unwrap();
+        let mut visited = Take::default();
+        assert_eq!(visit_take(&path, &mut visited).unwrap(), None);
+        assert_eq!(visited, whole);
+        assert_eq!(visited.devices[0].raw.len(), 40_000);
+
+        // A flipped byte in the middle of the second chunk's compressed records: both readers refuse the take.
+        let mut bytes = std::fs::read(&path).unwrap();
+        let (mut pos, mut chunks) = (8usize, 0);
+        let mid = loop {
+            let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().unwrap()) as usize;
+            if bytes[pos] == 0x06 {
+                chunks += 1;
+                if chunks == 2 {
+                    break pos + 9 + len / 2;
+                }
+            }
+            pos += 9 + len;
+        };
+        bytes[mid] ^= 0x10;
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(Take::open(&path).is_err());
+        let e = visit_take(&path, &mut Take::default()).unwrap_err();
+        assert!(format!("{e:#}").contains("cannot read take"), "{e:#}");
+        std::fs::remove_file(&path).unwrap();
+    }
+}
