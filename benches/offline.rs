@@ -2,7 +2,8 @@
 //! with recorded poses), `replay --character C --export OUT.glb` and `OUT.bvh` (CesiumMan) and `eval` (a take
 //! with ground truth) on takes of 10 s, 134 s and one hour, written into a temporary folder by
 //! [`mocapd::offline::synth::write_long_take`]. For each: wall time, times real time, and the peak resident memory of
-//! the `mocapd` process (its VmHWM, read from /proc while it runs). With `MOCAPD_BASELINE=/path/to/mocapd`
+//! the `mocapd` process (`/usr/bin/time`'s maximum resident set, or without it its VmHWM read from /proc while
+//! it runs). With `MOCAPD_BASELINE=/path/to/mocapd`
 //! (e.g. the binary of an older tree) the same commands run with that binary in the same rounds, and the
 //! report gives the ratios.
 //!
@@ -29,8 +30,27 @@ const CHARACTER: &str = concat!(
 /// Rounds per command (best of).
 const ROUNDS: usize = 3;
 
-/// Runs `cmd` to completion; its wall time and peak resident memory (kB, VmHWM sampled every 2 ms), or the
-/// last line of its error output if it failed.
+/// What `/usr/bin/time` prints the peak resident memory after (see [`command`]).
+const PEAK: &str = "mocapd-peak-kb ";
+
+/// The command running `bin` with `args`: under `/usr/bin/time` when there is one, whose figure is the peak
+/// the kernel kept for the process (sampling VmHWM misses the last milliseconds of a short run: the 10 s
+/// take's exports peak as they end).
+fn command(bin: &Path, args: &[std::ffi::OsString]) -> Command {
+    let time = Path::new("/usr/bin/time");
+    if time.exists() {
+        let mut c = Command::new(time);
+        c.arg("-f").arg(format!("{PEAK}%M")).arg(bin).args(args);
+        c
+    } else {
+        let mut c = Command::new(bin);
+        c.args(args);
+        c
+    }
+}
+
+/// Runs `cmd` to completion; its wall time and peak resident memory (kB: `/usr/bin/time`'s, else VmHWM
+/// sampled every 2 ms), or the last line of its error output if it failed.
 fn measured(cmd: &mut Command) -> Result<(Duration, u64), String> {
     let t = Instant::now();
     let mut child = cmd
@@ -57,10 +77,17 @@ fn measured(cmd: &mut Command) -> Result<(Duration, u64), String> {
             if let Some(mut e) = child.stderr.take() {
                 let _ = e.read_to_string(&mut err);
             }
+            let timed = err
+                .lines()
+                .find_map(|l| l.strip_prefix(PEAK))
+                .and_then(|v| v.trim().parse::<u64>().ok());
             if !st.success() {
-                return Err(err.lines().last().unwrap_or("failed").to_owned());
+                let own = err
+                    .lines()
+                    .filter(|l| !l.starts_with(PEAK) && !l.starts_with("Command exited"));
+                return Err(own.last().unwrap_or("failed").to_owned());
             }
-            return Ok((elapsed, peak));
+            return Ok((elapsed, timed.unwrap_or(peak)));
         }
         std::thread::sleep(Duration::from_millis(2));
     }
@@ -216,7 +243,7 @@ fn main() {
                     let again = runs.last().is_none_or(|r: &Run| r.is_ok())
                         && (round == 0 || bin == &ours || secs <= 600.0);
                     if again {
-                        runs.push(measured(Command::new(bin).args(&args)));
+                        runs.push(measured(&mut command(bin, &args)));
                     }
                 }
             }

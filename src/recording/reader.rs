@@ -282,6 +282,25 @@ fn next_streamed<V: TakeVisitor>(
         "record 0x{opcode:02x} says {len} bytes but {available} are left"
     );
     let total = RECORD_PREFIX as u64 + len;
+    if !matches!(
+        opcode,
+        op::HEADER
+            | op::FOOTER
+            | op::SCHEMA
+            | op::CHANNEL
+            | op::MESSAGE
+            | op::CHUNK
+            | op::STATISTICS
+            | op::METADATA
+            | op::DATA_END
+            | 0x00
+    ) {
+        // A record the builder ignores whatever it holds (indexes: as long as a take is long): skipped, not read
+        // into memory.
+        std::io::copy(&mut std::io::Read::take(&mut *r, len), &mut std::io::sink())?;
+        b.record(opcode, &[], &record[..RECORD_PREFIX])?;
+        return Ok(total);
+    }
     if opcode == op::CHUNK {
         // The header: its fixed fields, then the compression's name (at most a few bytes) and the records'
         // length; read a bounded head and parse it.
