@@ -82,10 +82,10 @@ fn measured(cmd: &mut Command) -> Result<(Duration, u64), String> {
                 .find_map(|l| l.strip_prefix(PEAK))
                 .and_then(|v| v.trim().parse::<u64>().ok());
             if !st.success() {
-                let own = err
+                let mut own = err
                     .lines()
                     .filter(|l| !l.starts_with(PEAK) && !l.starts_with("Command exited"));
-                return Err(own.last().unwrap_or("failed").to_owned());
+                return Err(own.next_back().unwrap_or("failed").to_owned());
             }
             return Ok((elapsed, timed.unwrap_or(peak)));
         }
