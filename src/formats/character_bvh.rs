@@ -182,6 +182,20 @@ pub struct CharacterBvhStream {
     out: std::io::BufWriter<std::fs::File>,
 }
 
+/// Creates a character export's file `path`, for `frames` (at least one) poses `frame_time` apart.
+pub(crate) fn create_output(
+    path: &std::path::Path,
+    frames: usize,
+    frame_time: f64,
+) -> anyhow::Result<std::fs::File> {
+    anyhow::ensure!(frames > 0, "no poses to export");
+    anyhow::ensure!(
+        frame_time > 0.0 && frame_time.is_finite(),
+        "bad frame time {frame_time}"
+    );
+    std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))
+}
+
 impl CharacterBvhStream {
     /// Creates `path` for `frames` poses `frame_time` apart (the header is written at the first pose, which
     /// names the root).
@@ -190,13 +204,7 @@ impl CharacterBvhStream {
         frames: usize,
         frame_time: f64,
     ) -> anyhow::Result<CharacterBvhStream> {
-        anyhow::ensure!(frames > 0, "no poses to export");
-        anyhow::ensure!(
-            frame_time > 0.0 && frame_time.is_finite(),
-            "bad frame time {frame_time}"
-        );
-        let f =
-            std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))?;
+        let f = create_output(path, frames, frame_time)?;
         Ok(CharacterBvhStream {
             rows: None,
             chunk: Bvh {

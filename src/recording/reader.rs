@@ -269,18 +269,7 @@ fn next_streamed<V: TakeVisitor>(
     b: &mut Builder<V>,
     chunks: &mut Option<stream::ChunkStream>,
 ) -> Result<u64> {
-    if left < RECORD_PREFIX as u64 {
-        bail!("record prefix cut off ({left} bytes left)");
-    }
-    record.resize(RECORD_PREFIX, 0);
-    r.read_exact(record)?;
-    let opcode = record[0];
-    let len = u64::from_le_bytes(record[1..RECORD_PREFIX].try_into().expect("8 bytes"));
-    let available = left - RECORD_PREFIX as u64;
-    ensure!(
-        len <= available,
-        "record 0x{opcode:02x} says {len} bytes but {available} are left"
-    );
+    let (opcode, len) = read_prefix(r, left, record)?;
     let total = RECORD_PREFIX as u64 + len;
     if !matches!(
         opcode,
@@ -344,8 +333,9 @@ fn next_streamed<V: TakeVisitor>(
     Ok(total)
 }
 
-/// Reads the next record (prefix and body) into `out`, `left` bytes being left before the records end.
-fn next_record(r: &mut impl Read, left: u64, out: &mut Vec<u8>) -> Result<()> {
+/// Reads a record's prefix into `out` (resized to it), `left` bytes being left before the records end; its
+/// opcode and body length, checked to fit in what is left.
+fn read_prefix(r: &mut impl Read, left: u64, out: &mut Vec<u8>) -> Result<(u8, u64)> {
     if left < RECORD_PREFIX as u64 {
         bail!("record prefix cut off ({left} bytes left)");
     }
@@ -358,6 +348,12 @@ fn next_record(r: &mut impl Read, left: u64, out: &mut Vec<u8>) -> Result<()> {
         len <= available,
         "record 0x{opcode:02x} says {len} bytes but {available} are left"
     );
+    Ok((opcode, len))
+}
+
+/// Reads the next record (prefix and body) into `out`, `left` bytes being left before the records end.
+fn next_record(r: &mut impl Read, left: u64, out: &mut Vec<u8>) -> Result<()> {
+    let (_, len) = read_prefix(r, left, out)?;
     out.resize(RECORD_PREFIX + len as usize, 0);
     r.read_exact(&mut out[RECORD_PREFIX..])?;
     Ok(())

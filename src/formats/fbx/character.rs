@@ -48,13 +48,7 @@ impl CharacterFbxStream {
         frame_time: f64,
         name: &str,
     ) -> anyhow::Result<CharacterFbxStream> {
-        anyhow::ensure!(frames > 0, "no poses to export");
-        anyhow::ensure!(
-            frame_time > 0.0 && frame_time.is_finite(),
-            "bad frame time {frame_time}"
-        );
-        let f =
-            std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))?;
+        let f = crate::formats::character_bvh::create_output(path, frames, frame_time)?;
         Ok(CharacterFbxStream {
             file: Some(f),
             open: None,

@@ -22,30 +22,35 @@ fn rotation_orders_name_the_axis_applied_first() {
     }
 }
 
+/// A root with position and rotation channels and one rotating child with an end site.
+fn hips_and_spine() -> Vec<BvhJoint> {
+    use Channel::*;
+    vec![
+        BvhJoint {
+            name: "Hips".into(),
+            parent: None,
+            offset: glam::Vec3::ZERO,
+            channels: vec![
+                Xposition, Yposition, Zposition, Zrotation, Xrotation, Yrotation,
+            ],
+            end_site: None,
+            channel_offset: 0,
+        },
+        BvhJoint {
+            name: "Spine".into(),
+            parent: Some(0),
+            offset: glam::Vec3::new(0.0, 0.1, 0.0),
+            channels: vec![Zrotation, Xrotation, Yrotation],
+            end_site: Some(glam::Vec3::Y),
+            channel_offset: 6,
+        },
+    ]
+}
+
 #[test]
 fn encodes_a_readable_node_tree() {
-    use Channel::*;
     let bvh = Bvh {
-        joints: vec![
-            BvhJoint {
-                name: "Hips".into(),
-                parent: None,
-                offset: glam::Vec3::ZERO,
-                channels: vec![
-                    Xposition, Yposition, Zposition, Zrotation, Xrotation, Yrotation,
-                ],
-                end_site: None,
-                channel_offset: 0,
-            },
-            BvhJoint {
-                name: "Spine".into(),
-                parent: Some(0),
-                offset: glam::Vec3::new(0.0, 0.1, 0.0),
-                channels: vec![Zrotation, Xrotation, Yrotation],
-                end_site: Some(glam::Vec3::Y),
-                channel_offset: 6,
-            },
-        ],
+        joints: hips_and_spine(),
         frame_time: 1.0 / 60.0,
         frames: vec![
             0.0, 1.0, 0.0, 10.0, 20.0, 30.0, 1.0, 2.0, 3.0, 0.1, 1.0, 0.0, 11.0, 21.0, 31.0, 4.0,
@@ -159,28 +164,8 @@ fn decoded(bytes: &[u8]) -> Nodes {
 #[test]
 fn long_curves_stream_to_the_same_nodes_and_keys() {
     use fbxcel::low::v7400::AttributeValue;
-    use Channel::*;
     let frames = 9000; // 72 kB of times, 36 kB of values per curve: both streamed
-    let joints = vec![
-        BvhJoint {
-            name: "Hips".into(),
-            parent: None,
-            offset: glam::Vec3::ZERO,
-            channels: vec![
-                Xposition, Yposition, Zposition, Zrotation, Xrotation, Yrotation,
-            ],
-            end_site: None,
-            channel_offset: 0,
-        },
-        BvhJoint {
-            name: "Spine".into(),
-            parent: Some(0),
-            offset: glam::Vec3::new(0.0, 0.1, 0.0),
-            channels: vec![Zrotation, Xrotation, Yrotation],
-            end_site: Some(glam::Vec3::Y),
-            channel_offset: 6,
-        },
-    ];
+    let joints = hips_and_spine();
     let values: Vec<f32> = (0..frames * 9)
         .map(|i| ((i as f32 * 0.37).sin() * 40.0 * (1 + i % 9) as f32).round() / 8.0)
         .collect();
