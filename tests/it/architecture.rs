@@ -420,3 +420,79 @@ fn the_graph_sees_imports_and_cycles() {
     assert!(modules.contains("retarget") && modules.contains("solve"));
     assert!(edges.contains_key(&("retarget".to_string(), "solve".to_string())));
 }
+
+/// The project's file size rule: no Rust file over this many lines (split it into submodules).
+const MAX_LINES: usize = 700;
+
+/// Every Rust file of the repository: the daemon (`src/`, `tests/`), every workspace crate (`solve/`,
+/// `drivers/`), the benches and examples, and the fuzz workspace; build output (`target/`) is not source.
+fn every_rust_file() -> Vec<PathBuf> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        let mut entries: Vec<_> = std::fs::read_dir(dir)
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+            .map(|e| e.unwrap().path())
+            .collect();
+        entries.sort();
+        for p in entries {
+            let name = p.file_name().unwrap().to_string_lossy();
+            if p.is_dir() {
+                if name != "target" && !name.starts_with('.') {
+                    walk(&p, out);
+                }
+            } else if p.extension().is_some_and(|e| e == "rs") {
+                out.push(p);
+            }
+        }
+    }
+    let mut out = Vec::new();
+    for d in [
+        "src", "tests", "solve", "drivers", "benches", "examples", "fuzz",
+    ] {
+        let d = root().join(d);
+        if d.is_dir() {
+            walk(&d, &mut out);
+        }
+    }
+    out
+}
+
+#[test]
+fn every_rust_file_in_every_crate_is_documented_and_within_the_line_limit() {
+    let files = every_rust_file();
+    // The walk reaches every crate: a file the rule must see in each.
+    for must in [
+        "src/lib.rs",
+        "tests/it/main.rs",
+        "solve/src/lib.rs",
+        "drivers/src/lib.rs",
+        "drivers/tests/it/main.rs",
+    ] {
+        assert!(
+            files.iter().any(|f| f.ends_with(must)),
+            "the line rule does not see {must}"
+        );
+    }
+    let undocumented: Vec<String> = files
+        .iter()
+        .filter(|f| !std::fs::read_to_string(f).unwrap().starts_with("//!"))
+        .map(|f| f.strip_prefix(root()).unwrap().display().to_string())
+        .collect();
+    assert!(
+        undocumented.is_empty(),
+        "files that do not start with a `//!` line saying what the module is:\n  {}",
+        undocumented.join("\n  ")
+    );
+    let long: Vec<String> = files
+        .iter()
+        .filter_map(|f| {
+            let n = std::fs::read_to_string(f).unwrap().lines().count();
+            (n > MAX_LINES)
+                .then(|| format!("{} ({n} lines)", f.strip_prefix(root()).unwrap().display()))
+        })
+        .collect();
+    assert!(
+        long.is_empty(),
+        "files over {MAX_LINES} lines (split them into submodules):\n  {}",
+        long.join("\n  ")
+    );
+}

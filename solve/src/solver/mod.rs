@@ -7,13 +7,19 @@
 //!
 //! The per-sample path (`push` after calibration) does not allocate, lock or log.
 
+mod calibration;
+mod root;
+
+pub use calibration::Calibration;
+pub use root::{body_positions, contact_points, RootSolver};
+
 use crate::humanoid::{self, idx, Proportions};
 use crate::layout::SuitLayout;
 use crate::skeleton::{wrap_pi, Skeleton};
 use crate::stages;
+use calibration::proportions_from;
 use glam::{Quat, Vec3};
 use mocap_drivers::exo1::{Descriptor, Sample, MAX_CHANNELS};
-use serde::{Deserialize, Serialize};
 
 /// Number of humanoid bones.
 pub const BONES: usize = 55;
@@ -23,98 +29,6 @@ pub const FLAG_FILLED: u32 = 1;
 /// Pose flag: the timeline restarts at this pose (after a reconnect, a suit reboot or a gap too long to fill); the
 /// samples between the previous pose and this one are missing, and `/events` says why.
 pub const FLAG_GAP: u32 = 2;
-
-/// The result of a calibration: what the host learned about this performer in this suit.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Calibration {
-    /// Raw encoder value at the T-pose, per channel (None for linear or unused channels).
-    pub zeros: Vec<Option<f32>>,
-    /// Limb lengths in metres, by HumanBodyBones name of the measured bone.
-    pub lengths: std::collections::BTreeMap<String, f32>,
-    /// The body proportions the solver uses.
-    pub proportions: Proportions,
-    /// "t-pose hold" or "stored".
-    pub source: String,
-    /// Samples the hold averaged over.
-    pub samples: usize,
-    /// Serial number of the suit this calibration belongs to.
-    pub serial: String,
-    /// The data gloves' calibrations (open/fist/spread per sensor), one per glove.
-    #[serde(default)]
-    pub gloves: Vec<crate::gloves::GloveCalibration>,
-}
-
-impl Calibration {
-    pub fn to_json(&self) -> serde_json::Value {
-        serde_json::to_value(self).expect("calibration serialises")
-    }
-
-    pub fn from_json(v: &serde_json::Value) -> anyhow::Result<Self> {
-        Ok(serde_json::from_value(v.clone())?)
-    }
-
-    /// Checks a stored calibration before use: at most [`MAX_CHANNELS`] zeros, every value finite,
-    /// limb lengths and body proportions within 0..10 m (the four limbs above zero), and each
-    /// glove's own checks.
-    pub fn validate(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(
-            self.zeros.len() <= MAX_CHANNELS,
-            "{} zeros, a suit has at most {MAX_CHANNELS} channels",
-            self.zeros.len()
-        );
-        for (i, z) in self.zeros.iter().enumerate() {
-            if let Some(z) = z {
-                anyhow::ensure!(
-                    z.is_finite() && (0.0..=65535.0).contains(z),
-                    "zero of channel {i} is {z}, not a raw encoder value"
-                );
-            }
-        }
-        for (bone, l) in &self.lengths {
-            anyhow::ensure!(
-                l.is_finite() && *l > 0.0 && *l < 10.0,
-                "length of {bone:?} is {l} m"
-            );
-        }
-        let p = &self.proportions;
-        for (name, v) in [
-            ("upper_arm", p.upper_arm),
-            ("lower_arm", p.lower_arm),
-            ("upper_leg", p.upper_leg),
-            ("lower_leg", p.lower_leg),
-        ] {
-            anyhow::ensure!(
-                v.iter().all(|l| l.is_finite() && *l > 0.0 && *l < 10.0),
-                "proportions: {name} is {v:?} m"
-            );
-        }
-        for (name, v) in [
-            ("hips_to_spine", p.hips_to_spine),
-            ("spine", p.spine),
-            ("chest", p.chest),
-            ("upper_chest", p.upper_chest),
-            ("neck", p.neck),
-            ("head", p.head),
-            ("hip_width", p.hip_width),
-            ("hip_drop", p.hip_drop),
-            ("shoulder_width", p.shoulder_width),
-            ("ankle_height", p.ankle_height),
-            ("foot_forward", p.foot_forward),
-            ("toe_length", p.toe_length),
-            ("heel_back", p.heel_back),
-            ("hand", p.hand),
-        ] {
-            anyhow::ensure!(
-                v.is_finite() && v.abs() < 10.0,
-                "proportions: {name} is {v} m"
-            );
-        }
-        for g in &self.gloves {
-            g.validate()?;
-        }
-        Ok(())
-    }
-}
 
 /// Solver settings.
 #[derive(Debug, Clone)]
@@ -551,177 +465,6 @@ impl Solver {
         self.stats.poses += 1;
         emit(&self.pose);
         self.prev = Some(self.pose);
-    }
-}
-
-/// Proportions from measured limb lengths (falling back on an operator's or the template's).
-fn proportions_from(
-    lengths: &std::collections::BTreeMap<String, f32>,
-    given: Option<Proportions>,
-) -> Proportions {
-    let base = given.unwrap_or_else(|| Proportions::for_height(1.75));
-    let get = |name: &str, dflt: f32| {
-        lengths
-            .get(name)
-            .copied()
-            .filter(|l| *l > 0.05)
-            .unwrap_or(dflt)
-    };
-    let pair = |bone: &str, d: [f32; 2]| {
-        [
-            get(&format!("Left{bone}"), d[0]),
-            get(&format!("Right{bone}"), d[1]),
-        ]
-    };
-    let ua = pair("UpperArm", base.upper_arm);
-    let la = pair("LowerArm", base.lower_arm);
-    let ul = pair("UpperLeg", base.upper_leg);
-    let ll = pair("LowerLeg", base.lower_leg);
-    match given {
-        Some(mut p) => {
-            p.upper_arm = ua;
-            p.lower_arm = la;
-            p.upper_leg = ul;
-            p.lower_leg = ll;
-            p
-        }
-        None => Proportions::from_limbs(ua, la, ul, ll),
-    }
-}
-
-/// Contact point of each foot switch: (bone, point in that bone's frame). Order: left heel, left toe, right heel,
-/// right toe (the suit's bit order).
-pub fn contact_points(p: &Proportions) -> [(usize, Vec3); 4] {
-    let (heel, ball) = humanoid::contact_points(p);
-    [
-        (idx::L_FOOT, heel),
-        (idx::L_TOES, ball),
-        (idx::R_FOOT, heel),
-        (idx::R_TOES, ball),
-    ]
-}
-
-/// Positions of the 25 body bones' heads with the root at the origin.
-pub fn body_positions(skel: &Skeleton, world: &[Quat; BONES], out: &mut [Vec3; 25]) {
-    for (b, j) in skel.joints().iter().enumerate().take(25) {
-        out[b] = match j.parent {
-            None => Vec3::ZERO,
-            Some(p) => out[p] + world[p] * j.offset,
-        };
-    }
-}
-
-/// Root translation from foot contacts and leg kinematics: a planted contact point does not move, so while any
-/// point stays planted the root moves opposite to that point's motion relative to the root; planted points are
-/// held to the floor (y = 0); with no contact the root flies ballistically.
-#[derive(Debug, Clone)]
-pub struct RootSolver {
-    points: [(usize, Vec3); 4],
-    prev_offsets: [Vec3; 4],
-    prev_feet: u8,
-    root: Vec3,
-    vel: Vec3,
-    last_t: Option<u64>,
-    started: bool,
-}
-
-impl RootSolver {
-    pub fn new(p: &Proportions) -> Self {
-        RootSolver {
-            points: contact_points(p),
-            prev_offsets: [Vec3::ZERO; 4],
-            prev_feet: 0,
-            root: Vec3::ZERO,
-            vel: Vec3::ZERO,
-            last_t: None,
-            started: false,
-        }
-    }
-
-    /// Forget which points were planted (after a gap), keep position.
-    pub fn reset_contacts(&mut self) {
-        self.prev_feet = 0;
-        self.last_t = None;
-    }
-
-    pub fn update(&mut self, skel: &Skeleton, world: &[Quat; BONES], feet: u8, t_us: u64) -> Vec3 {
-        let mut pos = [Vec3::ZERO; 25];
-        body_positions(skel, world, &mut pos);
-        let mut off = [Vec3::ZERO; 4];
-        for (k, (bone, p)) in self.points.iter().enumerate() {
-            off[k] = pos[*bone] + world[*bone] * *p;
-        }
-        let dt = match self.last_t {
-            Some(t) => (t_us.saturating_sub(t) as f32 * 1e-6).clamp(0.0, 0.5),
-            None => 0.0,
-        };
-        if !self.started {
-            let lowest = if feet & 0xF != 0 {
-                (0..4)
-                    .filter(|k| feet & (1 << k) != 0)
-                    .map(|k| off[k].y)
-                    .fold(f32::INFINITY, f32::min)
-            } else {
-                off.iter().map(|o| o.y).fold(f32::INFINITY, f32::min)
-            };
-            self.root = Vec3::new(0.0, -lowest, 0.0);
-            self.started = true;
-        } else {
-            let kept = feet & self.prev_feet & 0xF;
-            let before = self.root;
-            // The lowest planted point is the one really on the floor; points rolling off it weigh less.
-            let low = (0..4)
-                .filter(|k| feet & (1 << k) != 0)
-                .map(|k| off[k].y)
-                .fold(f32::INFINITY, f32::min);
-            if kept != 0 {
-                let mut delta = Vec3::ZERO;
-                let mut n = 0.0;
-                for (k, o) in off.iter().enumerate() {
-                    if kept & (1 << k) != 0 {
-                        let w = (-(o.y - low).max(0.0) / 0.01).exp();
-                        delta += (self.prev_offsets[k] - *o) * w;
-                        n += w;
-                    }
-                }
-                self.root += delta / n;
-            } else {
-                if feet & 0xF == 0 {
-                    self.vel.y -= 9.81 * dt;
-                }
-                self.root += self.vel * dt;
-            }
-            if feet & 0xF != 0 {
-                // The lowest planted point stands on the floor.
-                let alpha = (dt / 0.03).min(1.0);
-                self.root.y += (-low - self.root.y) * alpha;
-            }
-            if dt > 0.0 && feet & 0xF != 0 {
-                let v = (self.root - before) / dt;
-                let a = (dt / 0.05).min(1.0);
-                self.vel = self.vel.lerp(v, a);
-            }
-            // Nothing goes through the floor; a body resting on it without a planted switch slides to a stop.
-            let lowest = off
-                .iter()
-                .map(|o| self.root.y + o.y)
-                .fold(f32::INFINITY, f32::min);
-            if lowest < 0.0 {
-                self.root.y -= lowest;
-                if self.vel.y < 0.0 {
-                    self.vel.y = 0.0;
-                }
-                if feet & 0xF == 0 {
-                    let decay = (-dt / 0.3).exp();
-                    self.vel.x *= decay;
-                    self.vel.z *= decay;
-                }
-            }
-        }
-        self.prev_offsets = off;
-        self.prev_feet = feet;
-        self.last_t = Some(t_us);
-        self.root
     }
 }
 
