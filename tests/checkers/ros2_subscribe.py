@@ -1,8 +1,12 @@
 """Subscribes with Eclipse Cyclone DDS (PyPI `cyclonedds`, an independent DDS implementation) to what `mocapd
 --ros2` publishes, and checks it with a third-party URDF library (`yourdfpy`): prints one JSON report.
 
-Usage: ros2_subscribe.py DOMAIN SECONDS PERFORMER[,PERFORMER...] [--namespace NS] [--stall]
-  (prints "ready" once its readers exist; reads for SECONDS; with --stall creates the readers and never reads)
+Usage: ros2_subscribe.py DOMAIN SECONDS PERFORMER[,PERFORMER...] [--namespace NS] [--stall] [--until N] [--go]
+  (prints "ready" once its readers exist; reads for SECONDS; with --stall creates the readers and never reads;
+  with --until N stops as soon as every performer has N joint_states and encoders, N/2 /tf messages, three
+  diagnostics and its URDF, SECONDS
+  then being only the timeout; with --go prints "loaded" once its imports are done and creates its readers
+  when a line arrives on stdin, so a test can join late without timing Python's start-up)
 
 Per performer: `<ns>/<performer>/joint_states` (sensor_msgs/JointState, best effort), `<ns>/<performer>/
 robot_description` (std_msgs/String, reliable, transient local: received even when this joins late) and `/tf`
@@ -158,6 +162,10 @@ def main():
     if "--namespace" in sys.argv:
         ns = sys.argv[sys.argv.index("--namespace") + 1].rstrip("/")
     stall = "--stall" in sys.argv
+    until = int(sys.argv[sys.argv.index("--until") + 1]) if "--until" in sys.argv else None
+    if "--go" in sys.argv:
+        print("loaded", flush=True)
+        sys.stdin.readline()
 
     dp = DomainParticipant(domain)
     stream = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1000))
@@ -180,9 +188,20 @@ def main():
         print(json.dumps({"stalled": True}), flush=True)
         return
 
-    got = {p: {"joints": [], "tf": {}, "tf_count": 0, "tf_times": [], "joint_times": [], "urdf": None, "diagnostics": [], "encoders": [], "encoder_count": 0} for p in performers}
+    got = {p: {"joints": [], "tf": {}, "tf_count": 0, "tf_times": [], "joint_times": [], "tf_stamps": [], "joint_stamps": [], "urdf": None, "diagnostics": [], "encoders": [], "encoder_count": 0} for p in performers}
     end = time.time() + seconds
-    while time.time() < end:
+
+    def enough():
+        return until is not None and all(
+            len(g["joint_times"]) >= until
+            and g["encoder_count"] >= until
+            and g["tf_count"] >= until // 2
+            and len(g["diagnostics"]) >= 3
+            and g["urdf"] is not None
+            for g in got.values()
+        )
+
+    while time.time() < end and not enough():
         idle = True
         for t in tf_reader.take(200):
             idle = False
@@ -194,6 +213,7 @@ def main():
                     g = got[p]
                     g["tf_count"] += 1
                     g["tf_times"].append(time.time())
+                    g["tf_stamps"].append(stamp_ns(mine[0].header))
                     if len(g["tf"]) < 2000:
                         g["tf"][stamp_ns(mine[0].header)] = t
         for p, (jr, dr, gr, er) in readers.items():
@@ -216,6 +236,7 @@ def main():
                     continue  # an InvalidSample (a writer gone)
                 g = got[p]
                 g["joint_times"].append(time.time())
+                g["joint_stamps"].append(stamp_ns(m.header))
                 if len(g["joints"]) < 2000:
                     g["joints"].append(m)
             for d in dr.take(10):
@@ -230,6 +251,9 @@ def main():
         for k in ("joint", "tf"):
             ts = g[k + "_times"]
             r[k + "_rate_hz"] = (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 2 and ts[-1] > ts[0] else 0.0
+            # The publisher's rate by its own stamps: what it sent, not when a loaded reader got to it.
+            st = sorted(g[k + "_stamps"])
+            r[k + "_stamp_rate_hz"] = (len(st) - 1) / ((st[-1] - st[0]) * 1e-9) if len(st) > 2 and st[-1] > st[0] else 0.0
         if g["joints"]:
             m = g["joints"][-1]
             r["joint_names"] = list(m.name)

@@ -46,7 +46,14 @@ fn python(dir: &Path, script: &str, args: &[String]) -> Command {
     c
 }
 
-/// Starts the Cyclone DDS subscriber; returns once its readers exist.
+/// A Cyclone DDS subscriber process and its report's stream.
+struct Subscriber {
+    child: Child,
+    out: BufReader<std::process::ChildStdout>,
+}
+
+/// Starts the Cyclone DDS subscriber; returns once its readers exist. `seconds` is how long it reads, or with
+/// `--until N` in `extra` only its timeout.
 fn subscriber(
     dir: &Path,
     domain: u16,
@@ -54,22 +61,62 @@ fn subscriber(
     performers: &str,
     extra: &[&str],
 ) -> (Child, BufReader<std::process::ChildStdout>) {
+    let mut s = loaded_subscriber(dir, domain, seconds, performers, extra, false);
+    expect_line(&mut s, "ready");
+    (s.child, s.out)
+}
+
+/// Starts the subscriber; with `go`, returns once Python has imported everything but before the readers exist
+/// (they are created at [`join`]), so that a late join happens when the test says, whatever the load.
+fn loaded_subscriber(
+    dir: &Path,
+    domain: u16,
+    seconds: f32,
+    performers: &str,
+    extra: &[&str],
+    go: bool,
+) -> Subscriber {
     let mut args = vec![
         domain.to_string(),
         seconds.to_string(),
         performers.to_string(),
     ];
     args.extend(extra.iter().map(|s| s.to_string()));
+    if go {
+        args.push("--go".into());
+    }
     let mut child = python(dir, "ros2_subscribe.py", &args)
+        .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("python3");
-    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let out = BufReader::new(child.stdout.take().unwrap());
+    let mut s = Subscriber { child, out };
+    if go {
+        expect_line(&mut s, "loaded");
+    }
+    s
+}
+
+/// Creates a loaded subscriber's readers now; returns once they exist.
+fn join(mut s: Subscriber) -> (Child, BufReader<std::process::ChildStdout>) {
+    let mut stdin = s.child.stdin.take().unwrap();
+    std::io::Write::write_all(&mut stdin, b"go\n").unwrap();
+    drop(stdin);
+    expect_line(&mut s, "ready");
+    (s.child, s.out)
+}
+
+fn expect_line(s: &mut Subscriber, want: &str) {
     let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    assert_eq!(line.trim(), "ready", "ros2_subscribe.py did not start");
-    (child, out)
+    s.out.read_line(&mut line).unwrap();
+    if line.trim() != want {
+        let _ = s.child.kill();
+        let mut err = String::new();
+        let _ = std::io::Read::read_to_string(&mut s.child.stderr.take().unwrap(), &mut err);
+        panic!("ros2_subscribe.py did not say {want:?} (got {line:?}): {err}");
+    }
 }
 
 fn report(mut child: Child, mut out: BufReader<std::process::ChildStdout>) -> Value {
@@ -135,6 +182,8 @@ fn cyclone_dds_receives_demo_and_yourdfpy_fk_of_the_joint_states_lands_on_the_so
     let d = tmp("demo");
     let take = d.join("take.mcap");
     let domain = 41;
+    // Python's imports first (slow on a loaded machine), the readers later: the window is the demo's.
+    let sub = loaded_subscriber(&dir, domain, 60.0, "ana", &["--until", "300"], true);
     let run = demo(
         &d,
         "ana",
@@ -143,8 +192,8 @@ fn cyclone_dds_receives_demo_and_yourdfpy_fk_of_the_joint_states_lands_on_the_so
         12.0,
     );
     // Join late: the transient-local robot_description must still arrive.
-    std::thread::sleep(Duration::from_secs(4));
-    let (child, out) = subscriber(&dir, domain, 8.0, "ana", &[]);
+    std::thread::sleep(Duration::from_secs(3));
+    let (child, out) = join(sub);
     let r = report(child, out);
     let err = finish(run);
     assert!(err.contains("ros2: DDS domain 41"), "{err}");
@@ -158,7 +207,8 @@ fn cyclone_dds_receives_demo_and_yourdfpy_fk_of_the_joint_states_lands_on_the_so
     assert!(a["tf"].as_u64().unwrap() > 50, "{a}");
     // 100 Hz by default, from a 240 Hz suit: never above it (below on a loaded machine: the Python reader's
     // decoding is the bottleneck, /tf's 167 transforms most of all).
-    let rate = a["joint_rate_hz"].as_f64().unwrap();
+    // By the publisher's stamps: a reader that falls behind and catches up reads faster than it was sent.
+    let rate = a["joint_stamp_rate_hz"].as_f64().unwrap();
     assert!((20.0..=105.0).contains(&rate), "{rate}");
     assert!(a["description_bytes"].as_u64().unwrap() > 10_000, "{a}");
     assert_eq!(a["urdf_base_link"], "ana/Hips");
@@ -334,22 +384,25 @@ fn two_performers_at_once_are_told_apart_at_their_rates() {
     let Some(dir) = checkers() else { return };
     let d = tmp("two");
     let domain = 42;
+    // The readers exist before either performer starts, and read until both have enough (60 s at most): no
+    // window to miss on a loaded machine.
+    let (child, out) = subscriber(&dir, domain, 60.0, "ana,bo", &["--until", "100"]);
     let ana = demo(&d, "ana", domain, &["--ros2-rate", "100"], 10.0);
     let bo = demo(&d, "bo", domain, &["--ros2-rate", "50"], 10.0);
-    std::thread::sleep(Duration::from_secs(3));
-    let (child, out) = subscriber(&dir, domain, 5.0, "ana,bo", &[]);
     let r = report(child, out);
     finish(ana);
     finish(bo);
     let mut rates = Vec::new();
     for (p, hz) in [("ana", 100.0), ("bo", 50.0)] {
         let a = &r[p];
-        let rate = a["joint_rate_hz"].as_f64().unwrap();
-        let tf = a["tf_rate_hz"].as_f64().unwrap();
+        // By the publisher's stamps: a loaded reader that falls behind and catches up reads faster than sent.
+        let rate = a["joint_stamp_rate_hz"].as_f64().unwrap();
+        let tf = a["tf_stamp_rate_hz"].as_f64().unwrap();
         eprintln!(
-            "{p}: joint_states {} at {rate:.1} Hz, /tf {} at {tf:.1} Hz (configured {hz})",
-            a["joint_states"], a["tf"]
+            "{p}: joint_states {} at {rate:.1} Hz, /tf {} at {tf:.1} Hz by their stamps (configured {hz}; {:.1} and {:.1} Hz as read)",
+            a["joint_states"], a["tf"], a["joint_rate_hz"], a["tf_rate_hz"]
         );
+        assert!(a["joint_states"].as_u64().unwrap() >= 100, "{p}: {a}");
         // Never above the configured rate; a loaded machine's Python reader may take fewer.
         assert!(rate > 0.25 * hz && rate < 1.05 * hz, "{p}: {rate} Hz");
         assert!(tf > 5.0 && tf < 1.05 * hz, "{p}: /tf {tf} Hz");
