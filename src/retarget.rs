@@ -460,7 +460,7 @@ pub fn write_character_take(
         crate::formats::fbx::write(&bvh, &opts, name, out)?;
     } else if format == "bvh" {
         let (bvh, info) = crate::formats::character_bvh::character_bvh(c, poses, frame_time)?;
-        std::fs::write(out, bvh.write()).with_context(|| format!("writing {}", out.display()))?;
+        crate::formats::outfile::write(out, bvh.write().as_bytes())?;
         if !info.dropped.is_empty() {
             eprintln!(
                 "{}: joints above the hips left out of the BVH: {}",

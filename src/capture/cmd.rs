@@ -315,6 +315,8 @@ pub fn write_glove_calibration(
 ) -> anyhow::Result<()> {
     let doc =
         json!({ "gloves": cals, "created_ns": wall_ns(), "mocapd": env!("CARGO_PKG_VERSION") });
-    std::fs::write(out, serde_json::to_string_pretty(&doc)? + "\n")
-        .with_context(|| format!("writing {}", out.display()))
+    crate::formats::outfile::write_durable(
+        out,
+        (serde_json::to_string_pretty(&doc)? + "\n").as_bytes(),
+    )
 }

@@ -180,20 +180,22 @@ pub struct CharacterBvhStream {
     pushed: usize,
     frame_time: f64,
     out: std::io::BufWriter<std::fs::File>,
+    output: Option<crate::formats::outfile::Output>,
 }
 
-/// Creates a character export's file `path`, for `frames` (at least one) poses `frame_time` apart.
+/// Creates a character export's file `path`, for `frames` (at least one) poses `frame_time` apart: the file
+/// and what puts it under its name once written ([`crate::formats::outfile::Output`]).
 pub(crate) fn create_output(
     path: &std::path::Path,
     frames: usize,
     frame_time: f64,
-) -> anyhow::Result<std::fs::File> {
+) -> anyhow::Result<(std::fs::File, crate::formats::outfile::Output)> {
     anyhow::ensure!(frames > 0, "no poses to export");
     anyhow::ensure!(
         frame_time > 0.0 && frame_time.is_finite(),
         "bad frame time {frame_time}"
     );
-    std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))
+    crate::formats::outfile::Output::create(path)
 }
 
 impl CharacterBvhStream {
@@ -204,7 +206,7 @@ impl CharacterBvhStream {
         frames: usize,
         frame_time: f64,
     ) -> anyhow::Result<CharacterBvhStream> {
-        let f = create_output(path, frames, frame_time)?;
+        let (f, output) = create_output(path, frames, frame_time)?;
         Ok(CharacterBvhStream {
             rows: None,
             chunk: Bvh {
@@ -218,6 +220,7 @@ impl CharacterBvhStream {
             pushed: 0,
             frame_time,
             out: std::io::BufWriter::with_capacity(1 << 20, f),
+            output: Some(output),
         })
     }
 
@@ -286,6 +289,7 @@ impl CharacterBvhStream {
         );
         self.flush()?;
         self.out.flush()?;
+        self.output.take().context("finished twice")?.commit()?;
         Ok(CharacterBvhInfo {
             dropped: self.rows.map(|r| r.dropped).unwrap_or_default(),
         })

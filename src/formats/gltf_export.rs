@@ -164,6 +164,8 @@ pub struct GltfStream {
     /// `.gltf`: the buffer before it is encoded (a temporary file, removed when done).
     bin: Option<Box<dyn Store>>,
     temp: Option<Scratch>,
+    /// The file under its name once finished (a stream [`GltfStream::create`] opened).
+    output: Option<crate::formats::outfile::Output>,
     /// Time, one rotation per joint, the translation.
     channels: Vec<ChannelBuf>,
     prev: Vec<Quat>,
@@ -183,13 +185,7 @@ impl GltfStream {
     ) -> anyhow::Result<GltfStream> {
         let glb = is_glb(out)?;
         check(frames, frame_time)?;
-        let f = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(out)
-            .with_context(|| format!("writing {}", out.display()))?;
+        let (f, output) = crate::formats::outfile::Output::create(out)?;
         let (bin, temp) = if glb {
             (None, None)
         } else {
@@ -198,6 +194,7 @@ impl GltfStream {
         };
         let mut s = GltfStream::new(c, frames, frame_time, name, Box::new(f), bin)?;
         s.temp = temp;
+        s.output = Some(output);
         Ok(s)
     }
 
@@ -234,6 +231,7 @@ impl GltfStream {
             out,
             bin,
             temp: None,
+            output: None,
             channels: Vec::new(),
             prev: vec![Quat::IDENTITY; c.len()],
             translated: 0,
@@ -466,6 +464,9 @@ impl GltfStream {
             w.flush()?;
         }
         self.out.flush()?;
+        if let Some(o) = self.output.take() {
+            o.commit()?;
+        }
         Ok(GltfExport {
             frames: self.frames,
             channels: self.joints + 1,

@@ -88,13 +88,14 @@ pub struct BvhStream {
     channels: usize,
     frames: usize,
     queued: usize,
+    /// The file under its name once finished ([`crate::formats::outfile::Output`]).
+    output: Option<crate::formats::outfile::Output>,
 }
 
 impl BvhStream {
     /// Creates `path` and writes the header of a file of `frames` frames (on the writing thread).
     pub fn create(path: &Path, layout: &BvhLayout, frames: usize) -> anyhow::Result<Self> {
-        let f =
-            std::fs::File::create(path).with_context(|| format!("writing {}", path.display()))?;
+        let (f, output) = crate::formats::outfile::Output::create(path)?;
         let head = layout.header.write();
         let (hierarchy, rest) = head
             .rsplit_once("MOTION\nFrames: 0\n")
@@ -156,6 +157,7 @@ impl BvhStream {
             channels: ch,
             frames,
             queued: 0,
+            output: Some(output),
         })
     }
 
@@ -218,10 +220,12 @@ impl BvhStream {
             self.send()?;
         }
         self.tx = None;
-        match self.worker.take().map(|w| w.join()) {
-            Some(Ok(r)) => r,
-            _ => Err(anyhow::anyhow!("the BVH writer panicked")),
-        }
+        let written = match self.worker.take().map(|w| w.join()) {
+            Some(Ok(r)) => r?,
+            _ => return Err(anyhow::anyhow!("the BVH writer panicked")),
+        };
+        self.output.take().context("finished twice")?.commit()?;
+        Ok(written)
     }
 }
 

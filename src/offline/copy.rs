@@ -17,7 +17,7 @@ pub(super) fn copy_streamed(
     poses: &mut dyn FnMut(&mut EachPose<'_>) -> anyhow::Result<()>,
     out: &Path,
 ) -> anyhow::Result<()> {
-    let mut w = TakeWriter::create(out)?;
+    let mut w = TakeWriter::create_output(out)?;
     if let Some(m) = &head.take.meta {
         w.write_json(recording::TOPIC_META, 0, m)?;
     }

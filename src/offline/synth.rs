@@ -432,7 +432,7 @@ pub fn bone_length(s: &mocap_solve::skeleton::Skeleton, bone: usize) -> f32 {
 
 /// Writes a synthesized session as a take: raw bytes, descriptor, ground truth and how it was made.
 pub fn write_take(out: &SynthOutput, path: &Path, command: &str) -> anyhow::Result<()> {
-    let mut w = TakeWriter::create(path)?;
+    let mut w = TakeWriter::create_output(path)?;
     let dev = w.add_device("exo", "exo1", "synth")?;
     let t0 = out.chunks.first().map(|c| c.0).unwrap_or(0);
     w.write_json(

@@ -98,6 +98,8 @@ pub struct TakeSummary {
 /// ignored); a killed process leaves a file that [`super::Take::open`] recovers.
 pub struct TakeWriter {
     path: PathBuf,
+    /// A command's take: put under `path` at finish.
+    output: Option<crate::formats::outfile::Output>,
     id: u32,
     mcap: mcap::Writer<BufWriter<File>>,
     /// Next MCAP sequence number, indexed by channel id.
@@ -125,8 +127,25 @@ impl TakeWriter {
             .map_err(|e| anyhow!("{}: cannot create take: {e:#}", path.display()))
     }
 
+    /// As [`TakeWriter::create`] for a take a command writes whole (`replay --out`, `synth --out`): written
+    /// beside its name and put under it by [`TakeWriter::finish`], so a failure leaves no take
+    /// ([`crate::formats::outfile::Output`]). A live recording uses `create`: a crash leaves its take readable.
+    pub fn create_output(path: &Path) -> Result<Self> {
+        let made = crate::formats::outfile::Output::create_new(path)
+            .map_err(anyhow::Error::from)
+            .and_then(|(file, output)| {
+                let mut w = Self::with_file(path, file)?;
+                w.output = Some(output);
+                Ok(w)
+            });
+        made.map_err(|e| anyhow!("{}: cannot create take: {e:#}", path.display()))
+    }
+
     fn create_inner(path: &Path) -> Result<Self> {
-        let file = File::create_new(path)?;
+        Self::with_file(path, File::create_new(path)?)
+    }
+
+    fn with_file(path: &Path, file: File) -> Result<Self> {
         let options = WriteOptions::new()
             .profile(PROFILE)
             .library(concat!(
@@ -152,6 +171,7 @@ impl TakeWriter {
         mcap.flush()?;
         Ok(Self {
             path: path.to_owned(),
+            output: None,
             id: NEXT_WRITER_ID.fetch_add(1, Ordering::Relaxed),
             mcap,
             sequences: Vec::new(),
@@ -432,6 +452,10 @@ impl TakeWriter {
             .map_err(|e| e.into_error())?;
         file.sync_all()?;
         let bytes = file.metadata()?.len();
+        drop(file);
+        if let Some(o) = self.output.take() {
+            o.commit()?;
+        }
         Ok(TakeSummary {
             path: self.path,
             messages: stats.message_count,

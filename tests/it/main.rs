@@ -28,6 +28,7 @@ mod live;
 mod live_gloves;
 mod live_outputs;
 mod offline;
+mod outputs;
 mod recording;
 mod retarget;
 mod retarget_quality;

@@ -32,6 +32,7 @@ struct Open {
 /// it (the curves wait in a temporary file, see [`FbxStream`]). One frame per pose, `frames` announced.
 pub struct CharacterFbxStream {
     file: Option<std::fs::File>,
+    output: crate::formats::outfile::Output,
     open: Option<Box<Open>>,
     frames: usize,
     pushed: usize,
@@ -48,9 +49,10 @@ impl CharacterFbxStream {
         frame_time: f64,
         name: &str,
     ) -> anyhow::Result<CharacterFbxStream> {
-        let f = crate::formats::character_bvh::create_output(path, frames, frame_time)?;
+        let (f, output) = crate::formats::character_bvh::create_output(path, frames, frame_time)?;
         Ok(CharacterFbxStream {
             file: Some(f),
+            output,
             open: None,
             frames,
             pushed: 0,
@@ -97,6 +99,7 @@ impl CharacterFbxStream {
         );
         let o = self.open.context("no poses written")?;
         o.fbx.finish()?;
+        self.output.commit()?;
         Ok(CharacterFbxInfo {
             dropped: o.rows.dropped,
             unbound: o.unbound,

@@ -49,6 +49,8 @@ pub struct FbxStream {
     out: Option<Box<dyn Sink>>,
     store: Box<dyn Store>,
     _temp: Option<Scratch>,
+    /// The file under its name once finished (a stream [`FbxStream::create`] opened).
+    output: Option<crate::formats::outfile::Output>,
     /// Key arrays under this many bytes go through fbxcel's encoder ([`super::array`]).
     pub(super) small_array_bytes: usize,
 }
@@ -62,9 +64,11 @@ impl FbxStream {
         name: &str,
         out: &Path,
     ) -> anyhow::Result<FbxStream> {
-        let f = std::fs::File::create(out).with_context(|| format!("writing {}", out.display()))?;
-        FbxStream::into_file(header, frames, opts, name, f)
-            .with_context(|| format!("encoding {}", out.display()))
+        let (f, output) = crate::formats::outfile::Output::create(out)?;
+        let mut s = FbxStream::into_file(header, frames, opts, name, f)
+            .with_context(|| format!("encoding {}", out.display()))?;
+        s.output = Some(output);
+        Ok(s)
     }
 
     /// As [`FbxStream::create`], into a file already open.
@@ -152,6 +156,7 @@ impl FbxStream {
             out: Some(out),
             store,
             _temp: None,
+            output: None,
             small_array_bytes: super::array::SMALL_ARRAY_BYTES,
         })
     }
@@ -241,6 +246,11 @@ impl FbxStream {
             small_array_bytes: self.small_array_bytes,
         };
         let out = self.out.take().context("finished twice")?;
-        write_scene(&scene, out, &mut *self.store).map_err(|e| anyhow::anyhow!("FBX writer: {e}"))
+        write_scene(&scene, out, &mut *self.store)
+            .map_err(|e| anyhow::anyhow!("FBX writer: {e}"))?;
+        match self.output.take() {
+            Some(o) => o.commit(),
+            None => Ok(()),
+        }
     }
 }
