@@ -73,7 +73,7 @@ fn hostile_calibrations_fail_with_one_line() {
 
 /// The calibration a replay of the small take finds, as `replay --out` stores it.
 fn write_calibration() -> PathBuf {
-    let t = mocapd::recording::Take::open(small_take()).unwrap();
+    let t = mocapd::recording::Take::open(&small_take()).unwrap();
     let r = mocapd::offline::resolve(&t, None).unwrap();
     let c = r.calibration.expect("calibration");
     write(

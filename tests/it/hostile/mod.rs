@@ -10,7 +10,6 @@
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 mod bvh;
@@ -30,14 +29,26 @@ fn character(name: &str) -> String {
     format!("{DATA}/characters/{name}")
 }
 
-/// The folder of every hostile input, one per test run, shared by the tests (each names its files apart).
-fn dir() -> &'static Path {
-    static D: OnceLock<PathBuf> = OnceLock::new();
-    D.get_or_init(|| {
-        let d = std::env::temp_dir().join(format!("mocapd-hostile-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
+/// This test's folder of hostile inputs: one per test (its thread, named after the test), made at first use and
+/// removed when the test's thread ends (a [`crate::support::temp_dir`] guard held by the thread), so a run
+/// leaves nothing in the temp folder.
+fn dir() -> PathBuf {
+    thread_local! {
+        static D: std::cell::RefCell<Option<crate::support::TempDir>> = const { std::cell::RefCell::new(None) };
+    }
+    D.with(|d| {
+        d.borrow_mut()
+            .get_or_insert_with(|| {
+                let t = std::thread::current();
+                let name: String = t
+                    .name()
+                    .unwrap_or("main")
+                    .chars()
+                    .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+                    .collect();
+                crate::support::temp_dir("hostile", &name)
+            })
+            .to_path_buf()
     })
 }
 
@@ -91,29 +102,29 @@ fn mocapd(args: &[&str]) -> Run {
     }
 }
 
-/// A small valid take (0.3 s of jumping jacks, two CyberGloves), made once.
-fn small_take() -> &'static Path {
-    static T: OnceLock<PathBuf> = OnceLock::new();
-    T.get_or_init(|| {
-        let p = dir().join("small.mcap");
-        let hand = motion("hand/leap_grab.json");
-        let r = mocapd(&[
-            "synth",
-            &motion("cmu_max_jumping_jacks.bvh"),
-            "--seconds",
-            "0.3",
-            "--left-hand",
-            &hand,
-            "--right-hand",
-            &hand,
-            "--glove",
-            "cyberglove22",
-            "--out",
-            p.to_str().unwrap(),
-        ]);
-        assert_eq!(r.code, Some(0), "synth failed: {}", r.stderr);
-        p
-    })
+/// A small valid take (0.3 s of jumping jacks, two CyberGloves), made once per test (in its folder).
+fn small_take() -> PathBuf {
+    let p = dir().join("small.mcap");
+    if p.exists() {
+        return p;
+    }
+    let hand = motion("hand/leap_grab.json");
+    let r = mocapd(&[
+        "synth",
+        &motion("cmu_max_jumping_jacks.bvh"),
+        "--seconds",
+        "0.3",
+        "--left-hand",
+        &hand,
+        "--right-hand",
+        &hand,
+        "--glove",
+        "cyberglove22",
+        "--out",
+        p.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, Some(0), "synth failed: {}", r.stderr);
+    p
 }
 
 /// Runs every command with `file` in it; returns the problems found (empty: all good) and prints
