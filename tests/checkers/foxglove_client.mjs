@@ -2,7 +2,8 @@
 // node foxglove_client.mjs WS_URL MIN_TF MIN_STATUS. Subscribes to /tf, /status and every /device/*/sensors channel, validates
 // every /tf payload against @foxglove/schemas' FrameTransforms JSON schema with ajv, and prints one JSON report
 // once it has MIN_TF /tf messages, MIN_STATUS /status messages (the last with poses) and a sensors message (or
-// after 60 s).
+// after 60 s). With WS_URL `-` it prints "loaded" on stderr once its modules are loaded and reads the URL from
+// stdin, so a test can start the server after the (slow, under load) start-up and connect at once.
 import { createRequire } from "node:module";
 const require = createRequire(process.env.MOCAPD_CHECKERS + "/foxglove-node/");
 const { FoxgloveClient } = require("@foxglove/ws-protocol");
@@ -17,6 +18,7 @@ const report = {
   serverInfo: null, channels: [], tf: 0, tfInvalid: 0, tfErrors: [], tfChildren: [], tfParents: {},
   tfSchemaName: null, status: 0, lastStatus: null, sensors: {}, badFrames: 0,
 };
+function main(url) {
 const subs = new Map();
 const client = new FoxgloveClient({ ws: new WebSocket(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]) });
 const dec = new TextDecoder();
@@ -53,3 +55,17 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
   }
   if (report.tf >= minTf && report.status >= minStatus && report.lastStatus.poses > 0 && Object.keys(report.sensors).length >= 1) finish(0);
 });
+}
+
+if (url === "-") {
+  let buf = "";
+  process.stdin.setEncoding("utf8");
+  process.stdin.on("data", d => {
+    buf += d;
+    const i = buf.indexOf("\n");
+    if (i >= 0) { process.stdin.pause(); main(buf.slice(0, i).trim()); }
+  });
+  process.stderr.write("loaded\n");
+} else {
+  main(url);
+}

@@ -55,6 +55,18 @@ fn a_foxglove_client_gets_schema_valid_frame_transforms_from_the_demo_and_the_ta
     };
     let tmp = temp_dir("web", "demo");
     let take = tmp.join("d.mcap");
+    // The client's modules load first (slow on a loaded machine); it connects as soon as it has the URL.
+    let mut client = node(&dir, "foxglove_client.mjs")
+        .args(["-", "20", "3"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut client_err = BufReader::new(client.stderr.take().unwrap());
+    let mut loaded = String::new();
+    client_err.read_line(&mut loaded).unwrap();
+    assert_eq!(loaded.trim(), "loaded", "foxglove_client.mjs did not start");
     let mut child = Command::new(env!("CARGO_BIN_EXE_mocapd"))
         .args(["demo", "--seconds", "8", "--web", "127.0.0.1:0", "--record"])
         .arg(&take)
@@ -77,15 +89,12 @@ fn a_foxglove_client_gets_schema_valid_frame_transforms_from_the_demo_and_the_ta
         let _ = err.read_to_string(&mut s);
         s
     });
-    let out = node(&dir, "foxglove_client.mjs")
-        .args([&ws, "20", "3"])
-        .output()
+    std::io::Write::write_all(client.stdin.as_mut().unwrap(), format!("{ws}\n").as_bytes())
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = client.wait_with_output().unwrap();
+    let mut client_stderr = String::new();
+    let _ = client_err.read_to_string(&mut client_stderr);
+    assert!(out.status.success(), "{client_stderr}");
     let r: Value = serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)));
     let status = child.wait().unwrap();
