@@ -203,10 +203,12 @@ impl Output {
             std::fs::rename(temp, &self.target)?;
         }
         if self.durable {
-            if let Some(dir) = self.target.parent().filter(|d| !d.as_os_str().is_empty()) {
-                // The folder's entry too (best effort: not every file system opens a folder).
-                let _ = File::open(dir).and_then(|d| d.sync_all());
-            }
+            // The folder's entry too (best effort: not every file system opens a folder).
+            let dir = match self.target.parent() {
+                Some(d) if !d.as_os_str().is_empty() => d,
+                _ => Path::new("."),
+            };
+            let _ = File::open(dir).and_then(|d| d.sync_all());
         }
         Ok(())
     }
