@@ -5,13 +5,15 @@
 //! the `mocapd` process (`/usr/bin/time`'s maximum resident set, or without it its VmHWM read from /proc while
 //! it runs). With `MOCAPD_BASELINE=/path/to/mocapd`
 //! (e.g. the binary of an older tree) the same commands run with that binary in the same rounds, and the
-//! report gives the ratios.
+//! report gives the ratios. A take with two OpenGloves (and ground truth) of each length runs `replay`,
+//! `replay --export OUT.bvh`, `replay --out COPY`, `export` and `eval` too. Last, each command's peak on the
+//! longest take over its peak on the shortest (memory that grows with the take shows there).
 //!
 //! Run with `cargo bench --bench offline` (`MOCAPD_BENCH_SECONDS=10,134,3600` sets the take lengths;
 //! `MOCAPD_BENCH_DIR=DIR` writes the takes there and keeps them).
 
 use mocapd::formats::bvh::Bvh;
-use mocapd::offline::synth::{write_long_take, LongTake, SynthOptions};
+use mocapd::offline::synth::{write_long_take, GloveSynth, LongTake, SynthOptions};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -135,6 +137,22 @@ fn main() {
     let (dir, keep) = take_dir();
     let clip = Bvh::from_path(Path::new(CLIP)).expect("clip");
     let opts = SynthOptions::default();
+    let hand = |f: &str| {
+        mocapd::formats::leap::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("tests/data/motion/hand")
+                .join(f),
+        )
+        .expect("hand clip")
+    };
+    let glove_opts = SynthOptions {
+        gloves: Some(GloveSynth {
+            left: Some(hand("leap_grab.json")),
+            right: Some(hand("leap_HandSplay-110fps.json")),
+            ..GloveSynth::new(mocap_drivers::GloveModel::OpenGloves)
+        }),
+        ..opts.clone()
+    };
     let mut rows = Vec::new();
     for &secs in &lengths {
         let raw = dir.join(format!("take-{secs}s.mcap"));
@@ -177,8 +195,16 @@ fn main() {
             std::fs::metadata(&solved).map(|m| m.len()).unwrap_or(0),
             t.elapsed().as_secs_f64()
         );
+        let gloved = dir.join(format!("take-{secs}s-gloves.mcap"));
+        let _ = std::fs::remove_file(&gloved);
+        let with_truth = LongTake {
+            solved: false,
+            truth: true,
+        };
+        write_long_take(&clip, "walk", &glove_opts, secs, with_truth, &gloved).expect("take");
         let out = dir.join("out.bvh");
         let glb = dir.join("out.glb");
+        let copy = dir.join("copy.mcap");
         let character: std::ffi::OsString = CHARACTER.into();
         let commands: Vec<(&str, Vec<std::ffi::OsString>)> = vec![
             ("replay", vec!["replay".into(), raw.clone().into()]),
@@ -226,6 +252,44 @@ fn main() {
                 "eval (re-solved, with truth)",
                 vec!["eval".into(), truth.clone().into()],
             ),
+            (
+                "replay --out COPY",
+                vec![
+                    "replay".into(),
+                    raw.clone().into(),
+                    "--out".into(),
+                    copy.clone().into(),
+                ],
+            ),
+            ("replay (gloves)", vec!["replay".into(), gloved.clone().into()]),
+            (
+                "replay --export OUT.bvh (gloves)",
+                vec![
+                    "replay".into(),
+                    gloved.clone().into(),
+                    "--export".into(),
+                    out.clone().into(),
+                ],
+            ),
+            (
+                "replay --out COPY (gloves)",
+                vec![
+                    "replay".into(),
+                    gloved.clone().into(),
+                    "--out".into(),
+                    copy.clone().into(),
+                ],
+            ),
+            (
+                "export --out OUT.bvh (gloves, re-solved)",
+                vec![
+                    "export".into(),
+                    gloved.clone().into(),
+                    "--out".into(),
+                    out.clone().into(),
+                ],
+            ),
+            ("eval (gloves)", vec!["eval".into(), gloved.clone().into()]),
         ];
         for (what, args) in commands {
             let mut new = Vec::new();
@@ -243,6 +307,8 @@ fn main() {
                     let again = runs.last().is_none_or(|r: &Run| r.is_ok())
                         && (round == 0 || bin == &ours || secs <= 600.0);
                     if again {
+                        // A take is never overwritten: the copy of the run before goes first.
+                        let _ = std::fs::remove_file(&copy);
                         runs.push(measured(&mut command(bin, &args)));
                     }
                 }
@@ -256,10 +322,11 @@ fn main() {
         }
         let _ = std::fs::remove_file(&out);
         let _ = std::fs::remove_file(&glb);
+        let _ = std::fs::remove_file(&copy);
         if !keep {
-            let _ = std::fs::remove_file(&raw);
-            let _ = std::fs::remove_file(&solved);
-            let _ = std::fs::remove_file(&truth);
+            for p in [&raw, &solved, &truth, &gloved] {
+                let _ = std::fs::remove_file(p);
+            }
         }
     }
     println!(
@@ -293,6 +360,38 @@ fn main() {
             );
         }
         println!();
+    }
+    // Each command's peak on the longest take over its peak on the shortest (and the baseline's).
+    let (short, long) = (
+        lengths.iter().copied().fold(f64::INFINITY, f64::min),
+        lengths.iter().copied().fold(0.0, f64::max),
+    );
+    if long > short {
+        println!("== peak RSS, {long} s take over {short} s take");
+        for r in rows.iter().filter(|r| r.seconds == long) {
+            let Some(s) = rows
+                .iter()
+                .find(|s| s.seconds == short && s.what == r.what)
+            else {
+                continue;
+            };
+            print!(
+                "{:<40} {:>7.1} MB / {:>7.1} MB = ×{:.3}",
+                r.what,
+                r.new.1 as f64 / 1024.0,
+                s.new.1 as f64 / 1024.0,
+                r.new.1 as f64 / s.new.1.max(1) as f64
+            );
+            if let (Some(Ok(lo)), Some(Ok(so))) = (&r.old, &s.old) {
+                print!(
+                    "  | baseline {:>7.1} MB / {:>7.1} MB = ×{:.3}",
+                    lo.1 as f64 / 1024.0,
+                    so.1 as f64 / 1024.0,
+                    lo.1 as f64 / so.1.max(1) as f64
+                );
+            }
+            println!();
+        }
     }
     if !keep {
         let _ = std::fs::remove_dir_all(&dir);

@@ -23,7 +23,7 @@ mod writer;
 pub use pose::{
     decode_pose, encode_pose, PoseRecord, POSE_FLAG_FILLED, POSE_FLAG_GAP, POSE_HEADER_LEN,
 };
-pub use reader::{visit_take, DeviceTake, Take, TakeMessage, TakeVisitor, Topic};
+pub use reader::{release_readers, visit_take, DeviceTake, Take, TakeMessage, TakeVisitor, Topic};
 pub use writer::{take_file_name, DeviceChannels, TakeSummary, TakeWriter};
 
 /// MCAP header profile written into every take.

@@ -2,7 +2,7 @@
 //! one line per frame. Each frame's channel values (Euler angles) are computed part on the caller's thread,
 //! part on a thread of its own, which then formats each value by a fixed-precision formatter that prints
 //! exactly what `format!("{v:.6}")` prints (integer arithmetic on the float's bits, correctly rounded, ties
-//! to even) and writes the text through one buffered writer: byte for byte [`Bvh::write`]'s text at a
+//! to even) and writes the text from one buffer: byte for byte [`Bvh::write`]'s text at a
 //! fraction of the cost.
 //!
 //! [`Plan`]: super::export::Plan
@@ -16,8 +16,6 @@ use mocap_solve::solver::BONES;
 use std::io::Write;
 use std::path::Path;
 
-/// Size of the one buffered writer (one large write per this many bytes of text).
-const BUFFER_BYTES: usize = 1 << 20;
 /// Frames handed to the writing thread at a time.
 const BATCH: usize = 256;
 /// Batches waiting for the writing thread at most: the producer blocks while the queue is full, so memory
@@ -111,15 +109,16 @@ impl BvhStream {
         let worker = std::thread::Builder::new()
             .name("bvh-writer".into())
             .spawn(move || -> anyhow::Result<usize> {
-                let mut out = std::io::BufWriter::with_capacity(BUFFER_BYTES, f);
-                out.write_all(header.as_bytes())?;
-                let mut text = Vec::with_capacity(BATCH * ch * 12);
+                // One buffer: a batch's text is formatted into it and written from it in one write (some
+                // 0.4 MB for the humanoid), no second copy in a buffered writer.
+                let mut out = f;
+                let mut text = Vec::with_capacity(header.len().max(BATCH * ch * 12));
+                text.extend_from_slice(header.as_bytes());
                 let mut prev = vec![0f32; ch];
                 let mut written = 0usize;
                 let nj = joints.len();
                 let mut memo = vec![Memo::default(); nj];
                 for mut batch in rx {
-                    text.clear();
                     let Batch { rows, rotations } = &mut batch;
                     for (r, row) in rows.chunks_exact_mut(ch.max(1)).enumerate() {
                         let p = (written > 0).then_some(prev.as_slice());
@@ -135,8 +134,10 @@ impl BvhStream {
                         written += 1;
                     }
                     out.write_all(&text)?;
+                    text.clear();
                     let _ = give_back.try_send(batch);
                 }
+                out.write_all(&text)?;
                 out.flush()?;
                 Ok(written)
             })

@@ -307,6 +307,8 @@ pub(super) fn solve_streamed(
         .map(|g| (g.device.clone(), g.calibration.clone()))
         .collect();
     let clock = summary.clock;
+    // The re-solve's reads are over: what comes next writes (a later read takes a new decompressor).
+    recording::release_readers();
     Ok(Resolved {
         summary,
         kept: kept.map(|(plan, spill)| {

@@ -2,8 +2,10 @@
 //! of a take of any length ([`Stats::of`]: mean, p95, max) come out exactly as from the values in memory, in
 //! memory that does not grow with the take: each series' values gather in a small buffer, written sorted as
 //! a run when it fills; its statistics merge the runs in order (an external merge sort), so the mean is
-//! summed in the very order [`Stats::of`] sums it and the p95 is the same order statistic. A temporary file,
-//! removed when dropped.
+//! summed in the very order [`Stats::of`] sums it and the p95 is the same order statistic. Runs are merged as
+//! they come, [`FAN_IN`] of one length into one longer run, so a series keeps fewer than `FAN_IN` runs of each
+//! length: its bookkeeping grows with the logarithm of the take's length, not with the length. A temporary
+//! file, removed when dropped.
 
 use crate::formats::scratch::Scratch;
 use anyhow::Context;
@@ -41,8 +43,9 @@ impl Ord for Total {
 #[derive(Default)]
 struct Series {
     buf: Vec<f32>,
-    /// Runs written: offset in the file (bytes) and values.
-    runs: Vec<(u64, usize)>,
+    /// Runs written: offset in the file (bytes), values and level (0: a buffer's values; `k + 1`: [`FAN_IN`]
+    /// runs of level `k` merged), levels falling from the first run to the last.
+    runs: Vec<(u64, usize, u8)>,
     len: usize,
 }
 
@@ -170,11 +173,44 @@ impl SortedSpill {
             for v in &s.buf {
                 self.out.write_all(&v.to_le_bytes())?;
             }
-            s.runs.push((self.at, s.buf.len()));
+            s.runs.push((self.at, s.buf.len(), 0));
             self.at += (s.buf.len() * 4) as u64;
             s.buf.clear();
+            self.cascade(series)?;
         }
         Ok(())
+    }
+
+    /// While the last [`FAN_IN`] runs of `series` are of one level, merges them into one run of the next.
+    fn cascade(&mut self, series: usize) -> anyhow::Result<()> {
+        loop {
+            let runs = &self.series[series].runs;
+            let n = runs.len();
+            // Levels fall along the runs: the first and the last of the group share theirs, so all do.
+            if n < FAN_IN || runs[n - FAN_IN].2 != runs[n - 1].2 {
+                return Ok(());
+            }
+            let level = runs[n - 1].2;
+            let mut group = [(0u64, 0usize); FAN_IN];
+            for (g, r) in group.iter_mut().zip(&runs[n - FAN_IN..]) {
+                *g = (r.0, r.1);
+            }
+            self.out
+                .flush()
+                .context("writing the errors' temporary file")?;
+            let mut m = Merge::new(&self.file, &group, Vec::new())?;
+            let (at, mut k) = (self.at, 0usize);
+            while let Some(v) = m.next()? {
+                self.out
+                    .write_all(&v.to_le_bytes())
+                    .context("writing the errors' temporary file")?;
+                k += 1;
+            }
+            self.at += (k * 4) as u64;
+            let runs = &mut self.series[series].runs;
+            runs.truncate(n - FAN_IN);
+            runs.push((at, k, level + 1));
+        }
     }
 
     /// [`Stats::of`] the series' values so far, exactly.
@@ -184,7 +220,11 @@ impl SortedSpill {
             return Ok(Stats::default());
         }
         // Too many runs to merge at once: groups of them merged into longer runs first.
-        let mut runs = self.series[series].runs.clone();
+        let mut runs: Vec<(u64, usize)> = self.series[series]
+            .runs
+            .iter()
+            .map(|&(at, n, _)| (at, n))
+            .collect();
         while runs.len() > FAN_IN {
             self.out
                 .flush()
@@ -326,6 +366,13 @@ mod tests {
                 vals.push(v);
                 spill.push(1, v).unwrap();
                 spill.push(0, -v).unwrap();
+            }
+            // Runs merged as they come: fewer than FAN_IN of each level, whatever the count.
+            let runs = &spill.series[1].runs;
+            assert_eq!(runs.iter().map(|r| r.1).sum::<usize>(), n - n % RUN);
+            for level in 0..4u8 {
+                let k = runs.iter().filter(|r| r.2 == level).count();
+                assert!(k < FAN_IN, "{n} values: {k} runs of level {level}");
             }
             let got = spill.stats(1).unwrap();
             let want = Stats::of(vals.clone());

@@ -19,6 +19,7 @@ use super::MAX_TAKE_FILE_BYTES;
 
 mod records;
 mod stream;
+pub use stream::release_readers;
 
 use records::Builder;
 
@@ -217,7 +218,7 @@ fn visit_file(path: &Path, visitor: &mut impl TakeVisitor) -> Result<Option<Stri
     let mut stop = None;
     let mut record = Vec::new();
     // A finished take's zstd chunks are decompressed as they are read from the file (see `stream`).
-    let mut chunks = None;
+    let mut chunks = stream::Lease::default();
     while pos < records_end && !b.footer_seen {
         let step = if complete {
             next_streamed(&mut r, records_end - pos, &mut record, &mut b, &mut chunks)
@@ -267,7 +268,7 @@ fn next_streamed<V: TakeVisitor>(
     left: u64,
     record: &mut Vec<u8>,
     b: &mut Builder<V>,
-    chunks: &mut Option<stream::ChunkStream>,
+    chunks: &mut stream::Lease,
 ) -> Result<u64> {
     let (opcode, len) = read_prefix(r, left, record)?;
     let total = RECORD_PREFIX as u64 + len;
@@ -305,10 +306,7 @@ fn next_streamed<V: TakeVisitor>(
             );
             b.begin_chunk()?;
             let extra = (head - at) as u64;
-            let chunk = match chunks {
-                Some(c) => c,
-                None => chunks.insert(stream::ChunkStream::new()?),
-            };
+            let chunk = chunks.get()?;
             // The bytes of the records already read with the header come first.
             let first = (h.records).min(extra) as usize;
             let first = &record[RECORD_PREFIX + at..RECORD_PREFIX + at + first];

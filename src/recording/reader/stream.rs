@@ -1,20 +1,23 @@
 //! A zstd chunk of a finished take decompressed straight from the file as [`visit_take`](super::visit_take)
-//! reads it: the compressed bytes pass through the file's read buffer and the decompressed ones through a
-//! small output buffer, records are handed on one at a time, so memory holds neither chunk whole (only zstd's
-//! window, which the chunk's own length bounds). The same checks as the whole-chunk path: record lengths
+//! reads it: the compressed bytes pass through the file's read buffer, the decompressed ones go into one chunk
+//! buffer that is also zstd's window, and records are handed on one at a time from it, so memory holds no
+//! compressed chunk and the decompressed one once (a fixed size, see [`COMMITTED`]). The same checks as the whole-chunk path: record lengths
 //! against what the chunk holds, its uncompressed length and CRC once all is read.
 
 use std::io::BufRead;
 
 use anyhow::{anyhow, bail, ensure, Context, Result};
-use zstd::zstd_safe::{self, DCtx, InBuffer, OutBuffer, ResetDirective};
+use zstd::zstd_safe::{self, DCtx, DParameter, InBuffer, OutBuffer, ResetDirective};
 
 use super::records::Builder;
 use super::{TakeVisitor, RECORD_PREFIX};
 use crate::recording::MAX_RECORD_BYTES;
 
-/// Decompressed bytes produced at a time.
-const OUT: usize = 64 << 10;
+/// The chunk buffer's size from the first chunk on: the writer's target chunk (1 MiB, `CHUNK_SIZE` in
+/// [`crate::recording::TakeWriter`]'s module) and room for the message that closes it. A reader commits this
+/// much at its first chunk, whatever the take's length, so a short take (one small chunk) and an hour-long one
+/// (full chunks) read in the same memory; a larger chunk (another writer's) grows it once.
+const COMMITTED: usize = (1 << 20) + (64 << 10);
 
 /// What a chunk record's header says (the fields before its records).
 pub(super) struct ChunkHeader {
@@ -46,31 +49,71 @@ pub(super) fn chunk_header(body: &[u8]) -> Option<(ChunkHeader, &str, usize)> {
     ))
 }
 
-/// The decompressor, kept from chunk to chunk (its window is allocated once).
-pub(super) struct ChunkStream {
-    dctx: DCtx<'static>,
-    out: Vec<u8>,
-    /// Unread decompressed bytes: `out[pos..end]`.
-    pos: usize,
-    end: usize,
-    body: Vec<u8>,
+/// Decompressors put back by finished reads, for the next read to take (see [`Lease`]).
+static SPARE: std::sync::Mutex<Vec<ChunkStream>> = std::sync::Mutex::new(Vec::new());
+
+/// A decompressor lent to one read of a take: taken from those a finished read gave back (a new one only when
+/// none is free), given back when the read ends. A run that reads its take several times (a plan, then the
+/// re-solve; a copy's passes) so allocates zstd's window and the output buffer once, sized by the largest
+/// chunk read, instead of once per pass: the allocator never frees and reallocates a megabyte-sized buffer
+/// between passes (with glibc a freed one stays resident in the arena of the thread that read, and the next
+/// pass's thread takes another). [`release_readers`] frees them once reading is over. The lock is taken
+/// twice per read, never per record.
+#[derive(Default)]
+pub(super) struct Lease(Option<ChunkStream>);
+
+impl Lease {
+    /// The lent decompressor (taken at the first chunk).
+    pub(super) fn get(&mut self) -> Result<&mut ChunkStream> {
+        if self.0.is_none() {
+            let spare = SPARE.lock().ok().and_then(|mut s| s.pop());
+            self.0 = Some(match spare {
+                Some(c) => c,
+                None => ChunkStream::new()?,
+            });
+        }
+        Ok(self.0.as_mut().expect("just set"))
+    }
 }
 
-/// One chunk being read: the compressed bytes left in the file, the decompressed bytes left to read.
-struct Left {
+impl Drop for Lease {
+    fn drop(&mut self) {
+        if let (Some(c), Ok(mut spare)) = (self.0.take(), SPARE.lock()) {
+            spare.push(c);
+        }
+    }
+}
+
+/// Frees the decompressors finished reads gave back: for a command whose reading is over and whose writing
+/// comes next, so the writing does not run beside an idle chunk buffer. A later read makes a new one.
+pub fn release_readers() {
+    if let Ok(mut spare) = SPARE.lock() {
+        spare.clear();
+    }
+}
+
+/// The decompressor, kept from chunk to chunk and from read to read (its buffers are allocated once).
+pub(super) struct ChunkStream {
+    dctx: DCtx<'static>,
+    /// The chunk's records, decompressed in place: zstd writes straight into it (a stable output buffer)
+    /// and keeps its window there, so it holds no window of its own and no record is copied out.
+    buf: Vec<u8>,
+}
+
+/// The compressed bytes of one chunk left in the file, and the decompressed bytes of `buf` so far.
+struct Progress {
     compressed: u64,
-    uncompressed: u64,
-    crc: crc32fast::Hasher,
+    done: usize,
 }
 
 impl ChunkStream {
     pub(super) fn new() -> Result<ChunkStream> {
+        let mut dctx = DCtx::try_create().context("zstd: cannot create a decompressor")?;
+        dctx.set_parameter(DParameter::StableOutBuffer(true))
+            .map_err(zstd_error)?;
         Ok(ChunkStream {
-            dctx: DCtx::try_create().context("zstd: cannot create a decompressor")?,
-            out: vec![0; OUT],
-            pos: 0,
-            end: 0,
-            body: Vec::new(),
+            dctx,
+            buf: Vec::new(),
         })
     }
 
@@ -87,47 +130,46 @@ impl ChunkStream {
             "chunk says it holds {} bytes, more than {MAX_RECORD_BYTES}",
             h.uncompressed
         );
+        let n = h.uncompressed as usize;
+        if self.buf.len() < n {
+            // Written once (zeros), so its pages are the reader's from the start.
+            self.buf.resize(n.max(COMMITTED), 0);
+        }
         self.dctx
             .reset(ResetDirective::SessionOnly)
             .map_err(zstd_error)?;
-        self.pos = 0;
-        self.end = 0;
-        let mut left = Left {
+        let mut p = Progress {
             compressed: h.records,
-            uncompressed: h.uncompressed,
-            crc: crc32fast::Hasher::new(),
+            done: 0,
         };
-        let mut prefix = [0u8; RECORD_PREFIX];
-        let mut read = 0u64;
-        while read < h.uncompressed {
-            self.fill(r, &mut left, &mut prefix)
+        let mut at = 0usize;
+        while at < n {
+            ensure!(
+                n - at >= RECORD_PREFIX,
+                "chunk: record prefix: chunk: records run past its uncompressed length"
+            );
+            self.produce(r, &mut p, n, at + RECORD_PREFIX)
                 .context("chunk: record prefix")?;
+            let prefix = &self.buf[at..at + RECORD_PREFIX];
             let opcode = prefix[0];
             let len = u64::from_le_bytes(prefix[1..].try_into().expect("8 bytes"));
-            read += RECORD_PREFIX as u64;
+            at += RECORD_PREFIX;
             ensure!(
-                len <= h.uncompressed - read && len <= MAX_RECORD_BYTES as u64,
+                len <= (n - at) as u64 && len <= MAX_RECORD_BYTES as u64,
                 "chunk: record 0x{opcode:02x} says {len} bytes but the chunk has {} left",
-                h.uncompressed - read
+                n - at
             );
-            let mut body = std::mem::take(&mut self.body);
-            body.resize(len as usize, 0);
-            let filled = self.fill(r, &mut left, &mut body).context("chunk: record");
-            let applied = filled.and_then(|()| b.inner(opcode, &body));
-            self.body = body;
-            applied?;
-            read += len;
+            let len = len as usize;
+            self.produce(r, &mut p, n, at + len)
+                .context("chunk: record")?;
+            b.inner(opcode, &self.buf[at..at + len])?;
+            at += len;
         }
-        // What zstd produced past the chunk's length is refused; compressed bytes after it (padding, a
-        // skippable frame) are skipped.
-        ensure!(
-            self.pos == self.end,
-            "chunk: decompressed more than its {} bytes",
-            h.uncompressed
-        );
-        skip(r, left.compressed)?;
+        // Compressed bytes after the chunk's length (padding, a skippable frame) are skipped; a frame that
+        // holds more than the chunk's length cannot have been written past it (zstd refuses to).
+        skip(r, p.compressed)?;
         if h.crc != 0 {
-            let got = left.crc.finalize();
+            let got = crc32fast::hash(&self.buf[..n]);
             ensure!(
                 got == h.crc,
                 "chunk: CRC mismatch (header {:08x}, data {got:08x})",
@@ -137,49 +179,27 @@ impl ChunkStream {
         Ok(())
     }
 
-    /// Fills `dst` with the next decompressed bytes.
-    fn fill(&mut self, r: &mut impl BufRead, left: &mut Left, dst: &mut [u8]) -> Result<()> {
-        let mut at = 0;
-        while at < dst.len() {
-            if self.pos == self.end {
-                self.decompress(r, left)?;
-            }
-            let n = (self.end - self.pos).min(dst.len() - at);
-            dst[at..at + n].copy_from_slice(&self.out[self.pos..self.pos + n]);
-            self.pos += n;
-            at += n;
-        }
-        Ok(())
-    }
-
-    /// Decompresses at least one byte into the (empty) output buffer.
-    fn decompress(&mut self, r: &mut impl BufRead, left: &mut Left) -> Result<()> {
-        // Never more than the chunk's length, so a damaged frame cannot make the output grow.
-        let room = (self.out.len() as u64).min(left.uncompressed) as usize;
-        ensure!(room > 0, "chunk: records run past its uncompressed length");
-        loop {
+    /// Decompresses until `buf[..upto]` holds the chunk's bytes (of `n`).
+    fn produce(&mut self, r: &mut impl BufRead, p: &mut Progress, n: usize, upto: usize) -> Result<()> {
+        while p.done < upto {
             let input = r.fill_buf()?;
-            let avail = (input.len() as u64).min(left.compressed) as usize;
+            let avail = (input.len() as u64).min(p.compressed) as usize;
             if avail == 0 {
                 bail!("chunk: compressed data ends early");
             }
             let mut src = InBuffer::around(&input[..avail]);
-            let mut dst = OutBuffer::around(&mut self.out[..room]);
+            // The same whole output every call of the chunk, as a stable output buffer must be.
+            let mut dst = OutBuffer::around_pos(&mut self.buf[..n], p.done);
             self.dctx
                 .decompress_stream(&mut dst, &mut src)
                 .map_err(zstd_error)?;
-            let (consumed, wrote) = (src.pos(), dst.pos());
+            let (consumed, done) = (src.pos(), dst.pos());
             r.consume(consumed);
-            left.compressed -= consumed as u64;
-            if wrote > 0 {
-                left.crc.update(&self.out[..wrote]);
-                left.uncompressed -= wrote as u64;
-                self.pos = 0;
-                self.end = wrote;
-                return Ok(());
-            }
-            ensure!(consumed > 0, "chunk: zstd made no progress");
+            p.compressed -= consumed as u64;
+            ensure!(consumed > 0 || done > p.done, "chunk: zstd made no progress");
+            p.done = done;
         }
+        Ok(())
     }
 }
 
