@@ -367,6 +367,14 @@ impl Bvh {
         s.push_str("Frame Time: ");
         s.push_str(&fmt_frame_time(self.frame_time));
         s.push('\n');
+        self.write_frames(&mut s);
+        s
+    }
+
+    /// The frames' lines, what follows the `Frame Time` line of [`Bvh::write`], appended to `s` (a streamed
+    /// writer reuses one `s` for every chunk of frames).
+    pub fn write_frames(&self, s: &mut String) {
+        let root_channels = self.joints.first().map(root_written_channels);
         for f in 0..self.num_frames() {
             let row = self.frame(f);
             let mut first = true;
@@ -383,17 +391,16 @@ impl Bvh {
                                 .position(|x| x == c)
                                 .map_or(0.0, |k| vals[k])
                         };
-                        push_value(&mut s, &mut first, v);
+                        push_value(s, &mut first, v);
                     }
                 } else {
                     for &v in vals {
-                        push_value(&mut s, &mut first, v);
+                        push_value(s, &mut first, v);
                     }
                 }
             }
             s.push('\n');
         }
-        s
     }
 }
 

@@ -179,7 +179,9 @@ pub struct CharacterBvhStream {
     frames: usize,
     pushed: usize,
     frame_time: f64,
-    out: std::io::BufWriter<std::fs::File>,
+    /// A chunk's text, reused from chunk to chunk and written whole (no second copy in a buffered writer).
+    text: String,
+    out: std::fs::File,
 }
 
 /// Creates a character export's file `path`, for `frames` (at least one) poses `frame_time` apart.
@@ -217,7 +219,8 @@ impl CharacterBvhStream {
             frames,
             pushed: 0,
             frame_time,
-            out: std::io::BufWriter::with_capacity(1 << 20, f),
+            text: String::new(),
+            out: f,
         })
     }
 
@@ -238,11 +241,8 @@ impl CharacterBvhStream {
             let (hierarchy, rest) = head
                 .rsplit_once("MOTION\nFrames: 0\n")
                 .context("BVH header without a MOTION section")?;
-            write!(
-                self.out,
-                "{hierarchy}MOTION\nFrames: {}\n{rest}",
-                self.frames
-            )?;
+            let header = format!("{hierarchy}MOTION\nFrames: {}\n{rest}", self.frames);
+            self.out.write_all(header.as_bytes())?;
             self.chunk = rows.header.clone();
             self.chunk.frames = vec![0.0; CHUNK_FRAMES * rows.header.num_channels];
             self.rows = Some(rows);
@@ -264,12 +264,9 @@ impl CharacterBvhStream {
         }
         let ch = self.chunk.num_channels;
         self.chunk.frames.truncate(self.in_chunk * ch);
-        let text = self.chunk.write();
-        let at = text
-            .find("\nFrame Time: ")
-            .context("BVH text without a frame time")?;
-        let frames_at = at + 1 + text[at + 1..].find('\n').context("BVH frame time line")? + 1;
-        self.out.write_all(&text.as_bytes()[frames_at..])?;
+        self.text.clear();
+        self.chunk.write_frames(&mut self.text);
+        self.out.write_all(self.text.as_bytes())?;
         self.chunk.frames.resize(CHUNK_FRAMES * ch, 0.0);
         self.in_chunk = 0;
         Ok(())
@@ -289,5 +286,39 @@ impl CharacterBvhStream {
         Ok(CharacterBvhInfo {
             dropped: self.rows.map(|r| r.dropped).unwrap_or_default(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::formats::character::{Character, CharacterPose};
+
+    #[test]
+    fn the_stream_writes_the_in_memory_text_across_chunks() {
+        let s = mocap_solve::humanoid::skeleton(&mocap_solve::humanoid::Proportions::for_height(1.7));
+        let c = Character::from_skeleton(&s);
+        let hips = c.index_of("Hips").unwrap_or(0);
+        // More frames than two chunks, each joint turning its own way.
+        let poses: Vec<CharacterPose> = (0..2 * CHUNK_FRAMES + 7)
+            .map(|f| CharacterPose {
+                local: (0..c.len())
+                    .map(|j| Quat::from_rotation_y(0.001 * (f * (j + 1)) as f32))
+                    .collect(),
+                translated_joint: hips,
+                translation: Vec3::new(f as f32 * 0.01, 0.9, -0.5),
+            })
+            .collect();
+        let (whole, info) = character_bvh(&c, &poses, 1.0 / 120.0).unwrap();
+        let path =
+            std::env::temp_dir().join(format!("mocapd-character-bvh-{}.bvh", std::process::id()));
+        let mut stream = CharacterBvhStream::create(&path, poses.len(), 1.0 / 120.0).unwrap();
+        for p in &poses {
+            stream.push(&c, p).unwrap();
+        }
+        assert_eq!(stream.finish().unwrap(), info);
+        let streamed = std::fs::read_to_string(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(streamed, whole.write());
     }
 }

@@ -17,9 +17,9 @@ use std::io::Write;
 use std::path::Path;
 
 /// Frames handed to the writing thread at a time.
-const BATCH: usize = 256;
+const BATCH: usize = 64;
 /// Batches waiting for the writing thread at most: the producer blocks while the queue is full, so memory
-/// stays bounded (`QUEUE + 2` batches exist at most, about 0.3 MB each for the humanoid) and no frame is
+/// stays bounded (`QUEUE + 2` batches exist at most, about 70 kB each for the humanoid) and no frame is
 /// dropped. Written batches go back to the producer for reuse.
 const QUEUE: usize = 4;
 /// Of the joints' Euler angles, the share (in fifths) the caller's thread computes; the writing thread

@@ -153,7 +153,9 @@ impl SortedSpill {
             .try_clone()
             .context("opening the errors' temporary file")?;
         Ok(SortedSpill {
-            out: BufWriter::with_capacity(1 << 16, f),
+            // One run's bytes: a 10 s take fills it as an hour-long one does (a retarget's quality meter
+            // has a spill per figure, each buffer touched only as far as its values reach).
+            out: BufWriter::with_capacity(RUN * 4, f),
             file,
             at: 0,
             series: (0..n).map(|_| Series::default()).collect(),
