@@ -261,7 +261,10 @@ fn main() {
                     copy.clone().into(),
                 ],
             ),
-            ("replay (gloves)", vec!["replay".into(), gloved.clone().into()]),
+            (
+                "replay (gloves)",
+                vec!["replay".into(), gloved.clone().into()],
+            ),
             (
                 "replay --export OUT.bvh (gloves)",
                 vec![
@@ -369,10 +372,7 @@ fn main() {
     if long > short {
         println!("== peak RSS, {long} s take over {short} s take");
         for r in rows.iter().filter(|r| r.seconds == long) {
-            let Some(s) = rows
-                .iter()
-                .find(|s| s.seconds == short && s.what == r.what)
-            else {
+            let Some(s) = rows.iter().find(|s| s.seconds == short && s.what == r.what) else {
                 continue;
             };
             print!(

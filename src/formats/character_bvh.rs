@@ -296,7 +296,8 @@ mod tests {
 
     #[test]
     fn the_stream_writes_the_in_memory_text_across_chunks() {
-        let s = mocap_solve::humanoid::skeleton(&mocap_solve::humanoid::Proportions::for_height(1.7));
+        let s =
+            mocap_solve::humanoid::skeleton(&mocap_solve::humanoid::Proportions::for_height(1.7));
         let c = Character::from_skeleton(&s);
         let hips = c.index_of("Hips").unwrap_or(0);
         // More frames than two chunks, each joint turning its own way.

@@ -100,10 +100,12 @@ pub(super) struct ChunkStream {
     buf: Vec<u8>,
 }
 
-/// The compressed bytes of one chunk left in the file, and the decompressed bytes of `buf` so far.
+/// The compressed bytes of one chunk left in the file, the decompressed bytes of `buf` so far and their CRC
+/// (each byte summed as it comes out, while in cache).
 struct Progress {
     compressed: u64,
     done: usize,
+    crc: crc32fast::Hasher,
 }
 
 impl ChunkStream {
@@ -141,6 +143,7 @@ impl ChunkStream {
         let mut p = Progress {
             compressed: h.records,
             done: 0,
+            crc: crc32fast::Hasher::new(),
         };
         let mut at = 0usize;
         while at < n {
@@ -169,7 +172,7 @@ impl ChunkStream {
         // holds more than the chunk's length cannot have been written past it (zstd refuses to).
         skip(r, p.compressed)?;
         if h.crc != 0 {
-            let got = crc32fast::hash(&self.buf[..n]);
+            let got = p.crc.finalize();
             ensure!(
                 got == h.crc,
                 "chunk: CRC mismatch (header {:08x}, data {got:08x})",
@@ -180,7 +183,13 @@ impl ChunkStream {
     }
 
     /// Decompresses until `buf[..upto]` holds the chunk's bytes (of `n`).
-    fn produce(&mut self, r: &mut impl BufRead, p: &mut Progress, n: usize, upto: usize) -> Result<()> {
+    fn produce(
+        &mut self,
+        r: &mut impl BufRead,
+        p: &mut Progress,
+        n: usize,
+        upto: usize,
+    ) -> Result<()> {
         while p.done < upto {
             let input = r.fill_buf()?;
             let avail = (input.len() as u64).min(p.compressed) as usize;
@@ -196,7 +205,11 @@ impl ChunkStream {
             let (consumed, done) = (src.pos(), dst.pos());
             r.consume(consumed);
             p.compressed -= consumed as u64;
-            ensure!(consumed > 0 || done > p.done, "chunk: zstd made no progress");
+            ensure!(
+                consumed > 0 || done > p.done,
+                "chunk: zstd made no progress"
+            );
+            p.crc.update(&self.buf[p.done..done]);
             p.done = done;
         }
         Ok(())
@@ -254,6 +267,14 @@ mod tests {
         assert_eq!(visit_take(&path, &mut visited).unwrap(), None);
         assert_eq!(visited, whole);
         assert_eq!(visited.devices[0].raw.len(), 40_000);
+        // Read again: the decompressor (and its buffer, still holding the last chunk) the first read gave
+        // back is lent again, and the messages are the same; so once the spares are freed.
+        for _ in 0..2 {
+            let mut again = Take::default();
+            assert_eq!(visit_take(&path, &mut again).unwrap(), None);
+            assert_eq!(again, whole);
+            crate::recording::release_readers();
+        }
 
         // A flipped byte in the middle of the second chunk's compressed records: both readers refuse the take.
         let mut bytes = std::fs::read(&path).unwrap();
