@@ -18,6 +18,8 @@ use std::path::Path;
 
 /// Frames handed to the writing thread at a time.
 const BATCH: usize = 64;
+/// The text is written once this many bytes of it wait (a few batches: fewer, larger writes).
+const WRITE_BYTES: usize = 256 << 10;
 /// Batches waiting for the writing thread at most: the producer blocks while the queue is full, so memory
 /// stays bounded (`QUEUE + 2` batches exist at most, about 70 kB each for the humanoid) and no frame is
 /// dropped. Written batches go back to the producer for reuse.
@@ -109,10 +111,10 @@ impl BvhStream {
         let worker = std::thread::Builder::new()
             .name("bvh-writer".into())
             .spawn(move || -> anyhow::Result<usize> {
-                // One buffer: a batch's text is formatted into it and written from it in one write (some
-                // 0.4 MB for the humanoid), no second copy in a buffered writer.
+                // One buffer: the batches' text is formatted into it and written from it once
+                // `WRITE_BYTES` wait, no second copy in a buffered writer; its room is allocated once.
                 let mut out = f;
-                let mut text = Vec::with_capacity(header.len().max(BATCH * ch * 12));
+                let mut text = Vec::with_capacity(header.len().max(WRITE_BYTES) + BATCH * ch * 12);
                 text.extend_from_slice(header.as_bytes());
                 let mut prev = vec![0f32; ch];
                 let mut written = 0usize;
@@ -133,8 +135,10 @@ impl BvhStream {
                         text.push(b'\n');
                         written += 1;
                     }
-                    out.write_all(&text)?;
-                    text.clear();
+                    if text.len() >= WRITE_BYTES {
+                        out.write_all(&text)?;
+                        text.clear();
+                    }
                     let _ = give_back.try_send(batch);
                 }
                 out.write_all(&text)?;
