@@ -1,8 +1,9 @@
 //! A zstd chunk of a finished take decompressed straight from the file as [`visit_take`](super::visit_take)
 //! reads it: the compressed bytes pass through the file's read buffer, the decompressed ones go into one chunk
 //! buffer that is also zstd's window, and records are handed on one at a time from it, so memory holds no
-//! compressed chunk and the decompressed one once (a fixed size, see [`COMMITTED`]). The same checks as the whole-chunk path: record lengths
-//! against what the chunk holds, its uncompressed length and CRC once all is read.
+//! compressed chunk and the decompressed one once (a fixed size, see [`COMMITTED`]). The same checks as the
+//! whole-chunk path: record lengths against what the chunk holds, its uncompressed length and CRC once all is
+//! read.
 
 use std::io::BufRead;
 
@@ -54,8 +55,8 @@ static SPARE: std::sync::Mutex<Vec<ChunkStream>> = std::sync::Mutex::new(Vec::ne
 
 /// A decompressor lent to one read of a take: taken from those a finished read gave back (a new one only when
 /// none is free), given back when the read ends. A run that reads its take several times (a plan, then the
-/// re-solve; a copy's passes) so allocates zstd's window and the output buffer once, sized by the largest
-/// chunk read, instead of once per pass: the allocator never frees and reallocates a megabyte-sized buffer
+/// re-solve; a copy's passes) so allocates its chunk buffer (zstd's window) and zstd's state once, instead
+/// of once per pass: the allocator never frees and reallocates a megabyte-sized buffer
 /// between passes (with glibc a freed one stays resident in the arena of the thread that read, and the next
 /// pass's thread takes another). [`release_readers`] frees them once reading is over. The lock is taken
 /// twice per read, never per record.
