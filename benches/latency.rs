@@ -269,6 +269,8 @@ struct Run {
     t_mismatch: usize,
     sinks: Vec<String>,
     report: String,
+    /// CPU time of each of the process's threads during the run, ms, by thread name (summed), largest first.
+    cpu: Vec<(String, u64)>,
 }
 
 static NEVER: AtomicBool = AtomicBool::new(false);
@@ -354,22 +356,34 @@ fn live_run(
         ..CaptureOptions::default()
     };
     let mut pushed: Vec<Pushed> = Vec::with_capacity(40_000);
-    let report = capture::capture_with_gloves(
-        SerialTransport::from_tty(slave),
-        None,
-        openers,
-        &opts,
-        &NEVER,
-        &mut |p| {
-            pushed.push(Pushed {
-                seq: p.seq,
-                t_us: p.t_us,
-                at: Instant::now(),
-                key: hips_key(p.root, p.local[0]),
-            });
-            sinks.push(p);
-        },
-    )
+    let cpu_watch = ThreadCpu::start(rx_stop.clone());
+    // On a thread of its own, as the daemon's capture thread: the scheduling class the capture sets on its thread
+    // stays there, and the baselines (on this thread) run with the defaults.
+    let report = std::thread::scope(|sc| {
+        std::thread::Builder::new()
+            .name("mocapd-capture".into())
+            .spawn_scoped(sc, || {
+                capture::capture_with_gloves(
+                    SerialTransport::from_tty(slave),
+                    None,
+                    openers,
+                    &opts,
+                    &NEVER,
+                    &mut |p| {
+                        pushed.push(Pushed {
+                            seq: p.seq,
+                            t_us: p.t_us,
+                            at: Instant::now(),
+                            key: hips_key(p.root, p.local[0]),
+                        });
+                        sinks.push(p);
+                    },
+                )
+            })
+            .expect("the capture thread")
+            .join()
+            .expect("capture thread")
+    })
     .expect("capture");
     let sink_summaries: Vec<String> = sinks.stats().iter().map(|s| s.summary()).collect();
     sinks.finish();
@@ -382,6 +396,7 @@ fn live_run(
     rx_stop.store(true, Ordering::Relaxed);
     let grams = rx_thread.join().expect("receiver");
     let web_messages = web_client.join().expect("foxglove client");
+    let cpu = cpu_watch.join().expect("cpu watcher");
     let _ = std::fs::remove_file(&take);
 
     // Poses by key (a key seen twice is ambiguous and dropped) and by seq.
@@ -464,15 +479,17 @@ fn live_run(
         t_mismatch,
         sinks: sink_summaries,
         web_messages,
+        cpu,
         report: format!(
-            "capture: {} samples, {} poses, decode errors {}, lost {}, recorder drops {}, gloves {:?}, glove drops {}",
+            "capture: {} samples, {} poses, decode errors {}, lost {}, recorder drops {}, gloves {:?}, glove drops {}, take {} kB",
             report.samples,
             report.poses,
             report.decode_errors,
             report.lost_samples,
             report.recorder_drops,
             report.gloves,
-            report.glove_drops
+            report.glove_drops,
+            report.record.as_ref().map_or(0, |r| r.bytes / 1000)
         ),
     }
 }
@@ -514,9 +531,17 @@ fn main() {
     let dir = std::env::temp_dir().join(format!("mocapd-latency-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
 
+    // `cargo bench --bench latency -- 1000/1000` runs only the runs named (suit Hz/VMC Hz), e.g. for a profile.
+    let only: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| a.contains('/'))
+        .collect();
     let load_before = loadavg();
     let mut runs = Vec::new();
     for (suit_hz, rate) in RUNS {
+        if !only.is_empty() && !only.contains(&format!("{suit_hz}/{rate}")) {
+            continue;
+        }
         let (desc, samples, t0) = &sessions[&suit_hz];
         // A baseline right before each run, so each ratio compares like with like on a shared machine.
         eprintln!(
@@ -606,6 +631,12 @@ fn main() {
             r.sinks.join(", "),
             r.web_messages
         );
+        let cpu: Vec<String> = r.cpu.iter().map(|(n, ms)| format!("{n} {ms}")).collect();
+        println!(
+            "  CPU ms by thread (of the whole run, the bench's own threads included): total {}; {}",
+            r.cpu.iter().map(|c| c.1).sum::<u64>(),
+            cpu.join(", ")
+        );
     }
     for (_, r) in &runs {
         assert!(r.end_to_end.n > 0, "VMC {} Hz: no sample timed", r.vmc_rate);
@@ -616,9 +647,65 @@ fn main() {
         );
     }
     assert!(
-        runs[0].1.samples >= 10_000,
+        runs.iter()
+            .all(|(_, r)| r.suit_hz != 1000 || r.samples >= 10_000),
         "fewer than 10 000 samples measured"
     );
+}
+
+/// Samples every thread's CPU time (`/proc/self/task/*/stat`, utime + stime) every 100 ms until `stop`, so a
+/// thread that ended is counted at its last sample; the total per thread name, largest first.
+struct ThreadCpu(std::thread::JoinHandle<Vec<(String, u64)>>);
+
+impl ThreadCpu {
+    fn start(stop: Arc<AtomicBool>) -> Self {
+        let before = Self::sample();
+        ThreadCpu(std::thread::spawn(move || {
+            let mut last: HashMap<u64, (String, u64)> = HashMap::new();
+            while !stop.load(Ordering::Relaxed) {
+                last.extend(Self::sample());
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            let mut by_name: HashMap<String, u64> = HashMap::new();
+            for (tid, (name, ticks)) in last {
+                let was = before.get(&tid).map_or(0, |b| b.1);
+                *by_name.entry(name).or_default() += ticks.saturating_sub(was);
+            }
+            // USER_HZ is 100 on Linux: a tick is 10 ms.
+            let mut v: Vec<(String, u64)> = by_name.into_iter().map(|(n, t)| (n, t * 10)).collect();
+            v.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+            v
+        }))
+    }
+
+    fn sample() -> HashMap<u64, (String, u64)> {
+        let mut out = HashMap::new();
+        let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+            return out;
+        };
+        for e in dir.flatten() {
+            let Some(tid) = e.file_name().to_str().and_then(|t| t.parse::<u64>().ok()) else {
+                continue;
+            };
+            let Ok(stat) = std::fs::read_to_string(e.path().join("stat")) else {
+                continue;
+            };
+            // `tid (comm) state ...`: the comm may hold spaces; the fields after it are split on spaces.
+            let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+                continue;
+            };
+            let name = stat[open + 1..close].to_string();
+            let f: Vec<&str> = stat[close + 2..].split(' ').collect();
+            // utime and stime are fields 14 and 15 of the line, 12 and 13 after the state.
+            let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+            out.insert(tid, (name, ticks(11) + ticks(12)));
+        }
+        out
+    }
+
+    fn join(self) -> std::thread::Result<Vec<(String, u64)>> {
+        self.0.join()
+    }
 }
 
 /// The 1-minute load average (Linux), for the conditions line.

@@ -19,6 +19,7 @@ pub mod web;
 
 use anyhow::Context;
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
+use mocap_drivers::sched::{self, ThreadClass};
 use mocap_solve::solver::SolvedPose;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -122,7 +123,11 @@ impl Sinks {
         let (st, stop, oldest) = (stats.clone(), self.stop.clone(), rx.clone());
         let t = std::thread::Builder::new()
             .name(format!("mocapd-sink-{}", stats.name))
-            .spawn(move || sink.run(&rx, &stop, &st))
+            .spawn(move || {
+                // Each pose goes out on arrival: the sink's wake-up should not wait out another thread's slice.
+                sched::apply_or_note(ThreadClass::Latency, |e| eprintln!("{}: {e}", sched::NOTE));
+                sink.run(&rx, &stop, &st)
+            })
             .with_context(|| format!("starting the {} sink", stats.name))?;
         self.threads.push(t);
         self.lanes.push(Lane {

@@ -28,6 +28,7 @@ pub mod fivedt;
 pub mod glove;
 pub mod hid;
 pub mod opengloves;
+pub mod sched;
 pub mod transport;
 
 pub use exo1::{

@@ -19,6 +19,7 @@ use anyhow::{bail, Context};
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use mocap_drivers::fivedt;
 use mocap_drivers::hid::HidTransport;
+use mocap_drivers::sched::{self, ThreadClass};
 use mocap_drivers::{
     GloveError, GloveEvent, GloveInfo, GloveModel, GloveSample, Hand, SerialTransport, Transport,
     TransportError,
@@ -184,6 +185,9 @@ impl GloveThreads {
             let h = std::thread::Builder::new()
                 .name(format!("mocapd-glove-{hand}"))
                 .spawn(move || {
+                    sched::apply_or_note(ThreadClass::Latency, |e| {
+                        eprintln!("{}: {e}", sched::NOTE)
+                    });
                     let watcher = match watch {
                         true => PortWatcher::for_glove(&spec),
                         false => PortWatcher::polling(),

@@ -12,6 +12,7 @@ use super::status::Counters;
 use super::{interrupt_flag, CaptureOptions, CaptureReport, IDENT_TIMEOUT, POLL_TIMEOUT};
 use crate::recording::recorder::Recorder;
 use crate::recording::{self, wall_ns, TakeWriter};
+use mocap_drivers::sched::{self, ThreadClass};
 use mocap_drivers::{Hand, Transport};
 use mocap_solve::pipeline::GlovePipeline;
 use mocap_solve::solver::SolvedPose;
@@ -88,6 +89,9 @@ impl<'a, 'r, T: Transport> Capture<'a, 'r, T> {
 
     /// Runs until the end and reports.
     pub(super) fn run(mut self) -> anyhow::Result<CaptureReport> {
+        // This thread reads the suit and solves each sample: its wake-up should not wait out another thread's
+        // slice (the recorder and the sinks set their own class as they start).
+        sched::apply_or_note(ThreadClass::Latency, |e| eprintln!("{}: {e}", sched::NOTE));
         loop {
             let now = Instant::now();
             if self.stop.load(Ordering::Relaxed) || self.deadline.is_some_and(|d| now >= d) {

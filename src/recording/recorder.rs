@@ -18,6 +18,7 @@ use crate::recording::{self, DeviceChannels, TakeSummary, TakeWriter};
 use anyhow::Context;
 use crossbeam_channel::{Receiver, Sender, TryRecvError, TrySendError};
 use glam::{Quat, Vec3};
+use mocap_drivers::sched::{self, ThreadClass};
 use mocap_solve::solver::{SolvedPose, BONES};
 use serde_json::json;
 use std::collections::VecDeque;
@@ -170,6 +171,11 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("mocapd-recorder".into())
             .spawn(move || {
+                // Below the threads on the sample's path: its bursts of encoding wait for them (the policy of
+                // ARCHITECTURE.md: the queue holds about 3.5 s at 1 kHz with two gloves, and a drop is counted and written).
+                sched::apply_or_note(ThreadClass::Background, |e| {
+                    eprintln!("{}: {e}", sched::NOTE)
+                });
                 if let Some(g) = gate {
                     let _ = g.recv();
                 }

@@ -118,3 +118,91 @@ fn long_reads_are_split_and_poses_wait_for_the_skeleton() {
     assert!(take.skeleton.is_some());
     let _ = std::fs::remove_file(&path);
 }
+
+#[test]
+fn the_zstd_level_is_in_the_takes_metadata() {
+    let path = temp_path("level.mcap");
+    let mut rec =
+        Recorder::spawn(TakeWriter::create(&path).unwrap(), "exo", "exo1", "test").unwrap();
+    rec.raw(5, &[7; 300]);
+    rec.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let (mut level, mut chunks) = (None, 0);
+    for r in mcap::read::LinearReader::new(&bytes).unwrap() {
+        match r.unwrap() {
+            mcap::records::Record::Metadata(m) if m.name == recording::METADATA_NAME => {
+                level = m.metadata.get("zstd_level").cloned();
+            }
+            mcap::records::Record::Chunk { header, .. } => {
+                assert_eq!(header.compression, "zstd");
+                chunks += 1;
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(level.as_deref(), Some("1"));
+    assert_eq!(
+        level,
+        Some(crate::recording::writer::ZSTD_LEVEL.to_string())
+    );
+    assert!(chunks > 0);
+    let _ = std::fs::remove_file(&path);
+}
+
+/// `policy` and `prio` of `/proc/self/task/<tid>/sched` for every thread of this process named `name`.
+fn sched_of(name: &str) -> Vec<(u32, i32)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
+        let comm = std::fs::read_to_string(e.path().join("comm")).unwrap_or_default();
+        if comm.trim_end() != name {
+            continue;
+        }
+        let Ok(text) = std::fs::read_to_string(e.path().join("sched")) else {
+            continue;
+        };
+        let field = |f: &str| {
+            text.lines()
+                .find(|l| l.split_whitespace().next() == Some(f))
+                .and_then(|l| l.rsplit(':').next())
+                .map(|v| v.trim().to_string())
+                .unwrap_or_default()
+        };
+        if let (Ok(p), Ok(q)) = (field("policy").parse(), field("prio").parse()) {
+            out.push((p, q));
+        }
+    }
+    out
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn the_writer_thread_runs_as_background_work() {
+    let path = temp_path("sched.mcap");
+    let (open, gate) = crossbeam_channel::bounded::<()>(1);
+    let rec = Recorder::spawn_with(
+        TakeWriter::create(&path).unwrap(),
+        "exo",
+        "exo1",
+        "test",
+        4,
+        Some(gate),
+    )
+    .unwrap();
+    let me = mocap_drivers::sched::current().unwrap();
+    let want_prio = 120 + (me.nice + mocap_drivers::sched::BACKGROUND_NICE).min(19);
+    // Every recorder thread of this process sets its class first thing (other tests' recorders included), so
+    // each one seen is SCHED_BATCH (3) at the lower priority within a moment of its start.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let seen = loop {
+        let s = sched_of("mocapd-recorder");
+        if !s.is_empty() && s.iter().all(|&(p, q)| p == 3 && q == want_prio) {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "recorder threads: {s:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(!seen.is_empty());
+    drop(open);
+    rec.finish().unwrap();
+    let _ = std::fs::remove_file(&path);
+}
