@@ -3,7 +3,7 @@
 //! client subscribed to every channel and reading) and recording on, the suit at 1000 Hz with VMC at 1000, 120 and
 //! 60 Hz, and the suit at 240 Hz with VMC at 60 Hz. `cargo bench --bench latency`.
 //!
-//! The suit emulator writes through a wrapper that stamps `Instant::now()` right after each write returns and
+//! The suit emulator writes through a wrapper that stamps `Instant::now()` right before each write and
 //! decodes the frame it wrote, so every SAMPLE has a write time keyed by its seq. The capture's sink closure stamps
 //! each pose as it is handed to the sinks (seq, suit time, and its Hips bone as VMC encodes it). A receiver thread
 //! stamps each datagram right after `recv` returns; on loopback that is within microseconds of `send_to` (the
@@ -72,8 +72,11 @@ impl Transport for Stamped {
     }
 
     fn write(&mut self, data: &[u8]) -> Result<(), TransportError> {
-        let r = self.inner.write(data);
+        // Stamped before the write: once the bytes are in, the threads they wake (the tty's kernel worker, the
+        // capture, both with a short slice) may preempt this one, and a stamp taken after the write would then
+        // come after the pose. The baseline stamps the same way, so the write's own cost cancels in "added".
         let t = Instant::now();
+        let r = self.inner.write(data);
         if r.is_ok() {
             let stamps = &mut self.stamps;
             self.dec.push(data, |m| {
@@ -211,8 +214,9 @@ fn baseline(sample: mocap_drivers::exo1::Sample) -> Stats {
         if let Some(wait) = due.checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
         }
+        let t = Instant::now();
         tx.write(&frame).expect("pty write");
-        written.push(Instant::now());
+        written.push(t);
     }
     let read = reader.join().expect("reader");
     assert_eq!(read.len(), BASELINE_FRAMES, "baseline: frames lost");
