@@ -16,7 +16,7 @@ use std::time::Duration;
 /// The slice a [`ThreadClass::Latency`] thread asks for (the kernel clamps requests to 0.1–100 ms).
 pub const LATENCY_SLICE: Duration = Duration::from_micros(100);
 /// How much nicer a [`ThreadClass::Background`] thread is than the thread that starts it (capped at 19).
-pub const BACKGROUND_NICE: i32 = 10;
+pub const BACKGROUND_NICE: i32 = 5;
 
 /// What a caller that goes on with the defaults says (once) before the error.
 pub const NOTE: &str = "note: thread scheduling left at the defaults";
