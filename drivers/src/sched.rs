@@ -7,9 +7,10 @@
 //! `SCHED_BATCH` at [`BACKGROUND_NICE`] above the thread's nice, so its wake-ups never preempt and it gets the
 //! CPU the others leave, also with the short slice: the scheduler looks again every 0.1 ms of its bursts, so a
 //! wake-up it does not see as one of its own (the kernel worker that hands a tty's bytes on, in another task
-//! group) waits at most that long behind it instead of to the end of the burst. Both only lower what the thread may claim, so an unprivileged process may set them on
-//! its own threads; a thread on a real-time policy is left as it is. Elsewhere than Linux, or where the kernel
-//! refuses, [`apply`] returns the error and changes nothing: the caller goes on with the defaults.
+//! group) waits at most that long behind it instead of to the end of the burst. Both only lower what the thread
+//! may claim, so an unprivileged process may set them on its own threads; a thread on a real-time policy is left
+//! as it is. Elsewhere than Linux, or where the kernel refuses, [`apply`] returns the error and changes nothing:
+//! the caller goes on with the defaults.
 
 use std::time::Duration;
 

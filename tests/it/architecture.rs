@@ -51,6 +51,7 @@ fn layers() -> BTreeMap<String, (usize, String)> {
     out
 }
 
+/// The Rust files below `dir`, sorted; build output (`target/`) and hidden folders are not source.
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
     let mut entries: Vec<_> = std::fs::read_dir(dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
@@ -58,8 +59,11 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
         .collect();
     entries.sort();
     for p in entries {
+        let name = p.file_name().unwrap().to_string_lossy();
         if p.is_dir() {
-            rust_files(&p, out);
+            if name != "target" && !name.starts_with('.') {
+                rust_files(&p, out);
+            }
         } else if p.extension().is_some_and(|e| e == "rs") {
             out.push(p);
         }
@@ -427,30 +431,13 @@ const MAX_LINES: usize = 700;
 /// Every Rust file of the repository: the daemon (`src/`, `tests/`), every workspace crate (`solve/`,
 /// `drivers/`), the benches and examples, and the fuzz workspace; build output (`target/`) is not source.
 fn every_rust_file() -> Vec<PathBuf> {
-    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
-        let mut entries: Vec<_> = std::fs::read_dir(dir)
-            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-            .map(|e| e.unwrap().path())
-            .collect();
-        entries.sort();
-        for p in entries {
-            let name = p.file_name().unwrap().to_string_lossy();
-            if p.is_dir() {
-                if name != "target" && !name.starts_with('.') {
-                    walk(&p, out);
-                }
-            } else if p.extension().is_some_and(|e| e == "rs") {
-                out.push(p);
-            }
-        }
-    }
     let mut out = Vec::new();
     for d in [
         "src", "tests", "solve", "drivers", "benches", "examples", "fuzz",
     ] {
         let d = root().join(d);
         if d.is_dir() {
-            walk(&d, &mut out);
+            rust_files(&d, &mut out);
         }
     }
     out

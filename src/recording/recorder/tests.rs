@@ -11,12 +11,11 @@ fn temp_path(name: &str) -> std::path::PathBuf {
     p
 }
 
-#[test]
-fn full_queue_drops_are_counted_and_reported() {
-    let path = temp_path("drops.mcap");
+/// A recorder of 4 queued records on `path` whose writer waits until the sender is sent to or dropped.
+fn paused(path: &std::path::Path) -> (Recorder, crossbeam_channel::Sender<()>) {
     let (open, gate) = crossbeam_channel::bounded::<()>(1);
-    let mut rec = Recorder::spawn_with(
-        TakeWriter::create(&path).unwrap(),
+    let rec = Recorder::spawn_with(
+        TakeWriter::create(path).unwrap(),
         "exo",
         "exo1",
         "test",
@@ -24,6 +23,13 @@ fn full_queue_drops_are_counted_and_reported() {
         Some(gate),
     )
     .unwrap();
+    (rec, open)
+}
+
+#[test]
+fn full_queue_drops_are_counted_and_reported() {
+    let path = temp_path("drops.mcap");
+    let (mut rec, open) = paused(&path);
     // The writer is paused: 4 fit, the other 6 are dropped, and none of the pushes waits.
     let t = Instant::now();
     for i in 0..10u8 {
@@ -178,16 +184,7 @@ fn sched_of(name: &str) -> Vec<(u32, i32)> {
 #[test]
 fn the_writer_thread_runs_as_background_work() {
     let path = temp_path("sched.mcap");
-    let (open, gate) = crossbeam_channel::bounded::<()>(1);
-    let rec = Recorder::spawn_with(
-        TakeWriter::create(&path).unwrap(),
-        "exo",
-        "exo1",
-        "test",
-        4,
-        Some(gate),
-    )
-    .unwrap();
+    let (rec, open) = paused(&path);
     let me = mocap_drivers::sched::current().unwrap();
     let want_prio = 120 + (me.nice + mocap_drivers::sched::BACKGROUND_NICE).min(19);
     // Every recorder thread of this process sets its class first thing (other tests' recorders included), so
