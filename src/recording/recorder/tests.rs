@@ -3,10 +3,9 @@
 use super::*;
 use crate::recording::Take;
 
+/// A take's path in the temporary folder, unique to this process (each test removes its file when done).
 fn temp_path(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("mocapd-recorder-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
+    let p = std::env::temp_dir().join(format!("mocapd-recorder-{}-{name}", std::process::id()));
     let _ = std::fs::remove_file(&p);
     p
 }
