@@ -32,6 +32,26 @@ impl Rng {
     }
 }
 
+/// A 64-bit LCG (Knuth's MMIX constants) handing out its high bits: the glove tests' fuzz streams.
+pub(crate) struct Lcg(pub u64);
+
+impl Lcg {
+    pub(crate) fn next(&mut self) -> u32 {
+        self.0 = self
+            .0
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (self.0 >> 33) as u32
+    }
+    pub(crate) fn below(&mut self, n: u32) -> u32 {
+        self.next() % n
+    }
+    /// A sensor value in `0..=max`.
+    pub(crate) fn value(&mut self, max: u16) -> u16 {
+        self.below(u32::from(max) + 1) as u16
+    }
+}
+
 /// An owned copy of a decoded message (or error), for comparing runs.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum Owned {

@@ -4,6 +4,7 @@ mod garbage;
 mod pty;
 mod vectors;
 
+use crate::util::Lcg;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -96,22 +97,6 @@ fn fmt(sensors: u8, status_byte: bool, extra: u8, timestamp: bool) -> RecordForm
 
 fn fmt16() -> RecordFormat {
     RecordFormat::cyberglove_16bit(GloveModel::CyberGlove22)
-}
-
-/// A tiny LCG (Knuth's MMIX constants), for fuzzing.
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> u32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (self.0 >> 33) as u32
-    }
-    fn below(&mut self, n: u32) -> u32 {
-        self.next() % n
-    }
 }
 
 // ---------------------------------------------------------------------------------------------

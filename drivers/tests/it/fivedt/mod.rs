@@ -2,6 +2,7 @@
 
 mod stream;
 
+use crate::util::Lcg;
 use std::time::Duration;
 
 use mocap_drivers::fivedt::*;
@@ -28,26 +29,6 @@ fn data_file(name: &str) -> Vec<u8> {
 /// tests/data/5dt/README.md.
 fn captured() -> Vec<u8> {
     data_file("dg5ur-captured.bin")
-}
-
-/// A tiny LCG (Knuth's MMIX constants); the high bits are the usable ones.
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> u32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (self.0 >> 33) as u32
-    }
-    fn below(&mut self, n: u32) -> u32 {
-        self.next() % n
-    }
-    /// A 12-bit sensor value.
-    fn value(&mut self) -> u16 {
-        self.below(4096) as u16
-    }
 }
 
 fn encode(model: GloveModel, values: &[u16], serial: &str) -> Vec<u8> {
@@ -130,7 +111,7 @@ fn encode_decode_round_trip_random() {
                 rng.below(100_000_000)
             );
             for _ in 0..500 {
-                let values: Vec<u16> = (0..model.sensors()).map(|_| rng.value()).collect();
+                let values: Vec<u16> = (0..model.sensors()).map(|_| rng.value(4095)).collect();
                 let r = encode(model, &values, &serial);
                 let s = decode(&r, model).unwrap();
                 assert_eq!(s.values(), &values[..]);

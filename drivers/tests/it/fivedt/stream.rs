@@ -314,7 +314,7 @@ fn the_whole_stream_in_one_file_chunking_keeps_report_boundaries() {
 fn live_drains_to_the_newest_report() {
     let mut rng = Lcg(14);
     let values: Vec<Vec<u16>> = (0..10)
-        .map(|_| (0..14).map(|_| rng.value()).collect())
+        .map(|_| (0..14).map(|_| rng.value(4095)).collect())
         .collect();
     let mut chunks: Vec<ReplayChunk> = values
         .iter()

@@ -4,6 +4,7 @@ mod driver;
 mod garbage;
 mod grammar;
 
+use crate::util::Lcg;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -20,25 +21,6 @@ const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/opengloves/"
 
 fn data(name: &str) -> Vec<u8> {
     std::fs::read(format!("{DATA}{name}")).unwrap_or_else(|e| panic!("{name}: {e}"))
-}
-
-/// 64-bit LCG (Knuth's MMIX constants); hands out the high bits.
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> u32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (self.0 >> 33) as u32
-    }
-    fn below(&mut self, n: u32) -> u32 {
-        self.next() % n
-    }
-    fn value(&mut self, max: u16) -> u16 {
-        self.below(u32::from(max) + 1) as u16
-    }
 }
 
 type Line = Result<Frame, LineError>;
