@@ -5,17 +5,23 @@
 //! ([`LATENCY_SLICE`], the kernel's minimum; Linux ≥ 6.12), so its wake-up preempts a thread that has run longer
 //! instead of waiting out that thread's default slice (about 1.4 ms on two cores). [`ThreadClass::Background`]:
 //! `SCHED_BATCH` at [`BACKGROUND_NICE`] above the thread's nice, so its wake-ups never preempt and it gets the
-//! CPU the others leave, also with the short slice: the scheduler looks again every 0.1 ms of its bursts, so a
-//! wake-up it does not see as one of its own (the kernel worker that hands a tty's bytes on, in another task
-//! group) waits at most that long behind it instead of to the end of the burst. Both only lower what the thread
-//! may claim, so an unprivileged process may set them on its own threads; a thread on a real-time policy is left
-//! as it is. Elsewhere than Linux, or where the kernel refuses, [`apply`] returns the error and changes nothing:
-//! the caller goes on with the defaults.
+//! CPU the others leave, with the *longest* slice ([`BACKGROUND_SLICE`], the kernel's maximum). A wake-up with a
+//! shorter slice than the running thread's preempts it, and a slice reaches up to the thread's task group (the
+//! group's entity takes the shortest slice queued in it). The kernel worker that hands a tty's bytes on to our
+//! reader sits outside our group, with the default slice: behind a recorder with a short slice it waited for
+//! the next tick (up to 4 ms at 250 Hz; 0.46 ms on average in 498 waits over 0.3 ms in one 15 s run at 1 kHz),
+//! behind one with the longest slice it preempts at once. Both only lower what the thread may claim, so an
+//! unprivileged process may set them on its own threads; a thread on a real-time policy is left as it is.
+//! Elsewhere than Linux, or where the kernel refuses, [`apply`] returns the error and changes nothing: the caller
+//! goes on with the defaults.
 
 use std::time::Duration;
 
 /// The slice a [`ThreadClass::Latency`] thread asks for (the kernel clamps requests to 0.1–100 ms).
 pub const LATENCY_SLICE: Duration = Duration::from_micros(100);
+/// The slice a [`ThreadClass::Background`] thread asks for: the longest the kernel grants, so every wake-up with a
+/// default or shorter slice preempts it.
+pub const BACKGROUND_SLICE: Duration = Duration::from_millis(100);
 /// How much nicer a [`ThreadClass::Background`] thread is than the thread that starts it (capped at 19).
 pub const BACKGROUND_NICE: i32 = 5;
 
@@ -93,7 +99,7 @@ pub fn apply(class: ThreadClass) -> Result<ThreadSched, SchedError> {
             (
                 policy,
                 (now.nice + BACKGROUND_NICE).min(19),
-                LATENCY_SLICE.as_nanos() as u64,
+                BACKGROUND_SLICE.as_nanos() as u64,
             )
         }
     };
@@ -248,16 +254,17 @@ mod tests {
     }
 
     #[test]
-    fn background_class_is_batch_and_nicer() {
+    fn background_class_is_batch_nicer_and_has_the_longest_slice() {
         std::thread::spawn(|| {
             let before = current().unwrap();
             let after = apply(ThreadClass::Background).unwrap();
             assert_eq!(after.policy, Policy::Batch);
             assert_eq!(after.nice, (before.nice + BACKGROUND_NICE).min(19));
-            assert_eq!(after.slice_ns, LATENCY_SLICE.as_nanos() as u64);
-            let (policy, prio, _) = proc_sched();
+            assert_eq!(after.slice_ns, BACKGROUND_SLICE.as_nanos() as u64);
+            let (policy, prio, slice) = proc_sched();
             assert_eq!(policy, 3, "SCHED_BATCH");
             assert_eq!(prio, 120 + after.nice);
+            assert_eq!(slice, BACKGROUND_SLICE.as_nanos() as u64);
             // Only this thread changed: a thread started before keeps its class.
         })
         .join()

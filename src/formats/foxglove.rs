@@ -122,6 +122,8 @@ pub struct TfEncoder {
     parents: [Option<usize>; BONES.len()],
     offsets: [Vec3; BONES.len()],
     buf: Vec<u8>,
+    /// `{"timestamp":{…},"parent_frame_id":"`, the opening every transform of one pose shares (reused).
+    head: Vec<u8>,
 }
 
 impl TfEncoder {
@@ -142,6 +144,7 @@ impl TfEncoder {
             parents,
             offsets,
             buf: Vec::with_capacity(16 * 1024),
+            head: Vec::with_capacity(64),
         }
     }
 
@@ -155,11 +158,17 @@ impl TfEncoder {
     /// One pose as `foxglove.FrameTransforms` JSON, stamped `time_ns` (ns since the UNIX epoch).
     pub fn encode(&mut self, time_ns: u64, root: Vec3, local: &[Quat; BONES.len()]) -> &[u8] {
         let (sec, nsec) = (time_ns / 1_000_000_000, time_ns % 1_000_000_000);
+        let head = &mut self.head;
+        head.clear();
+        let _ = write!(
+            head,
+            "{{\"timestamp\":{{\"sec\":{sec},\"nsec\":{nsec}}},\"parent_frame_id\":\""
+        );
         let b = &mut self.buf;
         b.clear();
         b.extend_from_slice(b"{\"transforms\":[");
         let up = y_up_to_z_up();
-        write_tf(b, sec, nsec, WORLD_FRAME, ROOT_FRAME, Vec3::ZERO, up);
+        write_tf(b, head, WORLD_FRAME, ROOT_FRAME, Vec3::ZERO, up);
         for (i, name) in BONES.iter().enumerate() {
             let (parent, t) = match (i, self.parents[i]) {
                 (0, _) => (ROOT_FRAME, root),
@@ -167,23 +176,27 @@ impl TfEncoder {
                 (_, None) => (ROOT_FRAME, self.offsets[i]),
             };
             b.push(b',');
-            write_tf(b, sec, nsec, parent, name, t, local[i].normalize());
+            write_tf(b, head, parent, name, t, local[i].normalize());
         }
         b.extend_from_slice(b"]}");
         &self.buf
     }
 }
 
+/// The shortest text that reads back as `v` (zmij, as serde_json's own; a non-finite value, which JSON cannot
+/// hold, as 0), instead of `write!`'s float formatting, which was about a fifth of the recorder's CPU at 1 kHz:
+/// the recorder writes 392 numbers per pose into `/tf`.
 fn num(b: &mut Vec<u8>, v: f32) {
     let v = if v.is_finite() { v } else { 0.0 };
-    let _ = write!(b, "{v}");
+    b.extend_from_slice(zmij::Buffer::new().format_finite(v).as_bytes());
 }
 
-fn write_tf(b: &mut Vec<u8>, sec: u64, nsec: u64, parent: &str, child: &str, t: Vec3, q: Quat) {
-    let _ = write!(
-        b,
-        "{{\"timestamp\":{{\"sec\":{sec},\"nsec\":{nsec}}},\"parent_frame_id\":\"{parent}\",\"child_frame_id\":\"{child}\",\"translation\":{{\"x\":"
-    );
+fn write_tf(b: &mut Vec<u8>, head: &[u8], parent: &str, child: &str, t: Vec3, q: Quat) {
+    b.extend_from_slice(head);
+    b.extend_from_slice(parent.as_bytes());
+    b.extend_from_slice(b"\",\"child_frame_id\":\"");
+    b.extend_from_slice(child.as_bytes());
+    b.extend_from_slice(b"\",\"translation\":{\"x\":");
     num(b, t.x);
     b.extend_from_slice(b",\"y\":");
     num(b, t.y);
