@@ -34,9 +34,12 @@ pub const QUEUE_CAPACITY: usize = 8192;
 /// How often the writer thread hands its open chunk to the OS.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
 /// How often the writer thread looks at the queue: it takes every record there, then sleeps this long (it never
-/// blocks on the queue, so a push never wakes it). 5 ms is about 15 records at 1 kHz with two gloves, far
-/// inside [`QUEUE_CAPACITY`].
-pub const DRAIN_EVERY: Duration = Duration::from_millis(5);
+/// blocks on the queue, so a push never wakes it). 1 ms is about 3 records at 1 kHz with two gloves, far inside
+/// [`QUEUE_CAPACITY`], so its bursts of encoding stay near 0.1 ms and a thread on a sample's path that lands on
+/// its CPU waits at most that: in a 15 s run at 1 kHz (`perf sched`), the kernel worker's waits of over 0.2 ms
+/// spent 6 ms behind the recorder against 30 ms at 5 ms, the capture thread's 10 ms against 19 ms; the sleeps
+/// cost about 1 000 wake-ups a second.
+pub const DRAIN_EVERY: Duration = Duration::from_millis(1);
 /// How long shutdown waits to hand over the last records before counting them as dropped.
 const SHUTDOWN_WAIT: Duration = Duration::from_secs(5);
 
