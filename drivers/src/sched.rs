@@ -4,16 +4,16 @@
 //! Two classes. [`ThreadClass::Latency`]: the normal policy at the thread's nice, with a short EEVDF slice
 //! ([`LATENCY_SLICE`], the kernel's minimum; Linux ≥ 6.12), so its wake-up preempts a thread that has run longer
 //! instead of waiting out that thread's default slice (about 1.4 ms on two cores). [`ThreadClass::Background`]:
-//! `SCHED_BATCH` at [`BACKGROUND_NICE`] above the thread's nice, so its wake-ups never preempt and it gets the
-//! CPU the others leave, with the *longest* slice ([`BACKGROUND_SLICE`], the kernel's maximum). A wake-up with a
+//! `SCHED_BATCH` at [`BACKGROUND_NICE`] above the thread's nice, so its wake-ups never preempt and it gets the CPU
+//! the others leave, with the *longest* slice ([`BACKGROUND_SLICE`], the kernel's maximum). A wake-up with a
 //! shorter slice than the running thread's preempts it, and a slice reaches up to the thread's task group (the
 //! group's entity takes the shortest slice queued in it). The kernel worker that hands a tty's bytes on to our
-//! reader sits outside our group, with the default slice: behind a recorder with a short slice it waited for
-//! the next tick (up to 4 ms at 250 Hz; 0.46 ms on average in 498 waits over 0.3 ms in one 15 s run at 1 kHz),
-//! behind one with the longest slice it preempts at once. Both only lower what the thread may claim, so an
-//! unprivileged process may set them on its own threads; a thread on a real-time policy is left as it is.
-//! Elsewhere than Linux, or where the kernel refuses, [`apply`] returns the error and changes nothing: the caller
-//! goes on with the defaults.
+//! reader sits outside our group, with the default slice: behind a recorder with a short slice it waited for the
+//! next tick (up to 4 ms at 250 Hz; 0.47 ms on average in 758 waits over 0.3 ms in one 15 s run at 1 kHz), behind
+//! one with the longest slice it preempts on waking (in a run of the same kind, 122 such waits and 32 ms behind the
+//! recorder in all, against 357 ms). Both only lower what the thread may claim, so an unprivileged process may set
+//! them on its own threads; a thread on a real-time policy is left as it is. Elsewhere than Linux, or where the
+//! kernel refuses, [`apply`] returns the error and changes nothing: the caller goes on with the defaults.
 
 use std::time::Duration;
 
