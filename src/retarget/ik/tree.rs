@@ -6,9 +6,10 @@
 //! humanoid's) mixes two columns of its parent's rotation; one with an origin rotation first takes that constant
 //! product; any other axis uses `origin.rotation · R(axis, θ) = p + c cos θ + s sin θ` with the three matrices
 //! precomputed. [`JointTree::forward`] is one pass over them into a caller-owned slice: no allocation, no branch
-//! beyond the joint's kind, `sin` and `cos` from one polynomial evaluation.
+//! beyond the joint's kind, `sin` and `cos` from one polynomial evaluation, for a chunk of joints at a time before
+//! the pass (two angles per SSE2 instruction).
 
-use super::trig::sin_cos;
+use super::trig::sin_cos_many;
 use super::Motion;
 use glam::{DAffine3, DMat3, DVec3};
 
@@ -39,6 +40,9 @@ enum Kind {
 
 /// No origin rotation.
 const NONE: u32 = u32::MAX;
+
+/// Joints whose `sin` and `cos` are computed together, ahead of the pass (on the stack: 1 KiB).
+const CHUNK: usize = 64;
 
 /// A tree of joints with precomputed forward-kinematics constants.
 #[derive(Debug, Clone)]
@@ -102,7 +106,13 @@ impl JointTree {
         );
         // The previous joint's placement stays in registers: in a limb the parent is the joint just computed.
         let mut prev = self.base;
+        let (mut sin, mut cos) = ([0.0; CHUNK], [0.0; CHUNK]);
         for i in 0..n {
+            let at = i % CHUNK;
+            if at == 0 {
+                let m = CHUNK.min(n - i);
+                sin_cos_many(&q[i..i + m], &mut sin[..m], &mut cos[..m]);
+            }
             let parent = self.parent[i];
             let p = if parent == i.wrapping_sub(1) {
                 prev
@@ -125,7 +135,8 @@ impl JointTree {
                     } else {
                         pr * self.mats[m as usize]
                     };
-                    let (s, c) = sin_cos(sign * v);
+                    // sin(−θ) = −sin θ.
+                    let (s, c) = (sign * sin[at], cos[at]);
                     let (x, y, z) = (r.x_axis, r.y_axis, r.z_axis);
                     let m = match axis {
                         0 => DMat3::from_cols(x, y * c + z * s, z * c - y * s),
@@ -141,7 +152,7 @@ impl JointTree {
                     let [p, c, s] = &self.mats[m as usize..m as usize + 3] else {
                         unreachable!("three matrices per general joint")
                     };
-                    let (sn, cs) = sin_cos(v);
+                    let (sn, cs) = (sin[at], cos[at]);
                     DAffine3 {
                         matrix3: pr * (*p + *c * cs + *s * sn),
                         translation: t,
